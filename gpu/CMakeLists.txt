@@ -1,0 +1,14 @@
+# gpu/vk: the Vulkan compute runtime.
+add_library(fusion_vk STATIC
+  vk/error.cpp
+  vk/context.cpp
+  vk/buffer.cpp
+  vk/kernel.cpp
+  vk/sequence.cpp)
+target_include_directories(fusion_vk PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(fusion_vk PUBLIC Vulkan::Vulkan PRIVATE fusion_shaders)
+
+# gpu/fusion: KinectFusion's kernels (depth preprocessing so far).
+add_library(fusion_gpu_fusion STATIC
+  fusion/preprocess.cpp)
+target_link_libraries(fusion_gpu_fusion PUBLIC fusion_vk fusion_proto)

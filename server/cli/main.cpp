@@ -1,0 +1,43 @@
+// `fusion`: the offline command line of fusiond.
+
+#include <exception>
+#include <iostream>
+#include <string>
+
+#include "gpu/vk/error.hpp"
+#include "server/cli/info.hpp"
+
+namespace {
+
+void usage(std::ostream& out) {
+  out << "usage: fusion <command> [options]\n"
+         "commands:\n"
+         "  info    the Vulkan device in use and every device seen, as JSON\n"
+         "run 'fusion <command> --help' for a command's options\n";
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2) {
+    usage(std::cerr);
+    return 2;
+  }
+  std::string command = argv[1];
+  try {
+    if (command == "info") return fusion::cli::run_info(argc, argv);
+    if (command == "-h" || command == "--help" || command == "help") {
+      usage(std::cout);
+      return 0;
+    }
+    std::cerr << "fusion: unknown command '" << command << "'\n";
+    usage(std::cerr);
+    return 2;
+  } catch (const fusion::gpu::Error& e) {
+    std::cerr << "fusion " << command << ": GPU error: " << e.what() << "\n";
+    return 1;
+  } catch (const std::exception& e) {
+    std::cerr << "fusion " << command << ": " << e.what() << "\n";
+    return 1;
+  }
+}

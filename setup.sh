@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Sets up a fresh Debian 12 machine for fusiond and builds it into ./build.
+#   bash setup.sh            install missing Debian packages (as root), configure, build
+# Environment: BUILD_DIR (default build), BUILD_TYPE (default Release), JOBS (default nproc).
+set -euo pipefail
+cd "$(dirname "$0")"
+
+# Every Debian package the build, the tests and the benchmarks need.
+packages=(
+  build-essential cmake ninja-build pkg-config python3
+  libvulkan-dev mesa-vulkan-drivers glslang-tools vulkan-validationlayers vulkan-tools
+  libopenmesh-dev libusb-1.0-0-dev libcpp-httplib-dev nlohmann-json3-dev
+  libgtest-dev libgmock-dev libeigen3-dev libsqlite3-dev libpng-dev libjpeg62-turbo-dev
+)
+
+missing=()
+for p in "${packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if ((${#missing[@]})); then
+  echo "setup: installing ${missing[*]}"
+  if [[ $(id -u) -ne 0 ]]; then
+    echo "setup: these Debian packages are missing and installing them needs root: ${missing[*]}" >&2
+    exit 1
+  fi
+  export DEBIAN_FRONTEND=noninteractive
+  apt-get update -qq
+  apt-get install -y -qq --no-install-recommends "${missing[@]}"
+fi
+
+build_dir=${BUILD_DIR:-build}
+cmake -S . -B "$build_dir" -G Ninja -DCMAKE_BUILD_TYPE="${BUILD_TYPE:-Release}"
+cmake --build "$build_dir" -j "${JOBS:-$(nproc)}"

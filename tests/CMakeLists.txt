@@ -1,0 +1,27 @@
+include(GoogleTest)
+
+fusion_add_shader_library(fusion_test_shaders
+  NAMESPACE fusion::test_shaders
+  SOURCES shaders/fill_pattern.comp shaders/add_one.comp shaders/sum_pair.comp
+          shaders/group_index.comp
+  INCLUDE_DIRS ${PROJECT_SOURCE_DIR}/shaders)
+
+# CPU references of the GPU kernels: the tests' oracle and the benchmarks' baseline.
+add_library(fusion_reference STATIC reference/preprocess_ref.cpp)
+target_link_libraries(fusion_reference PUBLIC fusion_gpu_fusion)
+
+add_library(fusion_test_support STATIC support/gpu_test.cpp)
+target_link_libraries(fusion_test_support PUBLIC fusion_vk fusion_test_shaders GTest::gtest)
+
+add_executable(gpu_tests gpu/vk_runtime_test.cpp gpu/preprocess_test.cpp)
+target_link_libraries(gpu_tests PRIVATE fusion_test_support fusion_reference fusion_shaders
+                                        GTest::gtest_main)
+# Every GPU test runs with the Khronos validation layer and synchronization validation on.
+gtest_discover_tests(gpu_tests
+  PROPERTIES ENVIRONMENT "FUSION_VK_VALIDATION=1"
+  DISCOVERY_MODE PRE_TEST)
+
+add_test(NAME cli.info COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/info.sh $<TARGET_FILE:fusion>)
+add_test(NAME cli.no_driver COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/no_driver.sh $<TARGET_FILE:fusion>)
+
+add_subdirectory(bench)

@@ -1,0 +1,5 @@
+# Benchmarks print JSON lines; they are built with the tests but never part of the verdict.
+add_executable(bench_preprocess preprocess.cpp)
+target_link_libraries(bench_preprocess PRIVATE fusion_reference nlohmann_json::nlohmann_json)
+set_target_properties(bench_preprocess PROPERTIES RUNTIME_OUTPUT_DIRECTORY
+                                                  ${PROJECT_BINARY_DIR}/bench)
