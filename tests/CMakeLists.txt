@@ -11,7 +11,7 @@ add_library(fusion_reference STATIC reference/preprocess_ref.cpp)
 target_link_libraries(fusion_reference PUBLIC fusion_gpu_fusion)
 
 add_library(fusion_test_support STATIC support/gpu_test.cpp)
-target_link_libraries(fusion_test_support PUBLIC fusion_vk fusion_test_shaders GTest::gtest)
+target_link_libraries(fusion_test_support PUBLIC fusion_vk fusion_test_shaders GTest::gtest Threads::Threads)
 
 add_executable(gpu_tests gpu/vk_runtime_test.cpp gpu/preprocess_test.cpp)
 target_link_libraries(gpu_tests PRIVATE fusion_test_support fusion_reference fusion_shaders

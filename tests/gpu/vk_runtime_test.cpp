@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <numeric>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "gpu/vk/buffer.hpp"
@@ -140,6 +141,38 @@ TEST_F(GpuTest, ChainedDispatchesSeeEachOthersWrites) {
   seq.dispatch(add, {&b}, CountPush{n}, groups_for(add, n));
   seq.submit();
   EXPECT_EQ(b.download<std::uint32_t>()[1], 9u);
+}
+
+TEST_F(GpuTest, SequencesOnSeveralThreadsShareTheQueue) {
+  // The server submits from several threads; each owns its Sequence, the context locks the queue.
+  const std::uint32_t n = 1024;
+  const int threads = 4, rounds = 25;
+  Kernel add = test_kernel(ctx, "add_one", sizeof(CountPush));
+  std::vector<std::uint32_t> result(threads, 0);
+  std::vector<std::string> errors(threads);
+  std::vector<std::thread> pool;
+  for (int t = 0; t < threads; ++t) {
+    pool.emplace_back([&, t] {
+      try {
+        Buffer a(ctx, n * 4, Memory::DeviceLocal, "thread");
+        Sequence seq(ctx);
+        seq.fill(a, std::uint32_t(t * 1000));
+        seq.submit();
+        for (int r = 0; r < rounds; ++r) {
+          seq.dispatch(add, {&a}, CountPush{n}, groups_for(add, n));
+          seq.submit();
+        }
+        result[t] = a.download<std::uint32_t>()[n - 1];
+      } catch (const std::exception& e) {
+        errors[t] = e.what();
+      }
+    });
+  }
+  for (auto& th : pool) th.join();
+  for (int t = 0; t < threads; ++t) {
+    EXPECT_EQ(errors[t], "") << "thread " << t;
+    EXPECT_EQ(result[t], std::uint32_t(t * 1000 + rounds)) << "thread " << t;
+  }
 }
 
 TEST_F(GpuTest, ValidationCatchesAMissingBarrier) {
