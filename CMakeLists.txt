@@ -24,6 +24,7 @@ include(Shaders)
 add_subdirectory(proto)
 add_subdirectory(shaders)
 add_subdirectory(gpu)
+add_subdirectory(mesh)
 add_subdirectory(server)
 
 if(FUSION_BUILD_TESTS)

@@ -25,3 +25,7 @@ add_test(NAME cli.info COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/info.sh $<TARGET_
 add_test(NAME cli.no_driver COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/no_driver.sh $<TARGET_FILE:fusion>)
 
 add_subdirectory(bench)
+
+add_executable(mesh_tests mesh/io_test.cpp mesh/check_test.cpp)
+target_link_libraries(mesh_tests PRIVATE fusion_mesh GTest::gtest_main)
+gtest_discover_tests(mesh_tests DISCOVERY_MODE PRE_TEST)

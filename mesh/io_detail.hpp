@@ -1,0 +1,128 @@
+#pragma once
+// Parsing helpers shared by the format readers (internal to mesh/).
+
+#include <bit>
+#include <charconv>
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <string>
+#include <string_view>
+#include <system_error>
+
+#include "mesh/io.hpp"
+
+namespace fusion::mesh::detail {
+
+[[noreturn]] inline void fail(const std::string& name, const std::string& what) {
+  throw FormatError(name + ": " + what);
+}
+
+inline bool is_space(char c) {
+  return c == ' ' || c == '\t' || c == '\r' || c == '\n' || c == '\f' || c == '\v';
+}
+
+/// Lines of a text file, with '\r' stripped and 1-based line numbers for messages.
+class Lines {
+ public:
+  Lines(std::string_view data, std::string name)
+      : p_(data.data()), end_(p_ + data.size()), name_(std::move(name)) {}
+  /// The next line, false at the end of the data.
+  bool next(std::string_view& line) {
+    if (p_ >= end_) return false;
+    const char* nl = static_cast<const char*>(std::memchr(p_, '\n', end_ - p_));
+    const char* e = nl ? nl : end_;
+    line = std::string_view(p_, e - p_);
+    if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
+    p_ = nl ? nl + 1 : end_;
+    ++number_;
+    return true;
+  }
+  std::size_t number() const { return number_; }
+  /// What is left after the last line returned.
+  std::string_view rest() const { return {p_, std::size_t(end_ - p_)}; }
+  [[noreturn]] void fail(const std::string& what) const {
+    detail::fail(name_, "line " + std::to_string(number_) + ": " + what);
+  }
+  const std::string& name() const { return name_; }
+
+ private:
+  const char* p_;
+  const char* end_;
+  std::string name_;
+  std::size_t number_ = 0;
+};
+
+/// Whitespace-separated tokens of one line (or of any text).
+class Tokens {
+ public:
+  explicit Tokens(std::string_view s) : s_(s) {}
+  bool next(std::string_view& tok) {
+    while (i_ < s_.size() && is_space(s_[i_])) ++i_;
+    if (i_ >= s_.size()) return false;
+    std::size_t j = i_;
+    while (j < s_.size() && !is_space(s_[j])) ++j;
+    tok = s_.substr(i_, j - i_);
+    i_ = j;
+    return true;
+  }
+  std::string_view rest() const { return i_ < s_.size() ? s_.substr(i_) : std::string_view{}; }
+  std::size_t offset() const { return i_; }
+
+ private:
+  std::string_view s_;
+  std::size_t i_ = 0;
+};
+
+/// Parses a whole token as a number; false if it is not one.
+template <class T>
+bool parse(std::string_view tok, T& out) {
+  if (!tok.empty() && tok.front() == '+') tok.remove_prefix(1);
+  const char* b = tok.data();
+  const char* e = b + tok.size();
+  auto [p, ec] = std::from_chars(b, e, out);
+  return ec == std::errc() && p == e;
+}
+
+/// Shortest text that reads back as exactly `v`.
+inline void append_number(std::string& out, float v) {
+  char buf[32];
+  auto [p, ec] = std::to_chars(buf, buf + sizeof buf, v);
+  out.append(buf, p);
+}
+inline void append_number(std::string& out, std::uint64_t v) {
+  char buf[32];
+  auto [p, ec] = std::to_chars(buf, buf + sizeof buf, v);
+  out.append(buf, p);
+}
+
+template <class T>
+void append_raw(std::string& out, T v) {
+  static_assert(std::is_trivially_copyable_v<T>);
+  char b[sizeof(T)];
+  std::memcpy(b, &v, sizeof(T));
+  out.append(b, sizeof(T));
+}
+
+inline std::uint8_t to_u8(float c) {
+  if (!(c > 0)) return 0;
+  if (c >= 1) return 255;
+  return static_cast<std::uint8_t>(std::lround(c * 255.0f));
+}
+
+ReadResult read_ply(std::string_view data, const std::string& name);
+ReadResult read_off(std::string_view data, const std::string& name);
+ReadResult read_obj(std::string_view data, const std::string& name);
+ReadResult read_stl(std::string_view data, const std::string& name);
+std::string write_ply(const Arrays& m, const WriteOptions& o);
+std::string write_off(const Arrays& m, const WriteOptions& o);
+std::string write_obj(const Arrays& m, const WriteOptions& o);
+std::string write_stl(const Arrays& m, const WriteOptions& o);
+std::string write_glb(const Arrays& m, const WriteOptions& o);
+
+/// Appends the fan triangulation of polygon `idx[0..n)` to `faces`.
+inline void add_polygon(Arrays& m, const std::uint32_t* idx, std::size_t n) {
+  for (std::size_t k = 1; k + 1 < n; ++k) m.faces.push_back({idx[0], idx[k], idx[k + 1]});
+}
+
+}  // namespace fusion::mesh::detail
