@@ -107,7 +107,7 @@ void append_raw(std::string& out, T v) {
 inline std::uint8_t to_u8(float c) {
   if (!(c > 0)) return 0;
   if (c >= 1) return 255;
-  return static_cast<std::uint8_t>(std::lround(c * 255.0f));
+  return static_cast<std::uint8_t>(c * 255.0f + 0.5f);  // c in (0, 1): rounds to nearest
 }
 
 ReadResult read_ply(std::string_view data, const std::string& name);

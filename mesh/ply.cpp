@@ -401,16 +401,20 @@ std::string write_ply(const Arrays& m, const WriteOptions& o) {
     return out;
   }
   static_assert(std::endian::native == std::endian::little, "binary writers assume little endian");
+  // Sized once, filled through a cursor: no per-value appends on the hot path.
+  const std::size_t vertex_bytes = 12 + (normals ? 12 : 0) + (colours ? 3 : 0);
+  const std::size_t header = out.size();
+  out.resize(header + m.positions.size() * vertex_bytes + m.faces.size() * 13);
+  char* p = out.data() + header;
   for (std::size_t i = 0; i < m.positions.size(); ++i) {
-    out.append(reinterpret_cast<const char*>(m.positions[i].data()), 12);
-    if (normals) out.append(reinterpret_cast<const char*>(m.normals[i].data()), 12);
-    if (colours) {
-      for (int c = 0; c < 3; ++c) out += static_cast<char>(to_u8(m.colors[i][c]));
-    }
+    std::memcpy(p, m.positions[i].data(), 12), p += 12;
+    if (normals) std::memcpy(p, m.normals[i].data(), 12), p += 12;
+    if (colours)
+      for (int c = 0; c < 3; ++c) *p++ = static_cast<char>(to_u8(m.colors[i][c]));
   }
   for (const Triangle& f : m.faces) {
-    out += char(3);
-    for (int c = 0; c < 3; ++c) append_raw(out, static_cast<std::int32_t>(f[c]));
+    *p++ = char(3);
+    std::memcpy(p, f.data(), 12), p += 12;  // uint32 indices < 2^31 are their int32 selves
   }
   return out;
 }

@@ -5,14 +5,18 @@
 #include <string>
 
 #include "gpu/vk/error.hpp"
+#include "mesh/io.hpp"
 #include "server/cli/info.hpp"
+#include "server/cli/mesh_commands.hpp"
 
 namespace {
 
 void usage(std::ostream& out) {
   out << "usage: fusion <command> [options]\n"
          "commands:\n"
-         "  info    the Vulkan device in use and every device seen, as JSON\n"
+         "  info       the Vulkan device in use and every device seen, as JSON\n"
+         "  mesh-info  counts, checks and statistics of a mesh file\n"
+         "  convert    convert (and optionally repair) a mesh between formats\n"
          "run 'fusion <command> --help' for a command's options\n";
 }
 
@@ -26,6 +30,8 @@ int main(int argc, char** argv) {
   std::string command = argv[1];
   try {
     if (command == "info") return fusion::cli::run_info(argc, argv);
+    if (command == "mesh-info") return fusion::cli::run_mesh_info(argc, argv);
+    if (command == "convert") return fusion::cli::run_convert(argc, argv);
     if (command == "-h" || command == "--help" || command == "help") {
       usage(std::cout);
       return 0;
@@ -33,6 +39,9 @@ int main(int argc, char** argv) {
     std::cerr << "fusion: unknown command '" << command << "'\n";
     usage(std::cerr);
     return 2;
+  } catch (const fusion::mesh::FormatError& e) {
+    std::cerr << "fusion " << command << ": " << e.what() << "\n";
+    return 1;
   } catch (const fusion::gpu::Error& e) {
     std::cerr << "fusion " << command << ": GPU error: " << e.what() << "\n";
     return 1;

@@ -1,0 +1,81 @@
+#!/usr/bin/env bash
+# `fusion mesh-info` and `fusion convert` end to end: formats, --json, --repair, --strict, errors.
+set -u
+fusion=$1
+dir=$(mktemp -d)
+trap 'rm -rf "$dir"' EXIT
+fail() { echo "FAIL: $*"; exit 1; }
+
+# A bowtie (two triangles sharing only vertex 0) with colours: non-manifold, as scans are.
+cat >"$dir/bowtie.off" <<'OFF'
+COFF
+5 2 0
+0 0 0 255 0 0 255
+1 0 0 0 255 0 255
+1 1 0 0 0 255 255
+-1 0 0 255 255 0 255
+-1 -1 0 0 255 255 255
+3 0 1 2
+3 0 3 4
+OFF
+
+"$fusion" mesh-info "$dir/bowtie.off" >"$dir/info.txt" || fail "mesh-info failed"
+grep -q "5 vertices, 2 faces, colours" "$dir/info.txt" || fail "mesh-info text: $(cat "$dir/info.txt")"
+grep -q "NOT manifold" "$dir/info.txt" || fail "mesh-info did not flag the bowtie"
+
+"$fusion" mesh-info "$dir/bowtie.off" --json >"$dir/info.json" || fail "mesh-info --json failed"
+python3 - "$dir/info.json" <<'PY' || fail "mesh-info --json content"
+import json, sys
+j = json.load(open(sys.argv[1]))
+assert j["vertices"] == 5 and j["faces"] == 2 and j["colors"] is True, j
+assert j["check"]["non_manifold_vertices"] == 1 and j["check"]["manifold"] is False, j["check"]
+assert j["check"]["first"]["non_manifold_vertex"] == 0
+assert abs(j["angles"]["min_deg"] - 45) < 1e-6 and abs(j["angles"]["max_deg"] - 90) < 1e-6, j["angles"]
+PY
+
+# Every format from the extension; a non-manifold mesh converts with a warning.
+for ext in ply obj stl glb coff; do
+  "$fusion" convert "$dir/bowtie.off" "$dir/out.$ext" 2>"$dir/err.txt" || fail "convert to $ext"
+  grep -q "warning: .*non-manifold" "$dir/err.txt" || fail "no non-manifold warning for $ext"
+  [[ -s "$dir/out.$ext" ]] || fail "empty $ext"
+done
+"$fusion" convert "$dir/out.ply" "$dir/back.off" 2>/dev/null || fail "convert back"
+"$fusion" mesh-info "$dir/back.off" | grep -q "5 vertices, 2 faces, colours" || fail "round trip lost data"
+
+# --strict refuses, --repair fixes and writes the repaired mesh.
+if "$fusion" convert "$dir/bowtie.off" "$dir/strict.ply" --strict 2>"$dir/err.txt"; then
+  fail "--strict accepted a non-manifold mesh"
+fi
+grep -q "non-manifold vertices" "$dir/err.txt" || fail "--strict message: $(cat "$dir/err.txt")"
+[[ ! -e "$dir/strict.ply" ]] || fail "--strict still wrote the file"
+"$fusion" convert "$dir/bowtie.off" "$dir/fixed.ply" --repair 2>"$dir/err.txt" || fail "--repair"
+grep -q "vertex copies added" "$dir/err.txt" || fail "--repair did not report: $(cat "$dir/err.txt")"
+"$fusion" mesh-info "$dir/fixed.ply" --json | python3 -c '
+import json, sys
+j = json.load(sys.stdin)
+assert j["vertices"] == 6 and j["check"]["clean"] is True, j["check"]' || fail "repaired mesh is not clean"
+
+# Bad input: clear errors, exit status 1, no crash.
+printf 'ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 9\n' >"$dir/badindex.ply"
+"$fusion" mesh-info "$dir/badindex.ply" 2>"$dir/err.txt"; rc=$?
+[[ $rc -eq 1 ]] || fail "bad index: exit $rc"
+grep -q "face 0 refers to vertex 9" "$dir/err.txt" || fail "bad index message: $(cat "$dir/err.txt")"
+: >"$dir/empty.obj"
+"$fusion" mesh-info "$dir/empty.obj" 2>"$dir/err.txt"; rc=$?
+[[ $rc -eq 1 ]] && grep -q "empty" "$dir/err.txt" || fail "empty file: exit $rc $(cat "$dir/err.txt")"
+"$fusion" mesh-info "$dir/missing.ply" 2>"$dir/err.txt"; rc=$?
+[[ $rc -eq 1 ]] && grep -q "cannot open" "$dir/err.txt" || fail "missing file: exit $rc"
+"$fusion" convert "$dir/bowtie.off" "$dir/out.xyz" 2>/dev/null && fail "unknown extension accepted"
+
+# The Stanford bunny from shared data, when it is there.
+bunny="$(dirname "$0")/../../../shared/data/meshes/stanford-bunny.obj"
+if [[ -f "$bunny" ]]; then
+  "$fusion" mesh-info "$bunny" --json | python3 -c '
+import json, sys
+j = json.load(sys.stdin)
+assert j["faces"] > 1000, j["faces"]
+print("bunny:", j["vertices"], "vertices,", j["faces"], "faces, manifold:", j["check"]["manifold"])' || fail "bunny"
+else
+  echo "skipped: no shared bunny"
+fi
+echo "ok: mesh CLI"
