@@ -552,40 +552,32 @@ std::vector<std::array<float, 3>> face_normals(const Arrays& m) {
   return out;
 }
 
-NormalError normal_error(const Arrays& mesh, const Arrays& reference, bool ignore_orientation) {
-  if (reference.faces.empty()) {
-    throw std::invalid_argument("normal_error: the reference has no faces");
-  }
-  check_faces(reference, "normal_error: reference");
-  check_points(mesh.positions, "normal_error: mesh: vertex");
-  if (mesh.has_normals() && mesh.normals.size() != mesh.positions.size()) {
-    throw std::invalid_argument("normal_error: the mesh has " +
-                                std::to_string(mesh.normals.size()) + " normals for " +
-                                std::to_string(mesh.positions.size()) + " vertices");
-  }
-  std::vector<Vec3f> computed;
-  if (!mesh.has_normals()) {
-    check_faces(mesh, "normal_error: mesh");
-    computed = vertex_normals_checked(mesh);
-  }
-  const std::vector<Vec3f>& normals = mesh.has_normals() ? mesh.normals : computed;
+namespace {
+
+// Angle of each normal to the face normal of the reference triangle nearest its point; NaN where
+// the normal is zero or not finite or the nearest triangle is degenerate.
+std::vector<double> angles_to_reference(const std::vector<D3>& points,
+                                        const std::vector<D3>& normals, const Arrays& reference,
+                                        bool ignore_orientation) {
   const std::vector<D3> reference_normals = face_normals_checked(reference);
   const TriangleIndex index(reference);
-
-  // NaN marks a skipped vertex; each slot is written by one thread only.
-  std::vector<double> angles(mesh.positions.size(), std::numeric_limits<double>::quiet_NaN());
+  // Each slot is written by one thread only.
+  std::vector<double> angles(points.size(), std::numeric_limits<double>::quiet_NaN());
   parallel_chunks(angles.size(), [&](std::size_t, std::size_t begin, std::size_t end) {
     for (std::size_t i = begin; i < end; ++i) {
-      const D3 n = to_d(normals[i]);
+      const D3& n = normals[i];
       const double len = norm(n);
       if (!(len > 0) || !std::isfinite(len)) continue;
-      const D3& r = reference_normals[index.nearest(to_d(mesh.positions[i])).face];
+      const D3& r = reference_normals[index.nearest(points[i]).face];
       if (r[0] == 0 && r[1] == 0 && r[2] == 0) continue;
       const double a = angle_deg(n, r);
       angles[i] = ignore_orientation ? std::min(a, 180.0 - a) : a;
     }
   });
+  return angles;
+}
 
+NormalError summarise_angles(const std::vector<double>& angles) {
   std::vector<double> kept;
   kept.reserve(angles.size());
   for (double a : angles) {
@@ -605,6 +597,49 @@ NormalError normal_error(const Arrays& mesh, const Arrays& reference, bool ignor
   std::sort(kept.begin(), kept.end());
   e.p95_deg = nearest_rank(kept, 95);
   return e;
+}
+
+}  // namespace
+
+NormalError normal_error(const Arrays& mesh, const Arrays& reference, bool ignore_orientation) {
+  if (reference.faces.empty()) {
+    throw std::invalid_argument("normal_error: the reference has no faces");
+  }
+  check_faces(reference, "normal_error: reference");
+  check_points(mesh.positions, "normal_error: mesh: vertex");
+  if (mesh.has_normals() && mesh.normals.size() != mesh.positions.size()) {
+    throw std::invalid_argument("normal_error: the mesh has " +
+                                std::to_string(mesh.normals.size()) + " normals for " +
+                                std::to_string(mesh.positions.size()) + " vertices");
+  }
+  std::vector<Vec3f> computed;
+  if (!mesh.has_normals()) {
+    check_faces(mesh, "normal_error: mesh");
+    computed = vertex_normals_checked(mesh);
+  }
+  const std::vector<Vec3f>& normals = mesh.has_normals() ? mesh.normals : computed;
+  std::vector<D3> points(mesh.positions.size()), ns(normals.size());
+  for (std::size_t i = 0; i < points.size(); ++i) points[i] = to_d(mesh.positions[i]);
+  for (std::size_t i = 0; i < ns.size(); ++i) ns[i] = to_d(normals[i]);
+  return summarise_angles(angles_to_reference(points, ns, reference, ignore_orientation));
+}
+
+NormalError face_normal_error(const Arrays& mesh, const Arrays& reference,
+                              bool ignore_orientation) {
+  if (reference.faces.empty()) {
+    throw std::invalid_argument("face_normal_error: the reference has no faces");
+  }
+  check_faces(reference, "face_normal_error: reference");
+  check_faces(mesh, "face_normal_error: mesh");
+  std::vector<D3> centroids(mesh.faces.size());
+  for (std::size_t f = 0; f < mesh.faces.size(); ++f) {
+    const Triangle& t = mesh.faces[f];
+    centroids[f] = scale(add(add(to_d(mesh.positions[t[0]]), to_d(mesh.positions[t[1]])),
+                             to_d(mesh.positions[t[2]])),
+                         1.0 / 3.0);
+  }
+  return summarise_angles(
+      angles_to_reference(centroids, face_normals_checked(mesh), reference, ignore_orientation));
 }
 
 AngleStats angle_stats(const Arrays& m) {

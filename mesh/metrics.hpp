@@ -115,6 +115,13 @@ struct NormalError {
 NormalError normal_error(const Arrays& mesh, const Arrays& reference,
                          bool ignore_orientation = false);
 
+// For each non-degenerate face of `mesh`, the angle between its normal and the face normal of the
+// reference triangle nearest its centroid; faces whose nearest reference triangle is degenerate are
+// skipped; samples = 0 for a mesh without faces. Throws as normal_error() and when `mesh` has bad
+// faces.
+NormalError face_normal_error(const Arrays& mesh, const Arrays& reference,
+                              bool ignore_orientation = false);
+
 // Interior angles of a mesh's triangles, in degrees, over its non-degenerate triangles.
 struct AngleStats {
   double min_deg = 0, max_deg = 0;  // smallest and largest interior angle of any triangle

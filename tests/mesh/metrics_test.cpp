@@ -546,6 +546,23 @@ TEST(NormalError, FlippedReference) {
   EXPECT_NEAR(folded.mean_deg, straight.mean_deg, 1e-9);
 }
 
+TEST(NormalError, FaceNormalsAgainstAFinerAndAFlippedSphere) {
+  const Arrays coarse = icosphere(3, 1.0), fine = icosphere(5, 1.0);
+  const NormalError e = face_normal_error(coarse, fine);
+  EXPECT_EQ(e.samples, coarse.faces.size());
+  // A level-3 face's normal is the sphere's at its centroid; the level-5 faces there differ from
+  // it by about a level-5 face's angular size (~1.2 degrees).
+  EXPECT_LT(e.mean_deg, 2.0);
+  EXPECT_LT(e.max_deg, 3.0);
+  EXPECT_GT(face_normal_error(coarse, reversed(fine)).mean_deg, 178.0);
+  EXPECT_NEAR(face_normal_error(coarse, reversed(fine), true).mean_deg, e.mean_deg, 1e-9);
+  EXPECT_EQ(face_normal_error(fine, fine).max_deg, 0.0);
+  Arrays cloud = fine;
+  cloud.faces.clear();
+  EXPECT_EQ(face_normal_error(cloud, fine).samples, 0u);  // nothing to measure
+  expect_invalid([&] { face_normal_error(fine, cloud); }, {"face_normal_error", "no faces"});
+}
+
 TEST(NormalError, RejectsBadInput) {
   const Arrays sphere = icosphere(1, 1.0);
   Arrays cloud = sphere;
