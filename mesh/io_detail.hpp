@@ -125,4 +125,11 @@ inline void add_polygon(Arrays& m, const std::uint32_t* idx, std::size_t n) {
   for (std::size_t k = 1; k + 1 < n; ++k) m.faces.push_back({idx[0], idx[k], idx[k + 1]});
 }
 
+/// The warnings every polygon reader gives: faces too small to keep, polygons split into triangles.
+inline void polygon_warnings(ReadResult& r, std::size_t too_small, std::size_t triangulated) {
+  if (too_small)
+    r.warnings.push_back(std::to_string(too_small) + " faces with fewer than 3 vertices skipped");
+  if (triangulated) r.warnings.push_back(std::to_string(triangulated) + " polygons triangulated");
+}
+
 }  // namespace fusion::mesh::detail

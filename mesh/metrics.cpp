@@ -1,5 +1,7 @@
 #include "mesh/metrics.hpp"
 
+#include "mesh/vec3.hpp"
+
 #include <algorithm>
 #include <atomic>
 #include <cmath>
@@ -15,9 +17,8 @@
 namespace fusion::mesh {
 namespace {
 
-using D3 = std::array<double, 3>;
+using namespace vec;
 
-constexpr double kRadToDeg = 180.0 / 3.14159265358979323846;
 // Degenerate: twice the area at most this times the longest edge squared (see metrics.hpp).
 constexpr double kDegenerateRatio = 1e-12;
 // The index measures triangles at least this flat as their edges: the Voronoi-region formulas
@@ -35,36 +36,6 @@ constexpr std::size_t kChunk = 1024;
 constexpr unsigned kMaxThreads = 8;
 // See AngleStats::min_angle_histogram.
 constexpr double kBinEdgeSlackDeg = 1e-9;
-
-D3 to_d(const Vec3f& v) {
-  return {v[0], v[1], v[2]};
-}
-D3 sub(const D3& a, const D3& b) {
-  return {a[0] - b[0], a[1] - b[1], a[2] - b[2]};
-}
-D3 add(const D3& a, const D3& b) {
-  return {a[0] + b[0], a[1] + b[1], a[2] + b[2]};
-}
-D3 scale(const D3& a, double s) {
-  return {a[0] * s, a[1] * s, a[2] * s};
-}
-double dot(const D3& a, const D3& b) {
-  return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-}
-D3 cross(const D3& a, const D3& b) {
-  return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
-}
-double norm(const D3& a) {
-  return std::sqrt(dot(a, a));
-}
-double dist2(const D3& a, const D3& b) {
-  D3 d = sub(a, b);
-  return dot(d, d);
-}
-// Angle between two non-zero vectors in degrees, accurate near 0 and 180 too.
-double angle_deg(const D3& u, const D3& v) {
-  return std::atan2(norm(cross(u, v)), dot(u, v)) * kRadToDeg;
-}
 
 template <typename T>
 bool finite3(const std::array<T, 3>& v) {

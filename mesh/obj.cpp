@@ -89,7 +89,7 @@ ReadResult read_obj(std::string_view data, const std::string& name) {
       for (std::size_t i = 0; i < m.positions.size(); ++i) m.normals[i] = vn[normal_of[i]];
     }
   }
-  if (triangulated) out.warnings.push_back(std::to_string(triangulated) + " polygons triangulated");
+  polygon_warnings(out, 0, triangulated);
   if (skipped_elements)
     out.warnings.push_back(std::to_string(skipped_elements) + " line/point elements skipped");
   return out;

@@ -127,9 +127,7 @@ ReadResult read_off(std::string_view data, const std::string& name) {
     if (n > 3) ++triangulated;
     add_polygon(m, poly.data(), n);
   }
-  if (small)
-    out.warnings.push_back(std::to_string(small) + " faces with fewer than 3 vertices skipped");
-  if (triangulated) out.warnings.push_back(std::to_string(triangulated) + " polygons triangulated");
+  polygon_warnings(out, small, triangulated);
   return out;
 }
 

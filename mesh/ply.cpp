@@ -357,10 +357,7 @@ ReadResult read_ply(std::string_view data, const std::string& name) {
     }
   }
   if (!have_vertices) fail(name, "no vertex element");
-  if (dropped_small)
-    out.warnings.push_back(std::to_string(dropped_small) +
-                           " faces with fewer than 3 vertices skipped");
-  if (triangulated) out.warnings.push_back(std::to_string(triangulated) + " polygons triangulated");
+  polygon_warnings(out, dropped_small, triangulated);
   return out;
 }
 

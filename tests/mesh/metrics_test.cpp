@@ -2,6 +2,7 @@
 // and the nearest-triangle index against an independent brute force.
 
 #include "mesh/metrics.hpp"
+#include "mesh/vec3.hpp"
 
 #include <gtest/gtest.h>
 
@@ -20,34 +21,9 @@
 namespace fusion::mesh {
 namespace {
 
-using D3 = std::array<double, 3>;
+using namespace vec;
 
 constexpr double kPi = 3.14159265358979323846;
-
-D3 to_d(const Vec3f& v) {
-  return {v[0], v[1], v[2]};
-}
-D3 sub(const D3& a, const D3& b) {
-  return {a[0] - b[0], a[1] - b[1], a[2] - b[2]};
-}
-D3 add(const D3& a, const D3& b) {
-  return {a[0] + b[0], a[1] + b[1], a[2] + b[2]};
-}
-D3 scale(const D3& a, double s) {
-  return {a[0] * s, a[1] * s, a[2] * s};
-}
-double dot(const D3& a, const D3& b) {
-  return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-}
-D3 cross(const D3& a, const D3& b) {
-  return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
-}
-double norm(const D3& a) {
-  return std::sqrt(dot(a, a));
-}
-double angle_deg(const D3& u, const D3& v) {
-  return std::atan2(norm(cross(u, v)), dot(u, v)) * 180.0 / kPi;
-}
 
 // An icosahedron subdivided `level` times (each triangle into four), projected onto the sphere of
 // `radius` about the origin; faces wound counter-clockwise seen from outside.
