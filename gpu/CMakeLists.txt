@@ -8,7 +8,9 @@ add_library(fusion_vk STATIC
 target_include_directories(fusion_vk PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(fusion_vk PUBLIC Vulkan::Vulkan PRIVATE fusion_shaders)
 
-# gpu/fusion: KinectFusion's kernels (depth preprocessing so far).
+# gpu/fusion: KinectFusion's kernels: depth preprocessing, the TSDF volume, marching cubes.
 add_library(fusion_gpu_fusion STATIC
-  fusion/preprocess.cpp)
+  fusion/preprocess.cpp
+  fusion/tsdf_volume.cpp
+  fusion/marching_cubes_table.cpp)
 target_link_libraries(fusion_gpu_fusion PUBLIC fusion_vk fusion_proto)

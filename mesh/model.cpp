@@ -1,5 +1,7 @@
 #include "mesh/model.hpp"
 
+#include <OpenMesh/Core/System/omstream.hh>
+
 #include <stdexcept>
 #include <vector>
 
@@ -15,6 +17,11 @@ TriMesh to_openmesh(const Arrays& a) {
     if (a.has_colors())
       m.set_color(vh[i], TriMesh::Color(a.colors[i][0], a.colors[i][1], a.colors[i][2]));
   }
+  // add_face reports refusals on omerr; fusiond reports them as exceptions instead.
+  struct Quiet {
+    Quiet() { omerr().disable(); }
+    ~Quiet() { omerr().enable(); }
+  } quiet;
   for (std::size_t f = 0; f < a.faces.size(); ++f) {
     const Triangle& t = a.faces[f];
     if (t[0] >= vh.size() || t[1] >= vh.size() || t[2] >= vh.size())

@@ -68,7 +68,82 @@ struct NormalMapParams {
 };
 FUSION_PUSH_BLOCK(NormalMapParams)
 
+
+// ---- TSDF volume (gpu/fusion/tsdf_volume.cpp) ----
+// A dense grid of res_x * res_y * res_z voxels, axis-aligned in the world, voxel (x, y, z) centred
+// at origin + (x + 0.5, y + 0.5, z + 0.5) * voxel_size and stored at index (z * res_y + y) * res_x
+// + x as two words, reached through a buffer device address:
+//   word 0: TSDF in [-1, 1] as int16 (x 32767) in the low half, integration weight in the high half
+//   word 1: RGB8 colour in the low 24 bits, colour weight (0..255) in the high 8
+// Weight 0 means never observed.
+struct VolumeParams {
+  uint address_lo;  // buffer device address of the voxels
+  uint address_hi;
+  uint res_x;
+  uint res_y;
+  uint res_z;
+  float voxel_size;
+  float truncation;  // metres
+  float origin_x;
+  float origin_y;
+  float origin_z;
+};
+
+// integrate.comp: one frame's metric depth (and colour) fused over the voxel box
+// [box_min, box_min + box_size) that holds the camera frustum. Read from a storage buffer.
+struct IntegrateParams {
+  VolumeParams volume;
+  uint box_min_x;
+  uint box_min_y;
+  uint box_min_z;
+  uint box_size_x;
+  uint box_size_y;
+  uint box_size_z;
+  // T_camera_world, row-major 3x4: camera = R * world + t.
+  float r00, r01, r02, t0;
+  float r10, r11, r12, t1;
+  float r20, r21, r22, t2;
+  float fx, fy, cx, cy;
+  uint width;
+  uint height;
+  uint has_color;
+  uint max_weight;        // integration weight cap (<= 65535)
+  float color_band;       // colour is fused where |sdf| < color_band (metres)
+  uint pad0;
+};
+
+// raycast.comp: model maps seen from a camera. Read from a storage buffer.
+struct RaycastParams {
+  VolumeParams volume;
+  // T_world_camera, row-major 3x4: world = R * camera + t.
+  float r00, r01, r02, t0;
+  float r10, r11, r12, t1;
+  float r20, r21, r22, t2;
+  float fx, fy, cx, cy;
+  uint width;
+  uint height;
+  float near_m;       // rays start at this camera depth
+  float far_m;        // and end at this one
+  float fine_step;    // ray step (metres) near and behind surfaces
+  float coarse_step;  // ray step through empty and unobserved space
+  uint pad0;
+  uint pad1;
+};
+
+// Words per case of the marching-cubes table (gpu/fusion/marching_cubes_table.hpp).
+#define FUSION_MC_WORDS_PER_CASE 37
+
+// mc_*.comp: marching cubes over the cubes [0, res - 1)^3 of the volume.
+struct MarchingParams {
+  VolumeParams volume;
+  uint capacity;  // entries the output buffer holds (the count may exceed it: then rerun)
+  uint count;     // entries of the input list
+  uint pad0;
+  uint pad1;
+};
+
 #ifdef __cplusplus
+static_assert(sizeof(VolumeParams) == 40);
 }  // namespace fusion::shader
 #endif
 

@@ -13,8 +13,8 @@ target_link_libraries(fusion_reference PUBLIC fusion_gpu_fusion)
 add_library(fusion_test_support STATIC support/gpu_test.cpp)
 target_link_libraries(fusion_test_support PUBLIC fusion_vk fusion_test_shaders GTest::gtest Threads::Threads)
 
-add_executable(gpu_tests gpu/vk_runtime_test.cpp gpu/preprocess_test.cpp)
-target_link_libraries(gpu_tests PRIVATE fusion_test_support fusion_reference fusion_shaders
+add_executable(gpu_tests gpu/vk_runtime_test.cpp gpu/preprocess_test.cpp gpu/tsdf_test.cpp)
+target_link_libraries(gpu_tests PRIVATE fusion_test_support fusion_reference fusion_shaders fusion_mesh
                                         GTest::gtest_main)
 # Every GPU test runs with the Khronos validation layer and synchronization validation on.
 gtest_discover_tests(gpu_tests

@@ -35,11 +35,15 @@ std::uint32_t pick_memory_type(const VkPhysicalDeviceMemoryProperties& props, st
 
 }  // namespace
 
-Buffer::Buffer(std::shared_ptr<Context> ctx, std::uint64_t bytes, Memory memory, std::string label)
+Buffer::Buffer(std::shared_ptr<Context> ctx, std::uint64_t bytes, Memory memory, std::string label,
+               bool addressable)
     : ctx_(std::move(ctx)), size_(bytes), memory_(memory), label_(std::move(label)) {
   const DeviceLimits& lim = ctx_->limits();
   if (bytes == 0) throw Error("buffer '" + label_ + "' has size 0");
-  if (bytes > lim.max_storage_buffer_range)
+  if (addressable && !ctx_->features().buffer_device_address)
+    throw Error("buffer '" + label_ + "' needs buffer device addresses, which " +
+                ctx_->info().name + " does not support");
+  if (!addressable && bytes > lim.max_storage_buffer_range)
     throw Error("buffer '" + label_ + "' of " + mib(bytes) +
                 " exceeds this device's maxStorageBufferRange of " +
                 mib(lim.max_storage_buffer_range) + "; split it over several buffers");
@@ -53,6 +57,7 @@ Buffer::Buffer(std::shared_ptr<Context> ctx, std::uint64_t bytes, Memory memory,
   info.size = bytes;
   info.usage = VK_BUFFER_USAGE_STORAGE_BUFFER_BIT | VK_BUFFER_USAGE_TRANSFER_SRC_BIT |
                VK_BUFFER_USAGE_TRANSFER_DST_BIT;
+  if (addressable) info.usage |= VK_BUFFER_USAGE_SHADER_DEVICE_ADDRESS_BIT;
   info.sharingMode = VK_SHARING_MODE_EXCLUSIVE;
   try {
     FUSION_VK(vkCreateBuffer(dev, &info, nullptr, &buffer_));
@@ -62,8 +67,16 @@ Buffer::Buffer(std::shared_ptr<Context> ctx, std::uint64_t bytes, Memory memory,
     alloc.allocationSize = req.size;
     alloc.memoryTypeIndex =
         pick_memory_type(ctx_->memory_properties(), req.memoryTypeBits, memory, coherent_);
+    VkMemoryAllocateFlagsInfo flags{VK_STRUCTURE_TYPE_MEMORY_ALLOCATE_FLAGS_INFO};
+    flags.flags = VK_MEMORY_ALLOCATE_DEVICE_ADDRESS_BIT;
+    if (addressable) alloc.pNext = &flags;
     FUSION_VK(vkAllocateMemory(dev, &alloc, nullptr, &memory_handle_));
     FUSION_VK(vkBindBufferMemory(dev, buffer_, memory_handle_, 0));
+    if (addressable) {
+      VkBufferDeviceAddressInfo ai{VK_STRUCTURE_TYPE_BUFFER_DEVICE_ADDRESS_INFO};
+      ai.buffer = buffer_;
+      address_ = vkGetBufferDeviceAddress(dev, &ai);
+    }
     if (memory == Memory::HostVisible) {
       void* p = nullptr;
       FUSION_VK(vkMapMemory(dev, memory_handle_, 0, VK_WHOLE_SIZE, 0, &p));
@@ -88,6 +101,7 @@ Buffer::Buffer(Buffer&& o) noexcept
       memory_(o.memory_),
       coherent_(o.coherent_),
       mapped_(std::exchange(o.mapped_, nullptr)),
+      address_(std::exchange(o.address_, 0)),
       label_(std::move(o.label_)) {}
 
 Buffer& Buffer::operator=(Buffer&& o) noexcept {
@@ -100,6 +114,7 @@ Buffer& Buffer::operator=(Buffer&& o) noexcept {
     memory_ = o.memory_;
     coherent_ = o.coherent_;
     mapped_ = std::exchange(o.mapped_, nullptr);
+    address_ = std::exchange(o.address_, 0);
     label_ = std::move(o.label_);
   }
   return *this;
@@ -143,6 +158,11 @@ void Buffer::invalidate(std::uint64_t, std::uint64_t) const {
 std::span<std::byte> Buffer::mapped() {
   if (!mapped_) throw Error("buffer '" + label_ + "' is not host-visible");
   return {mapped_, size_};
+}
+
+std::uint64_t Buffer::device_address() const {
+  if (!address_) throw Error("buffer '" + label_ + "' was not created addressable");
+  return address_;
 }
 
 void Buffer::write_bytes(const void* src, std::uint64_t bytes, std::uint64_t offset) {

@@ -25,9 +25,12 @@ enum class Memory {
 
 class Buffer {
  public:
-  /// A storage buffer of `bytes` bytes (> 0). `label` names it in errors.
+  /// A storage buffer of `bytes` bytes (> 0). `label` names it in errors. An `addressable`
+  /// buffer is reached by its device_address() instead of a binding, so only
+  /// maxMemoryAllocationSize bounds it, not maxStorageBufferRange; it needs the device's
+  /// buffer_device_address feature.
   Buffer(std::shared_ptr<Context> ctx, std::uint64_t bytes, Memory memory = Memory::DeviceLocal,
-         std::string label = "buffer");
+         std::string label = "buffer", bool addressable = false);
   ~Buffer();
   Buffer(Buffer&& other) noexcept;
   Buffer& operator=(Buffer&& other) noexcept;
@@ -82,6 +85,9 @@ class Buffer {
   /// The mapped bytes of a HostVisible buffer (throws for DeviceLocal).
   std::span<std::byte> mapped();
 
+  /// The GPU address of an addressable buffer, for GL_EXT_buffer_reference (throws otherwise).
+  std::uint64_t device_address() const;
+
  private:
   friend class Sequence;
   void release() noexcept;
@@ -96,6 +102,7 @@ class Buffer {
   Memory memory_ = Memory::DeviceLocal;
   bool coherent_ = true;
   std::byte* mapped_ = nullptr;
+  std::uint64_t address_ = 0;
   std::string label_;
 };
 

@@ -312,9 +312,16 @@ void Context::create_device() {
       (subgroup.supportedOperations & VK_SUBGROUP_FEATURE_ARITHMETIC_BIT) &&
       (subgroup.supportedStages & VK_SHADER_STAGE_COMPUTE_BIT);
 
-  // Optional features: query, then enable what the device has.
+  // Optional features: query, then enable what the device has. Buffer device addresses (core in
+  // 1.2, VK_KHR_buffer_device_address before) let a TSDF volume exceed one binding's range.
+  const bool bda_core = info().api_version >= VK_API_VERSION_1_2;
+  const bool bda_ext =
+      !bda_core && has_extension(physical_, VK_KHR_BUFFER_DEVICE_ADDRESS_EXTENSION_NAME);
+  VkPhysicalDeviceBufferDeviceAddressFeatures bda{
+      VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_BUFFER_DEVICE_ADDRESS_FEATURES};
   VkPhysicalDevice16BitStorageFeatures storage16{
       VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_16BIT_STORAGE_FEATURES};
+  if (bda_core || bda_ext) storage16.pNext = &bda;
   VkPhysicalDeviceFeatures2 supported{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_FEATURES_2};
   supported.pNext = &storage16;
   vkGetPhysicalDeviceFeatures2(physical_, &supported);
@@ -322,20 +329,25 @@ void Context::create_device() {
   features_.shader_int64 = supported.features.shaderInt64;
   features_.shader_int16 = supported.features.shaderInt16;
   features_.storage_buffer_16bit = storage16.storageBuffer16BitAccess;
-  features_.buffer_device_address =
-      info().api_version >= VK_API_VERSION_1_2 ||
-      has_extension(physical_, VK_KHR_BUFFER_DEVICE_ADDRESS_EXTENSION_NAME);
+  features_.buffer_device_address = (bda_core || bda_ext) && bda.bufferDeviceAddress;
   features_.shader_atomic_float =
       has_extension(physical_, VK_EXT_SHADER_ATOMIC_FLOAT_EXTENSION_NAME);
 
+  VkPhysicalDeviceBufferDeviceAddressFeatures enable_bda{
+      VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_BUFFER_DEVICE_ADDRESS_FEATURES};
+  enable_bda.bufferDeviceAddress = features_.buffer_device_address;
   VkPhysicalDevice16BitStorageFeatures enable16{
       VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_16BIT_STORAGE_FEATURES};
   enable16.storageBuffer16BitAccess = storage16.storageBuffer16BitAccess;
+  if (features_.buffer_device_address) enable16.pNext = &enable_bda;
   VkPhysicalDeviceFeatures2 enabled{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_FEATURES_2};
   enabled.pNext = &enable16;
   enabled.features.shaderFloat64 = supported.features.shaderFloat64;
   enabled.features.shaderInt64 = supported.features.shaderInt64;
   enabled.features.shaderInt16 = supported.features.shaderInt16;
+  std::vector<const char*> device_extensions;
+  if (bda_ext && features_.buffer_device_address)
+    device_extensions.push_back(VK_KHR_BUFFER_DEVICE_ADDRESS_EXTENSION_NAME);
 
   float priority = 1.0f;
   VkDeviceQueueCreateInfo queue{VK_STRUCTURE_TYPE_DEVICE_QUEUE_CREATE_INFO};
@@ -347,6 +359,8 @@ void Context::create_device() {
   info.pNext = &enabled;
   info.queueCreateInfoCount = 1;
   info.pQueueCreateInfos = &queue;
+  info.enabledExtensionCount = static_cast<std::uint32_t>(device_extensions.size());
+  info.ppEnabledExtensionNames = device_extensions.data();
   FUSION_VK(vkCreateDevice(physical_, &info, nullptr, &device_));
   vkGetDeviceQueue(device_, queue_family_, 0, &queue_);
 }

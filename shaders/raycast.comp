@@ -1,0 +1,80 @@
+#version 450
+// Model maps seen from a camera: each pixel's ray marches the TSDF (coarse steps through empty or
+// unobserved space, fine steps near surfaces) to the first + to - zero crossing, refined by linear
+// interpolation. Outputs world-frame vertices and normals (w = 1 hit, 0 none), the camera depth and
+// the surface colour. A - to + crossing is a back face: no hit.
+#extension GL_GOOGLE_include_directive : require
+#extension GL_EXT_buffer_reference : require
+#extension GL_EXT_buffer_reference_uvec2 : require
+#include "interface.h"
+#include "volume.glsl"
+
+layout(local_size_x = 16, local_size_y = 16) in;
+layout(std430, binding = 0) readonly buffer Params { RaycastParams p; };
+layout(std430, binding = 1) writeonly buffer Vertices { vec4 vertices[]; };
+layout(std430, binding = 2) writeonly buffer Normals { vec4 normals[]; };
+layout(std430, binding = 3) writeonly buffer Depth { float depth_m[]; };
+layout(std430, binding = 4) writeonly buffer Colors { uint colors[]; };
+
+void main() {
+  uvec2 px = gl_GlobalInvocationID.xy;
+  if (px.x >= p.width || px.y >= p.height) return;
+  uint i = px.y * p.width + px.x;
+  vertices[i] = vec4(0.0);
+  normals[i] = vec4(0.0);
+  depth_m[i] = 0.0;
+  colors[i] = 0u;
+
+  VolumeParams v = p.volume;
+  VoxelData data = volume_data(v);
+  mat3 R = mat3(vec3(p.r00, p.r10, p.r20), vec3(p.r01, p.r11, p.r21), vec3(p.r02, p.r12, p.r22));
+  vec3 origin = vec3(p.t0, p.t1, p.t2);
+  // Ray parameter t is the camera depth z: point = origin + t * dir.
+  vec3 dir = R * vec3((float(px.x) - p.cx) / p.fx, (float(px.y) - p.cy) / p.fy, 1.0);
+  float dir_len = length(dir);
+
+  // Clip [near, far] to the volume box (slab test).
+  vec3 lo = vec3(v.origin_x, v.origin_y, v.origin_z);
+  vec3 hi = lo + vec3(v.res_x, v.res_y, v.res_z) * v.voxel_size;
+  vec3 inv = 1.0 / dir;
+  vec3 t0 = (lo - origin) * inv, t1 = (hi - origin) * inv;
+  vec3 tmin = min(t0, t1), tmax = max(t0, t1);
+  float t_enter = max(max(tmin.x, tmin.y), max(tmin.z, p.near_m));
+  float t_exit = min(min(tmax.x, tmax.y), min(tmax.z, p.far_m));
+  if (t_enter >= t_exit) return;
+
+  float fine = p.fine_step / dir_len, coarse = p.coarse_step / dir_len;
+  float t = t_enter;
+  float prev_t = t;
+  float prev_f = 0.0;
+  bool have_prev = false;
+  for (int step = 0; step < 8192 && t <= t_exit; ++step) {
+    float f;
+    bool ok = sample_tsdf(v, data, to_grid(v, origin + t * dir), f);
+    if (ok && have_prev) {
+      if (prev_f > 0.0 && f <= 0.0) {
+        float th = prev_t + (t - prev_t) * prev_f / (prev_f - f);
+        vec3 hit = origin + th * dir;
+        vec3 g = to_grid(v, hit);
+        vec3 n;
+        if (sample_normal(v, data, g, n)) {
+          vertices[i] = vec4(hit, 1.0);
+          normals[i] = vec4(n, 1.0);
+          depth_m[i] = th;
+          vec3 rgb;
+          if (sample_rgb(v, data, g, rgb)) {
+            uvec3 c = uvec3(clamp(round(rgb), 0.0, 255.0));
+            colors[i] = c.r | (c.g << 8) | (c.b << 16) | (255u << 24);
+          }
+        }
+        return;
+      }
+      if (prev_f < 0.0 && f > 0.0) return;  // left a surface from behind: a back face
+    }
+    have_prev = ok;
+    prev_f = f;
+    prev_t = t;
+    // Saturated or unobserved space is at least a truncation from any surface seen so far.
+    t += (ok && f < 1.0) ? fine : coarse;
+  }
+}

@@ -1,0 +1,94 @@
+// TSDF volume access shared by integrate, raycast and marching cubes (layout in interface.h).
+// Include after interface.h; needs GL_EXT_buffer_reference and GL_EXT_buffer_reference_uvec2.
+#ifndef FUSION_VOLUME_GLSL
+#define FUSION_VOLUME_GLSL
+
+layout(buffer_reference, std430, buffer_reference_align = 8) buffer VoxelData { uvec2 voxels[]; };
+
+VoxelData volume_data(VolumeParams v) { return VoxelData(uvec2(v.address_lo, v.address_hi)); }
+
+uint voxel_index(VolumeParams v, ivec3 p) {
+  return (uint(p.z) * v.res_y + uint(p.y)) * v.res_x + uint(p.x);
+}
+
+bool in_volume(VolumeParams v, ivec3 p) {
+  return all(greaterThanEqual(p, ivec3(0))) && p.x < int(v.res_x) && p.y < int(v.res_y) &&
+         p.z < int(v.res_z);
+}
+
+float voxel_tsdf(uvec2 vox) { return float(int(vox.x << 16) >> 16) / 32767.0; }
+uint voxel_weight(uvec2 vox) { return vox.x >> 16; }
+vec3 voxel_rgb(uvec2 vox) {
+  return vec3(float(vox.y & 0xFFu), float((vox.y >> 8) & 0xFFu), float((vox.y >> 16) & 0xFFu));
+}
+uint voxel_color_weight(uvec2 vox) { return vox.y >> 24; }
+
+uvec2 pack_voxel(float tsdf, uint weight, vec3 rgb, uint color_weight) {
+  int t = int(round(clamp(tsdf, -1.0, 1.0) * 32767.0));
+  uvec3 c = uvec3(clamp(round(rgb), 0.0, 255.0));
+  return uvec2((uint(t) & 0xFFFFu) | (weight << 16),
+               c.r | (c.g << 8) | (c.b << 16) | (color_weight << 24));
+}
+
+// Position in voxel coordinates (voxel centres at integers) of a world point.
+vec3 to_grid(VolumeParams v, vec3 world) {
+  return (world - vec3(v.origin_x, v.origin_y, v.origin_z)) / v.voxel_size - 0.5;
+}
+
+// Trilinear TSDF at grid position g; false where g is outside the grid or a corner is unobserved.
+bool sample_tsdf(VolumeParams v, VoxelData data, vec3 g, out float tsdf) {
+  ivec3 b = ivec3(floor(g));
+  if (b.x < 0 || b.y < 0 || b.z < 0 || b.x + 1 >= int(v.res_x) || b.y + 1 >= int(v.res_y) ||
+      b.z + 1 >= int(v.res_z))
+    return false;
+  vec3 f = g - vec3(b);
+  float c[8];
+  for (int i = 0; i < 8; ++i) {
+    uvec2 vox = data.voxels[voxel_index(v, b + ivec3(i & 1, (i >> 1) & 1, (i >> 2) & 1))];
+    if (voxel_weight(vox) == 0u) return false;
+    c[i] = voxel_tsdf(vox);
+  }
+  float x00 = mix(c[0], c[1], f.x), x10 = mix(c[2], c[3], f.x);
+  float x01 = mix(c[4], c[5], f.x), x11 = mix(c[6], c[7], f.x);
+  tsdf = mix(mix(x00, x10, f.y), mix(x01, x11, f.y), f.z);
+  return true;
+}
+
+// Unit normal (pointing out of the surface, toward positive TSDF) at grid position g from central
+// differences of the trilinear TSDF one voxel apart; false where a sample is unavailable.
+bool sample_normal(VolumeParams v, VoxelData data, vec3 g, out vec3 n) {
+  float xp, xm, yp, ym, zp, zm;
+  if (!sample_tsdf(v, data, g + vec3(1, 0, 0), xp) || !sample_tsdf(v, data, g - vec3(1, 0, 0), xm) ||
+      !sample_tsdf(v, data, g + vec3(0, 1, 0), yp) || !sample_tsdf(v, data, g - vec3(0, 1, 0), ym) ||
+      !sample_tsdf(v, data, g + vec3(0, 0, 1), zp) || !sample_tsdf(v, data, g - vec3(0, 0, 1), zm))
+    return false;
+  vec3 d = vec3(xp - xm, yp - ym, zp - zm);
+  float len = length(d);
+  if (len <= 0.0) return false;
+  n = d / len;
+  return true;
+}
+
+// Trilinear colour of the observed corners around g (nearest-weighted); false if none has colour.
+bool sample_rgb(VolumeParams v, VoxelData data, vec3 g, out vec3 rgb) {
+  ivec3 b = ivec3(floor(g));
+  vec3 f = g - vec3(b);
+  vec3 sum = vec3(0.0);
+  float wsum = 0.0;
+  for (int i = 0; i < 8; ++i) {
+    ivec3 o = ivec3(i & 1, (i >> 1) & 1, (i >> 2) & 1);
+    ivec3 p = b + o;
+    if (!in_volume(v, p)) continue;
+    uvec2 vox = data.voxels[voxel_index(v, p)];
+    if (voxel_color_weight(vox) == 0u) continue;
+    vec3 w3 = mix(vec3(1.0) - f, f, vec3(o));
+    float w = w3.x * w3.y * w3.z;
+    sum += w * voxel_rgb(vox);
+    wsum += w;
+  }
+  if (wsum <= 0.0) return false;
+  rgb = sum / wsum;
+  return true;
+}
+
+#endif
