@@ -1,5 +1,6 @@
 #include "gpu/fusion/marching_cubes_table.hpp"
 
+#include <algorithm>
 #include <stdexcept>
 
 namespace fusion::gpu::marching_cubes {
@@ -21,6 +22,16 @@ int edge_between(std::uint32_t a, std::uint32_t b) {
   for (int i = 0; i < 12; ++i)
     if (e[i].corner == lo && e[i].axis == axis) return i;
   throw std::logic_error("marching cubes: corners are not adjacent");
+}
+
+// Whether two edges lie in a common face of the cube.
+bool share_face(int a, int b) {
+  const Edge &ea = edges()[a], &eb = edges()[b];
+  for (std::uint32_t j = 0; j < 3; ++j) {
+    if (j == ea.axis || j == eb.axis) continue;
+    if (((ea.corner >> j) & 1) == ((eb.corner >> j) & 1)) return true;
+  }
+  return false;
 }
 
 // The four corners of face (axis k, side s), counter-clockwise seen from outside the cube.
@@ -67,9 +78,22 @@ std::array<Case, 256> make_cases() {
         used[e] = true;
         loop.push_back(static_cast<std::uint8_t>(e));
       }
+      // Fan from the apex whose chords cross the cube's interior: a chord lying in a cube face
+      // could be drawn by the neighbour across that face too, giving an edge four triangles.
+      const std::size_t n = loop.size();
+      std::size_t apex = 0;
+      for (std::size_t a = 0; a < n; ++a) {
+        bool ok = true;
+        for (std::size_t i = 2; i + 1 < n && ok; ++i) ok = !share_face(loop[a], loop[(a + i) % n]);
+        if (ok) {
+          apex = a;
+          break;
+        }
+      }
+      std::rotate(loop.begin(), loop.begin() + static_cast<std::ptrdiff_t>(apex), loop.end());
       // The loop runs counter-clockwise around the inside seen from outside the cube, so its
       // natural fan faces the inside: reverse each triangle to face the outside.
-      for (std::size_t i = 1; i + 1 < loop.size(); ++i)
+      for (std::size_t i = 1; i + 1 < n; ++i)
         out[c].triangles.push_back({loop[0], loop[i + 1], loop[i]});
     }
     if (out[c].triangles.size() > kMaxTriangles)

@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <functional>
+#include <map>
 #include <vector>
 
 #include "gpu/fusion/marching_cubes_table.hpp"
@@ -80,6 +81,20 @@ TEST(MarchingCubesTable, EveryCaseIsClosedAroundItsCorners) {
       EXPECT_EQ(uses[e] > 0, a != b) << "case " << c << " edge " << e;
     }
     EXPECT_LE(cases[c].triangles.size(), 5u) << "case " << c;
+    // Edges inside the cube (drawn twice within the case) never lie in a cube face, where the
+    // neighbour across the face could draw them too.
+    std::map<std::pair<int, int>, int> drawn;
+    for (const auto& t : cases[c].triangles)
+      for (int k = 0; k < 3; ++k) ++drawn[std::minmax(int(t[k]), int(t[(k + 1) % 3]))];
+    for (const auto& [e, n] : drawn) {
+      if (n != 2) continue;
+      const auto &a = marching_cubes::edges()[e.first], &b = marching_cubes::edges()[e.second];
+      for (std::uint32_t j = 0; j < 3; ++j) {
+        if (j == a.axis || j == b.axis) continue;
+        EXPECT_NE((a.corner >> j) & 1, (b.corner >> j) & 1)
+            << "case " << c << ": chord " << e.first << "-" << e.second << " lies in a face";
+      }
+    }
   }
 }
 
