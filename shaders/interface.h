@@ -109,7 +109,8 @@ struct IntegrateParams {
   uint has_color;
   uint max_weight;        // integration weight cap (<= 65535)
   float color_band;       // colour is fused where |sdf| < color_band (metres)
-  uint pad0;
+  float near_m;           // camera depths integrated: [near_m, far_m]
+  float far_m;
 };
 
 // raycast.comp: model maps seen from a camera. Read from a storage buffer.

@@ -13,8 +13,18 @@ target_link_libraries(fusion_reference PUBLIC fusion_gpu_fusion)
 add_library(fusion_test_support STATIC support/gpu_test.cpp)
 target_link_libraries(fusion_test_support PUBLIC fusion_vk fusion_test_shaders GTest::gtest Threads::Threads)
 
-add_executable(gpu_tests gpu/vk_runtime_test.cpp gpu/preprocess_test.cpp gpu/tsdf_test.cpp)
+# Synthetic RGB-D scenes (analytic SDFs, Kinect noise model, trajectories).
+add_library(fusion_synthetic STATIC support/synthetic.cpp)
+target_link_libraries(fusion_synthetic PUBLIC fusion_mesh fusion_proto Threads::Threads)
+
+add_executable(synthetic_tests support/synthetic_test.cpp)
+target_link_libraries(synthetic_tests PRIVATE fusion_synthetic GTest::gtest_main)
+gtest_discover_tests(synthetic_tests DISCOVERY_MODE PRE_TEST)
+
+add_executable(gpu_tests gpu/vk_runtime_test.cpp gpu/preprocess_test.cpp gpu/tsdf_test.cpp
+                         gpu/fusion_test.cpp)
 target_link_libraries(gpu_tests PRIVATE fusion_test_support fusion_reference fusion_shaders fusion_mesh
+                                        fusion_synthetic
                                         GTest::gtest_main)
 # Every GPU test runs with the Khronos validation layer and synchronization validation on.
 gtest_discover_tests(gpu_tests

@@ -165,7 +165,8 @@ void TsdfVolume::integrate(const Buffer& depth_m, std::span<const std::uint8_t> 
       out[i] = rgb[3 * i] | rgb[3 * i + 1] << 8 | rgb[3 * i + 2] << 16 | 0xFF000000u;
   }
 
-  Box box = frustum_box(k, T_world_camera, 0.05f, config_.max_depth_m + config_.truncation_m);
+  const float near_m = 0.05f, far_m = config_.max_depth_m + config_.truncation_m;
+  Box box = frustum_box(k, T_world_camera, near_m, far_m);
   last_box_voxels_ = std::uint64_t(box.size[0]) * box.size[1] * box.size[2];
   if (last_box_voxels_ == 0) return;  // the camera sees none of the volume
 
@@ -181,9 +182,11 @@ void TsdfVolume::integrate(const Buffer& depth_m, std::span<const std::uint8_t> 
   p.has_color = rgb.empty() ? 0 : 1;
   p.max_weight = config_.max_weight;
   p.color_band = config_.color_band_m;
+  p.near_m = near_m;
+  p.far_m = far_m;
   write_params(params_, p);
   seq_.dispatch(integrate_, {&params_, &depth_m, &*color_},
-                groups_for(integrate_, box.size[0], box.size[1], box.size[2]), "integrate");
+                groups_for(integrate_, box.size[0], box.size[1]), "integrate");
   seq_.submit();
 }
 
