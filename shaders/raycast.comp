@@ -49,8 +49,22 @@ void main() {
   float prev_f = 0.0;
   bool have_prev = false;
   for (int step = 0; step < 8192 && t <= t_exit; ++step) {
+    vec3 g = to_grid(v, origin + t * dir);
+    // One voxel read decides whether this is empty or unobserved space, where the eight-voxel
+    // trilinear sample is not needed: saturated TSDF (1) or weight 0.
+    ivec3 nearest = ivec3(round(g));
+    if (in_volume(v, nearest)) {
+      uvec2 vox = data.voxels[voxel_index(v, nearest)];
+      if (voxel_weight(vox) == 0u || voxel_tsdf(vox) >= 1.0) {
+        have_prev = voxel_weight(vox) != 0u;
+        prev_f = 1.0;
+        prev_t = t;
+        t += coarse;
+        continue;
+      }
+    }
     float f;
-    bool ok = sample_tsdf(v, data, to_grid(v, origin + t * dir), f);
+    bool ok = sample_tsdf(v, data, g, f);
     if (ok && have_prev) {
       if (prev_f > 0.0 && f <= 0.0) {
         float th = prev_t + (t - prev_t) * prev_f / (prev_f - f);
