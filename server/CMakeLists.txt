@@ -1,5 +1,20 @@
+# server/ingest: dataset readers and image codecs.
+add_library(fusion_ingest STATIC
+  ingest/image.cpp
+  ingest/tum.cpp
+  ingest/seven_scenes.cpp
+  ingest/open_dataset.cpp)
+target_include_directories(fusion_ingest PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(fusion_ingest PUBLIC fusion_proto PRIVATE PNG::PNG JPEG::JPEG)
+
+# server/pipeline: a reconstruction job, frames -> gpu/fusion -> mesh -> files.
+add_library(fusion_pipeline STATIC pipeline/reconstruct.cpp)
+target_link_libraries(fusion_pipeline PUBLIC fusion_gpu_fusion fusion_mesh fusion_ingest
+                                             nlohmann_json::nlohmann_json)
+
 # server/cli: the `fusion` command.
-add_executable(fusion cli/main.cpp cli/info.cpp cli/mesh_commands.cpp)
-target_link_libraries(fusion PRIVATE fusion_vk fusion_mesh nlohmann_json::nlohmann_json)
+add_executable(fusion cli/main.cpp cli/info.cpp cli/mesh_commands.cpp cli/reconstruct_command.cpp)
+target_link_libraries(fusion PRIVATE fusion_vk fusion_mesh fusion_pipeline
+                                     nlohmann_json::nlohmann_json)
 # The binary lands at build/fusion, the path the README uses.
 set_target_properties(fusion PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

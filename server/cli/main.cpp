@@ -5,9 +5,9 @@
 #include <string>
 
 #include "gpu/vk/error.hpp"
-#include "mesh/io.hpp"
 #include "server/cli/info.hpp"
 #include "server/cli/mesh_commands.hpp"
+#include "server/cli/reconstruct_command.hpp"
 
 namespace {
 
@@ -17,6 +17,7 @@ void usage(std::ostream& out) {
          "  info       the Vulkan device in use and every device seen, as JSON\n"
          "  mesh-info  counts, checks and statistics of a mesh file\n"
          "  convert    convert (and optionally repair) a mesh between formats\n"
+         "  reconstruct  fuse a TUM or 7-Scenes dataset into a coloured mesh\n"
          "run 'fusion <command> --help' for a command's options\n";
 }
 
@@ -32,6 +33,7 @@ int main(int argc, char** argv) {
     if (command == "info") return fusion::cli::run_info(argc, argv);
     if (command == "mesh-info") return fusion::cli::run_mesh_info(argc, argv);
     if (command == "convert") return fusion::cli::run_convert(argc, argv);
+    if (command == "reconstruct") return fusion::cli::run_reconstruct(argc, argv);
     if (command == "-h" || command == "--help" || command == "help") {
       usage(std::cout);
       return 0;
@@ -39,9 +41,6 @@ int main(int argc, char** argv) {
     std::cerr << "fusion: unknown command '" << command << "'\n";
     usage(std::cerr);
     return 2;
-  } catch (const fusion::mesh::FormatError& e) {
-    std::cerr << "fusion " << command << ": " << e.what() << "\n";
-    return 1;
   } catch (const fusion::gpu::Error& e) {
     std::cerr << "fusion " << command << ": GPU error: " << e.what() << "\n";
     return 1;

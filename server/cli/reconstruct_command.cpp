@@ -1,0 +1,151 @@
+#include "server/cli/reconstruct_command.hpp"
+
+#include <unistd.h>
+
+#include <charconv>
+#include <cstdio>
+#include <iostream>
+#include <map>
+#include <string>
+
+#include "gpu/vk/context.hpp"
+#include "server/ingest/open_dataset.hpp"
+#include "server/pipeline/reconstruct.hpp"
+
+namespace fusion::cli {
+namespace {
+
+const char* kUsage =
+    "usage: fusion reconstruct DATASET -o OUTDIR [options]\n"
+    "Fuses a TUM RGB-D or 7-Scenes folder into a coloured mesh. Writes OUTDIR/mesh.ply,\n"
+    "preview-normals.png, preview-color.png and stats.json.\n"
+    "  --poses given           fuse at the dataset's poses (groundtruth.txt, frame-*.pose.txt)\n"
+    "  --voxel-size M          voxel edge in metres (default 0.01)\n"
+    "  --volume-size M         side of the cubic volume in metres (default 3)\n"
+    "  --volume-origin X,Y,Z   world position of its minimum corner (default: in front of\n"
+    "                          the first camera)\n"
+    "  --truncation M          TSDF truncation in metres (default 4 voxels)\n"
+    "  --min-depth M, --max-depth M   depth range used (default 0.2, 4)\n"
+    "  --max-frames N          use the first N frames only\n"
+    "  --intrinsics FX,FY,CX,CY   override the camera (TUM default 525,525,319.5,239.5)\n"
+    "  --device NAME|INDEX     Vulkan device (as FUSION_VK_DEVICE)\n";
+
+float parse_float(const std::string& flag, const std::string& text) {
+  float v = 0;
+  auto [p, ec] = std::from_chars(text.data(), text.data() + text.size(), v);
+  if (ec != std::errc() || p != text.data() + text.size() || !std::isfinite(v))
+    throw std::invalid_argument(flag + ": '" + text + "' is not a number");
+  return v;
+}
+
+std::array<float, 3> parse_vec3(const std::string& flag, const std::string& text) {
+  std::array<float, 3> out{};
+  std::size_t start = 0;
+  for (int i = 0; i < 3; ++i) {
+    std::size_t comma = text.find(',', start);
+    if ((i < 2) != (comma != std::string::npos))
+      throw std::invalid_argument(flag + " needs three comma-separated numbers, got '" + text +
+                                  "'");
+    out[i] = parse_float(flag, text.substr(start, comma - start));
+    start = comma + 1;
+  }
+  return out;
+}
+
+// A progress bar on a terminal, a line per tenth of the frames otherwise.
+class ProgressReport {
+ public:
+  ProgressReport() : tty_(::isatty(STDERR_FILENO)) {}
+  void operator()(std::size_t done, std::size_t total) {
+    if (tty_) {
+      const int width = 40;
+      int filled = static_cast<int>(width * done / total);
+      std::fprintf(stderr, "\r[%s%s] %zu/%zu frames", std::string(filled, '#').c_str(),
+                   std::string(width - filled, '.').c_str(), done, total);
+      if (done == total) std::fprintf(stderr, "\n");
+    } else {
+      std::size_t tenth = std::max<std::size_t>(1, total / 10);
+      if (done % tenth == 0 || done == total)
+        std::fprintf(stderr, "reconstruct: frame %zu/%zu\n", done, total);
+    }
+  }
+
+ private:
+  bool tty_;
+};
+
+}  // namespace
+
+int run_reconstruct(int argc, char** argv) {
+  std::string dataset, outdir, poses = "given";
+  pipeline::ReconstructOptions options;
+  ingest::DatasetOptions dataset_options;
+  gpu::ContextOptions ctx_options;
+  for (int i = 2; i < argc; ++i) {
+    std::string a = argv[i];
+    if (a == "-h" || a == "--help") {
+      std::cout << kUsage;
+      return 0;
+    }
+    auto value = [&]() -> std::string {
+      if (i + 1 >= argc) throw std::invalid_argument(a + " needs a value\n" + kUsage);
+      return argv[++i];
+    };
+    if (a == "-o" || a == "--output")
+      outdir = value();
+    else if (a == "--poses")
+      poses = value();
+    else if (a == "--voxel-size")
+      options.voxel_size_m = parse_float(a, value());
+    else if (a == "--volume-size")
+      options.volume_size_m = parse_float(a, value());
+    else if (a == "--volume-origin")
+      options.volume_origin_m = parse_vec3(a, value());
+    else if (a == "--truncation")
+      options.truncation_m = parse_float(a, value());
+    else if (a == "--min-depth")
+      options.min_depth_m = parse_float(a, value());
+    else if (a == "--max-depth")
+      options.max_depth_m = parse_float(a, value());
+    else if (a == "--max-frames") {
+      float n = parse_float(a, value());
+      if (n < 1 || n != std::floor(n))
+        throw std::invalid_argument("--max-frames must be a positive integer");
+      options.max_frames = dataset_options.max_frames = static_cast<std::size_t>(n);
+    } else if (a == "--intrinsics")
+      dataset_options.intrinsics = ingest::parse_intrinsics(value());
+    else if (a == "--device")
+      ctx_options.device = value();
+    else if (!a.empty() && a[0] == '-')
+      throw std::invalid_argument("unknown option '" + a + "'\n" + kUsage);
+    else if (dataset.empty())
+      dataset = a;
+    else
+      throw std::invalid_argument("unexpected argument '" + a + "'\n" + kUsage);
+  }
+  if (dataset.empty() || outdir.empty()) {
+    std::cerr << kUsage;
+    return 2;
+  }
+  if (poses != "given")
+    throw std::invalid_argument("--poses " + poses +
+                                ": only 'given' is available (ICP tracking is not built yet)");
+
+  auto source = ingest::open_dataset(dataset, dataset_options);
+  auto ctx = gpu::Context::create(ctx_options);
+  std::cerr << "reconstruct: " << source->name() << ", " << source->size() << " frames "
+            << source->intrinsics().width << "x" << source->intrinsics().height << " on "
+            << ctx->info().name << "\n";
+  ProgressReport progress;
+  pipeline::ReconstructResult r = pipeline::reconstruct(ctx, *source, options, std::ref(progress));
+  pipeline::write_outputs(r, outdir);
+  for (const auto& w : r.warnings) std::cerr << "warning: " << w << "\n";
+  const auto& check = r.stats["mesh"]["check"];
+  std::cerr << "reconstruct: wrote " << outdir << "/mesh.ply (" << r.mesh.vertex_count()
+            << " vertices, " << r.mesh.face_count() << " faces, "
+            << (check["manifold"].get<bool>() ? "manifold" : "NOT manifold") << ") in "
+            << r.stats["ms"]["total_wall"].get<double>() / 1000 << " s\n";
+  return 0;
+}
+
+}  // namespace fusion::cli

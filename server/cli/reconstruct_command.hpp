@@ -1,0 +1,8 @@
+#pragma once
+// `fusion reconstruct DATASET -o OUTDIR`.
+
+namespace fusion::cli {
+
+int run_reconstruct(int argc, char** argv);
+
+}  // namespace fusion::cli

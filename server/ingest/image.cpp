@@ -1,0 +1,544 @@
+#include "server/ingest/image.hpp"
+
+// jpeglib.h needs size_t and FILE declared before it, and jerror.h comes after it.
+#include <cstddef>
+#include <cstdio>
+
+#include <jpeglib.h>
+
+#include <jerror.h>
+#include <png.h>
+
+#include <algorithm>
+#include <atomic>
+#include <bit>
+#include <cerrno>
+#include <cmath>
+#include <csetjmp>
+#include <cstring>
+#include <fstream>
+#include <system_error>
+
+#include <unistd.h>
+
+namespace fusion::ingest {
+namespace {
+
+namespace fs = std::filesystem;
+
+constexpr unsigned char kPngSignature[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+constexpr unsigned char kJpegSignature[3] = {0xff, 0xd8, 0xff};
+// Progressive JPEGs with absurd scan counts take unbounded time; libjpeg-turbo's own limit.
+constexpr int kMaxJpegScans = 500;
+// Cap on libjpeg's internal buffers (progressive coefficient arrays).
+constexpr long kMaxJpegMemory = 1L << 30;
+
+enum class Kind { kPng, kJpeg };
+
+bool starts_with(std::string_view bytes, const unsigned char* sig, std::size_t n) {
+  return bytes.size() >= n && std::memcmp(bytes.data(), sig, n) == 0;
+}
+
+// A prefix of `sig` shorter than it: a file cut off inside its signature.
+bool is_signature_prefix(std::string_view bytes, const unsigned char* sig, std::size_t n) {
+  return !bytes.empty() && bytes.size() < n && std::memcmp(bytes.data(), sig, bytes.size()) == 0;
+}
+
+Kind sniff(std::string_view bytes, const std::string& name) {
+  if (bytes.empty()) throw ImageError(name + ": empty file, not an image");
+  if (starts_with(bytes, kPngSignature, sizeof kPngSignature)) return Kind::kPng;
+  if (starts_with(bytes, kJpegSignature, sizeof kJpegSignature)) return Kind::kJpeg;
+  if (is_signature_prefix(bytes, kPngSignature, sizeof kPngSignature))
+    throw ImageError(name + ": truncated PNG (" + std::to_string(bytes.size()) + " bytes)");
+  if (is_signature_prefix(bytes, kJpegSignature, sizeof kJpegSignature))
+    throw ImageError(name + ": truncated JPEG (" + std::to_string(bytes.size()) + " bytes)");
+  throw ImageError(name + ": not a PNG or JPEG image");
+}
+
+std::string read_file(const fs::path& path) {
+  const std::string name = path.string();
+  std::error_code ec;
+  const fs::file_status status = fs::status(path, ec);
+  if (!fs::exists(status)) {
+    if (status.type() == fs::file_type::not_found || !ec) throw ImageError(name + ": no such file");
+    throw ImageError(name + ": " + ec.message());
+  }
+  if (fs::is_directory(status)) throw ImageError(name + ": is a directory, not an image");
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw ImageError(name + ": cannot open: " + std::strerror(errno));
+  std::string data;
+  in.seekg(0, std::ios::end);
+  const std::streamoff size = in.tellg();
+  in.seekg(0, std::ios::beg);
+  if (size > 0) {
+    data.resize(static_cast<std::size_t>(size));
+    in.read(data.data(), size);
+  }
+  if (!in) throw ImageError(name + ": read error");
+  return data;
+}
+
+std::string size_text(std::uint64_t w, std::uint64_t h) {
+  return std::to_string(w) + "x" + std::to_string(h);
+}
+
+bool dimensions_ok(std::uint64_t w, std::uint64_t h) {
+  return w > 0 && h > 0 && w <= kMaxImageDimension && h <= kMaxImageDimension;
+}
+
+std::string bad_size_message(const std::string& name, std::uint64_t w, std::uint64_t h) {
+  return name + ": image is " + size_text(w, h) + "; width and height must be 1.." +
+         std::to_string(kMaxImageDimension);
+}
+
+// ---------------------------------------------------------------------------------------------
+// libpng. Errors longjmp back to the setjmp in a *_protected function, whose locals are all
+// trivially destructible; the C++ objects (contexts, vectors) live in the callers.
+
+struct PngMessage {
+  char text[256] = {};
+};
+
+struct PngInput {
+  const unsigned char* data = nullptr;
+  std::size_t size = 0;
+  std::size_t pos = 0;
+};
+
+void on_png_error(png_structp png, png_const_charp message) {
+  auto* m = static_cast<PngMessage*>(png_get_error_ptr(png));
+  std::snprintf(m->text, sizeof m->text, "%s", message ? message : "unknown error");
+  png_longjmp(png, 1);
+}
+
+void on_png_warning(png_structp, png_const_charp) {}
+
+void on_png_read(png_structp png, png_bytep out, png_size_t n) {
+  auto* in = static_cast<PngInput*>(png_get_io_ptr(png));
+  if (in->size - in->pos < n) png_error(png, "unexpected end of data (file truncated)");
+  std::memcpy(out, in->data + in->pos, n);
+  in->pos += n;
+}
+
+// Owns a libpng read struct for one decode.
+struct PngReadContext {
+  png_structp png = nullptr;
+  png_infop info = nullptr;
+  PngMessage message;
+  PngInput input;
+  png_uint_32 width = 0, height = 0;
+  int bit_depth = 0, color_type = 0;
+
+  ~PngReadContext() {
+    if (png) png_destroy_read_struct(&png, &info, nullptr);
+  }
+};
+
+enum class Step { kOk, kLibraryError, kBadSize, kBadType };
+
+// Decodes the PNG in c->input to depth16 ? 16-bit grey : RGB8 into out16 / out8.
+Step decode_png_protected(PngReadContext* c, bool depth16, std::vector<std::uint8_t>* out8,
+                          std::vector<std::uint16_t>* out16, std::vector<png_bytep>* rows) {
+  if (setjmp(png_jmpbuf(c->png))) return Step::kLibraryError;
+  png_set_read_fn(c->png, &c->input, on_png_read);
+  png_read_info(c->png, c->info);
+  png_get_IHDR(c->png, c->info, &c->width, &c->height, &c->bit_depth, &c->color_type, nullptr,
+               nullptr, nullptr);
+  if (!dimensions_ok(c->width, c->height)) return Step::kBadSize;
+  std::size_t row_bytes = 0;
+  if (depth16) {
+    if (c->bit_depth != 16 || c->color_type != PNG_COLOR_TYPE_GRAY) return Step::kBadType;
+    if constexpr (std::endian::native == std::endian::little) png_set_swap(c->png);
+    row_bytes = std::size_t{c->width} * 2;
+  } else {
+    if (c->color_type == PNG_COLOR_TYPE_PALETTE) png_set_palette_to_rgb(c->png);
+    if (c->color_type == PNG_COLOR_TYPE_GRAY && c->bit_depth < 8)
+      png_set_expand_gray_1_2_4_to_8(c->png);
+    if (c->bit_depth == 16) png_set_scale_16(c->png);
+    png_set_strip_alpha(c->png);  // also drops the alpha a palette's tRNS expands to
+    if (!(c->color_type & PNG_COLOR_MASK_COLOR)) png_set_gray_to_rgb(c->png);
+    row_bytes = std::size_t{c->width} * 3;
+  }
+  png_set_interlace_handling(c->png);
+  png_read_update_info(c->png, c->info);
+  if (png_get_rowbytes(c->png, c->info) != row_bytes)
+    png_error(c->png, "unexpected row size after conversion");
+  unsigned char* base = nullptr;
+  if (depth16) {
+    out16->resize(std::size_t{c->width} * c->height);
+    base = reinterpret_cast<unsigned char*>(out16->data());
+  } else {
+    out8->resize(row_bytes * c->height);
+    base = out8->data();
+  }
+  rows->resize(c->height);
+  for (png_uint_32 y = 0; y < c->height; ++y) (*rows)[y] = base + row_bytes * y;
+  png_read_image(c->png, rows->data());
+  png_read_end(c->png, nullptr);
+  return Step::kOk;
+}
+
+std::string png_type_text(int bit_depth, int color_type) {
+  const char* type = "unknown colour type";
+  switch (color_type) {
+    case PNG_COLOR_TYPE_GRAY:
+      type = "greyscale";
+      break;
+    case PNG_COLOR_TYPE_GRAY_ALPHA:
+      type = "greyscale+alpha";
+      break;
+    case PNG_COLOR_TYPE_PALETTE:
+      type = "palette";
+      break;
+    case PNG_COLOR_TYPE_RGB:
+      type = "RGB";
+      break;
+    case PNG_COLOR_TYPE_RGB_ALPHA:
+      type = "RGBA";
+      break;
+  }
+  return std::to_string(bit_depth) + "-bit " + type;
+}
+
+void decode_png(std::string_view bytes, const std::string& name, bool depth16,
+                std::vector<std::uint8_t>* out8, std::vector<std::uint16_t>* out16,
+                std::uint32_t* width, std::uint32_t* height) {
+  PngReadContext c;
+  c.input.data = reinterpret_cast<const unsigned char*>(bytes.data());
+  c.input.size = bytes.size();
+  c.png = png_create_read_struct(PNG_LIBPNG_VER_STRING, &c.message, on_png_error, on_png_warning);
+  if (c.png) c.info = png_create_info_struct(c.png);
+  if (!c.png || !c.info) throw ImageError(name + ": out of memory creating a PNG decoder");
+  std::vector<png_bytep> rows;
+  switch (decode_png_protected(&c, depth16, out8, out16, &rows)) {
+    case Step::kOk:
+      break;
+    case Step::kLibraryError:
+      throw ImageError(name + ": corrupt or truncated PNG: " + c.message.text);
+    case Step::kBadSize:
+      throw ImageError(bad_size_message(name, c.width, c.height));
+    case Step::kBadType:
+      throw ImageError(name + ": depth must be a 16-bit greyscale PNG, but this is a " +
+                       png_type_text(c.bit_depth, c.color_type) + " PNG");
+  }
+  *width = c.width;
+  *height = c.height;
+}
+
+// ---------------------------------------------------------------------------------------------
+// libjpeg. Same discipline: error_exit longjmps into decode_jpeg_protected.
+
+struct JpegErrorManager {
+  jpeg_error_mgr pub;  // first member: libjpeg hands back a pointer to it
+  std::jmp_buf jump;
+  char text[JMSG_LENGTH_MAX];
+};
+
+[[noreturn]] void on_jpeg_error(j_common_ptr cinfo) {
+  auto* e = reinterpret_cast<JpegErrorManager*>(cinfo->err);
+  (*cinfo->err->format_message)(cinfo, e->text);
+  std::longjmp(e->jump, 1);
+}
+
+// Warnings that mean the image data is damaged are errors; the others (unknown markers or
+// metadata) are ignored. Nothing is ever printed.
+void on_jpeg_message(j_common_ptr cinfo, int level) {
+  if (level >= 0) return;  // trace output
+  switch (cinfo->err->msg_code) {
+    case JWRN_ARITH_BAD_CODE:
+    case JWRN_BOGUS_PROGRESSION:
+    case JWRN_HIT_MARKER:
+    case JWRN_HUFF_BAD_CODE:
+    case JWRN_JPEG_EOF:
+    case JWRN_MUST_RESYNC:
+    case JWRN_NOT_SEQUENTIAL:
+    case JWRN_TOO_MUCH_DATA:
+      on_jpeg_error(cinfo);
+    default:
+      cinfo->err->num_warnings++;
+  }
+}
+
+void on_jpeg_output(j_common_ptr) {}
+
+void on_jpeg_progress(j_common_ptr cinfo) {
+  if (!cinfo->is_decompressor) return;
+  auto* d = reinterpret_cast<j_decompress_ptr>(cinfo);
+  if (d->input_scan_number > kMaxJpegScans) {
+    auto* e = reinterpret_cast<JpegErrorManager*>(cinfo->err);
+    std::snprintf(e->text, sizeof e->text, "more than %d progressive scans", kMaxJpegScans);
+    std::longjmp(e->jump, 1);
+  }
+}
+
+// Owns a libjpeg decompressor for one decode; a zeroed struct is safe to destroy.
+struct JpegReadContext {
+  jpeg_decompress_struct cinfo{};
+  JpegErrorManager err{};
+  jpeg_progress_mgr progress{};
+
+  ~JpegReadContext() { jpeg_destroy_decompress(&cinfo); }
+};
+
+Step decode_jpeg_protected(JpegReadContext* c, const unsigned char* data, std::size_t size,
+                           std::vector<std::uint8_t>* out) {
+  c->cinfo.err = jpeg_std_error(&c->err.pub);
+  c->err.pub.error_exit = on_jpeg_error;
+  c->err.pub.emit_message = on_jpeg_message;
+  c->err.pub.output_message = on_jpeg_output;
+  if (setjmp(c->err.jump)) return Step::kLibraryError;
+  jpeg_create_decompress(&c->cinfo);
+  c->progress.progress_monitor = on_jpeg_progress;
+  c->cinfo.progress = &c->progress;
+  c->cinfo.mem->max_memory_to_use = kMaxJpegMemory;
+  jpeg_mem_src(&c->cinfo, data, static_cast<unsigned long>(size));
+  jpeg_read_header(&c->cinfo, TRUE);
+  if (!dimensions_ok(c->cinfo.image_width, c->cinfo.image_height)) return Step::kBadSize;
+  if (c->cinfo.jpeg_color_space == JCS_CMYK || c->cinfo.jpeg_color_space == JCS_YCCK)
+    return Step::kBadType;
+  c->cinfo.out_color_space = JCS_RGB;
+  jpeg_start_decompress(&c->cinfo);
+  if (c->cinfo.output_components != 3 || c->cinfo.output_width != c->cinfo.image_width ||
+      c->cinfo.output_height != c->cinfo.image_height) {
+    std::snprintf(c->err.text, sizeof c->err.text, "unexpected output format");
+    return Step::kLibraryError;
+  }
+  const std::size_t row_bytes = std::size_t{c->cinfo.output_width} * 3;
+  out->resize(row_bytes * c->cinfo.output_height);
+  while (c->cinfo.output_scanline < c->cinfo.output_height) {
+    JSAMPROW row = out->data() + row_bytes * c->cinfo.output_scanline;
+    if (jpeg_read_scanlines(&c->cinfo, &row, 1) != 1) {
+      std::snprintf(c->err.text, sizeof c->err.text, "decoder returned no data");
+      return Step::kLibraryError;
+    }
+  }
+  jpeg_finish_decompress(&c->cinfo);
+  return Step::kOk;
+}
+
+Image8 decode_jpeg(std::string_view bytes, const std::string& name) {
+  JpegReadContext c;
+  Image8 image;
+  const Step step = decode_jpeg_protected(&c, reinterpret_cast<const unsigned char*>(bytes.data()),
+                                          bytes.size(), &image.pixels);
+  switch (step) {
+    case Step::kOk:
+      break;
+    case Step::kLibraryError:
+      throw ImageError(name + ": corrupt or truncated JPEG: " + c.err.text);
+    case Step::kBadSize:
+      throw ImageError(bad_size_message(name, c.cinfo.image_width, c.cinfo.image_height));
+    case Step::kBadType:
+      throw ImageError(name + ": CMYK JPEGs are not supported; convert it to RGB");
+  }
+  image.width = c.cinfo.output_width;
+  image.height = c.cinfo.output_height;
+  image.channels = 3;
+  return image;
+}
+
+// ---------------------------------------------------------------------------------------------
+// PNG encoding.
+
+// Owns a libpng write struct; appends the file to *out.
+struct PngWriteContext {
+  png_structp png = nullptr;
+  png_infop info = nullptr;
+  PngMessage message;
+  std::string* out = nullptr;
+  bool out_of_memory = false;
+
+  ~PngWriteContext() {
+    if (png) png_destroy_write_struct(&png, &info);
+  }
+};
+
+void on_png_write(png_structp png, png_bytep data, png_size_t n) {
+  auto* c = static_cast<PngWriteContext*>(png_get_io_ptr(png));
+  try {
+    c->out->append(reinterpret_cast<const char*>(data), n);
+  } catch (...) {
+    c->out_of_memory = true;
+  }
+  if (c->out_of_memory) png_error(png, "out of memory");
+}
+
+void on_png_flush(png_structp) {}
+
+bool encode_png_protected(PngWriteContext* c, png_uint_32 width, png_uint_32 height, int bit_depth,
+                          int color_type, png_bytepp rows) {
+  if (setjmp(png_jmpbuf(c->png))) return false;
+  png_set_write_fn(c->png, c, on_png_write, on_png_flush);
+  png_set_IHDR(c->png, c->info, width, height, bit_depth, color_type, PNG_INTERLACE_NONE,
+               PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
+  png_write_info(c->png, c->info);
+  if (bit_depth == 16 && std::endian::native == std::endian::little) png_set_swap(c->png);
+  png_write_image(c->png, rows);
+  png_write_end(c->png, nullptr);
+  return true;
+}
+
+std::string encode(const unsigned char* pixels, std::uint32_t width, std::uint32_t height,
+                   int bit_depth, int color_type, std::size_t row_bytes) {
+  std::string out;
+  PngWriteContext c;
+  c.out = &out;
+  c.png = png_create_write_struct(PNG_LIBPNG_VER_STRING, &c.message, on_png_error, on_png_warning);
+  if (c.png) c.info = png_create_info_struct(c.png);
+  if (!c.png || !c.info) throw ImageError("encode_png: out of memory creating a PNG encoder");
+  std::vector<png_bytep> rows(height);
+  for (std::uint32_t y = 0; y < height; ++y)
+    rows[y] = const_cast<png_bytep>(pixels + row_bytes * y);  // libpng copies rows before use
+  if (!encode_png_protected(&c, width, height, bit_depth, color_type, rows.data()))
+    throw ImageError(std::string("encode_png: ") + c.message.text);
+  return out;
+}
+
+void check_encodable(std::uint32_t width, std::uint32_t height, std::uint64_t channels,
+                     std::size_t pixel_count, const char* what) {
+  if (!dimensions_ok(width, height)) throw ImageError(bad_size_message(what, width, height));
+  const std::uint64_t expected = std::uint64_t{width} * height * channels;
+  if (pixel_count != expected)
+    throw ImageError(std::string(what) + ": " + size_text(width, height) + "x" +
+                     std::to_string(channels) + " image has " + std::to_string(pixel_count) +
+                     " pixel values, expected " + std::to_string(expected));
+}
+
+// Writes to a unique temporary beside `path`, then renames it over `path`.
+void write_file_atomically(const fs::path& path, const std::string& data) {
+  static std::atomic<unsigned> counter{0};
+  fs::path tmp = path;
+  tmp += ".tmp-" + std::to_string(::getpid()) + "-" + std::to_string(counter++);
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    if (!out) throw ImageError(path.string() + ": cannot write: " + std::strerror(errno));
+    out.write(data.data(), static_cast<std::streamsize>(data.size()));
+    out.close();
+    if (!out) {
+      std::error_code ignored;
+      fs::remove(tmp, ignored);
+      throw ImageError(path.string() + ": write failed");
+    }
+  }
+  std::error_code ec;
+  fs::rename(tmp, path, ec);
+  if (ec) {
+    std::error_code ignored;
+    fs::remove(tmp, ignored);
+    throw ImageError(path.string() + ": cannot write: " + ec.message());
+  }
+}
+
+}  // namespace
+
+Image16 read_png16(std::string_view bytes, const std::string& name) {
+  if (sniff(bytes, name) == Kind::kJpeg)
+    throw ImageError(name + ": is a JPEG; depth must be a 16-bit greyscale PNG");
+  Image16 image;
+  decode_png(bytes, name, true, nullptr, &image.pixels, &image.width, &image.height);
+  return image;
+}
+
+Image16 read_png16(const std::filesystem::path& path) {
+  return read_png16(read_file(path), path.string());
+}
+
+Image8 read_color(std::string_view bytes, const std::string& name) {
+  if (sniff(bytes, name) == Kind::kJpeg) return decode_jpeg(bytes, name);
+  Image8 image;
+  decode_png(bytes, name, false, &image.pixels, nullptr, &image.width, &image.height);
+  image.channels = 3;
+  return image;
+}
+
+Image8 read_color(const std::filesystem::path& path) {
+  return read_color(read_file(path), path.string());
+}
+
+std::string encode_png(const Image8& image) {
+  if (image.channels != 1 && image.channels != 3)
+    throw ImageError("encode_png: image has " + std::to_string(image.channels) +
+                     " channels; expected 1 (grey) or 3 (RGB)");
+  check_encodable(image.width, image.height, image.channels, image.pixels.size(), "encode_png");
+  return encode(image.pixels.data(), image.width, image.height, 8,
+                image.channels == 1 ? PNG_COLOR_TYPE_GRAY : PNG_COLOR_TYPE_RGB,
+                std::size_t{image.width} * image.channels);
+}
+
+std::string encode_png16(const Image16& image) {
+  check_encodable(image.width, image.height, 1, image.pixels.size(), "encode_png16");
+  return encode(reinterpret_cast<const unsigned char*>(image.pixels.data()), image.width,
+                image.height, 16, PNG_COLOR_TYPE_GRAY, std::size_t{image.width} * 2);
+}
+
+void write_png(const std::filesystem::path& path, const Image8& image) {
+  std::string data;
+  try {
+    data = encode_png(image);
+  } catch (const ImageError& e) {
+    throw ImageError(path.string() + ": " + e.what());
+  }
+  write_file_atomically(path, data);
+}
+
+void write_png16(const std::filesystem::path& path, const Image16& image) {
+  std::string data;
+  try {
+    data = encode_png16(image);
+  } catch (const ImageError& e) {
+    throw ImageError(path.string() + ": " + e.what());
+  }
+  write_file_atomically(path, data);
+}
+
+Image8 resize_bilinear(const Image8& image, std::uint32_t width, std::uint32_t height) {
+  if (image.channels == 0) throw ImageError("resize_bilinear: source image has no channels");
+  check_encodable(image.width, image.height, image.channels, image.pixels.size(),
+                  "resize_bilinear: source");
+  if (!dimensions_ok(width, height))
+    throw ImageError(bad_size_message("resize_bilinear: target", width, height));
+  const std::uint32_t c = image.channels;
+  Image8 out;
+  out.width = width;
+  out.height = height;
+  out.channels = c;
+  out.pixels.resize(std::size_t{width} * height * c);
+
+  // Source coordinate of a target pixel centre, clamped to the source's pixel centres.
+  auto taps = [](std::uint32_t dst, std::uint32_t src, std::vector<std::uint32_t>& i0,
+                 std::vector<std::uint32_t>& i1, std::vector<float>& t) {
+    i0.resize(dst);
+    i1.resize(dst);
+    t.resize(dst);
+    const double scale = static_cast<double>(src) / dst;
+    for (std::uint32_t i = 0; i < dst; ++i) {
+      const double s = std::clamp((i + 0.5) * scale - 0.5, 0.0, static_cast<double>(src - 1));
+      i0[i] = static_cast<std::uint32_t>(s);
+      i1[i] = std::min(i0[i] + 1, src - 1);
+      t[i] = static_cast<float>(s - i0[i]);
+    }
+  };
+  std::vector<std::uint32_t> x0, x1, y0, y1;
+  std::vector<float> tx, ty;
+  taps(width, image.width, x0, x1, tx);
+  taps(height, image.height, y0, y1, ty);
+
+  const std::size_t src_row = std::size_t{image.width} * c;
+  for (std::uint32_t y = 0; y < height; ++y) {
+    const std::uint8_t* r0 = image.pixels.data() + src_row * y0[y];
+    const std::uint8_t* r1 = image.pixels.data() + src_row * y1[y];
+    std::uint8_t* dst = out.pixels.data() + std::size_t{width} * c * y;
+    for (std::uint32_t x = 0; x < width; ++x) {
+      const std::size_t a = std::size_t{x0[x]} * c, b = std::size_t{x1[x]} * c;
+      for (std::uint32_t k = 0; k < c; ++k) {
+        const float top = r0[a + k] + (r0[b + k] - r0[a + k]) * tx[x];
+        const float bottom = r1[a + k] + (r1[b + k] - r1[a + k]) * tx[x];
+        const float v = top + (bottom - top) * ty[y];
+        dst[std::size_t{x} * c + k] = static_cast<std::uint8_t>(std::clamp(v + 0.5f, 0.0f, 255.0f));
+      }
+    }
+  }
+  return out;
+}
+
+}  // namespace fusion::ingest

@@ -1,0 +1,65 @@
+#pragma once
+// A reconstruction job: frames with poses in, a coloured mesh, previews and statistics out. The
+// chain of DESIGN.md run from a FrameSource: preprocessing -> TSDF integration -> raycast
+// previews -> marching cubes, with progress reported between frames. The CLI and the service
+// both run it.
+
+#include <array>
+#include <cstddef>
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "gpu/fusion/preprocess.hpp"
+#include "gpu/fusion/tsdf_volume.hpp"
+#include "proto/frame.hpp"
+#include "proto/mesh.hpp"
+#include "server/ingest/frame_source.hpp"
+#include "server/ingest/image.hpp"
+
+namespace fusion::pipeline {
+
+struct ReconstructOptions {
+  float voxel_size_m = 0.01f;
+  float volume_size_m = 3.0f;  // cube side
+  /// World position of the volume's minimum corner; unset: centred laterally on the first
+  /// camera's optical axis, its near face 0.4 m in front of that camera.
+  std::optional<std::array<float, 3>> volume_origin_m;
+  float truncation_m = 0;  // 0: four voxels
+  float min_depth_m = 0.2f, max_depth_m = 4.0f;
+  std::size_t max_frames = 0;  // 0: all
+};
+
+/// Called after each frame with (frames done, frames total).
+using Progress = std::function<void(std::size_t done, std::size_t total)>;
+
+struct ReconstructResult {
+  proto::MeshArrays mesh;
+  ingest::Image8 preview_normals;  // shaded surface seen from the last camera
+  ingest::Image8 preview_color;    // its colour
+  nlohmann::json stats;
+  std::vector<std::string> warnings;
+};
+
+/// The volume placement the options give for a first camera pose.
+gpu::VolumeConfig volume_config(const ReconstructOptions& options, const proto::Pose& first_pose);
+
+/// Fuses every frame that has a pose (T_world_camera) at that pose. Throws std::invalid_argument
+/// when the source has no poses at all or the options are out of range, and lets reader and GPU
+/// errors through.
+ReconstructResult reconstruct(const std::shared_ptr<gpu::Context>& ctx,
+                              const ingest::FrameSource& source, const ReconstructOptions& options,
+                              const Progress& progress = {});
+
+/// Writes mesh.ply (binary, coloured), preview-normals.png, preview-color.png and stats.json into
+/// `dir` (created if missing).
+void write_outputs(const ReconstructResult& result, const std::filesystem::path& dir);
+
+/// Shades model maps into the two previews: Lambertian grey lit from the camera, and colour.
+void render_previews(const gpu::ModelMaps& maps, const proto::Pose& T_world_camera,
+                     ingest::Image8& shaded, ingest::Image8& color);
+
+}  // namespace fusion::pipeline

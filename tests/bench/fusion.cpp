@@ -1,0 +1,226 @@
+// tests/bench/fusion: TSDF integration throughput (Mvoxel/s, GB/s against this machine's memory
+// bandwidth measured here), raycast and marching-cubes times on ../shared/data/tum_fr1_xyz_37 with
+// the ground-truth poses, and Open3D 0.16's UniformTSDFVolume and ScalableTSDFVolume integrating
+// the same frames at the same poses and voxel size (python3-open3d, /usr/bin/python3), as ratios.
+//
+//   bench/bench_fusion [--dataset DIR] [--voxel-size M] [--volume-size M] [--frames N]
+// Prints JSON lines.
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "gpu/fusion/preprocess.hpp"
+#include "gpu/fusion/tsdf_volume.hpp"
+#include "server/ingest/image.hpp"
+#include "server/ingest/open_dataset.hpp"
+#include "server/pipeline/reconstruct.hpp"
+
+using namespace fusion;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+double median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v.empty() ? 0 : v[v.size() / 2];
+}
+
+double ms_since(Clock::time_point t) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t).count();
+}
+
+// Host memory bandwidth: read + write bytes per second of a large memcpy, median of 5.
+double memcpy_gbps() {
+  const std::size_t n = std::size_t(256) << 20;
+  std::vector<char> a(n, 1), b(n, 2);
+  std::vector<double> s;
+  for (int r = 0; r < 5; ++r) {
+    auto t = Clock::now();
+    std::memcpy(b.data(), a.data(), n);
+    s.push_back(ms_since(t));
+    a[r] = b[n - 1 - r];  // keep the copies observable
+  }
+  return 2.0 * n / (median(s) * 1e6);
+}
+
+std::string run(const std::string& cmd) {
+  std::string out;
+  if (FILE* p = popen(cmd.c_str(), "r")) {
+    char buf[4096];
+    while (std::size_t n = fread(buf, 1, sizeof buf, p)) out.append(buf, n);
+    pclose(p);
+  }
+  return out;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::filesystem::path dataset =
+      std::filesystem::path(FUSION_BENCH_DIR) / "../../../shared/data/tum_fr1_xyz_37";
+  pipeline::ReconstructOptions o;
+  o.voxel_size_m = 0.01f;
+  o.volume_size_m = 3.0f;
+  std::size_t frames = 0;
+  for (int i = 1; i < argc; ++i) {
+    std::string a = argv[i];
+    auto next = [&] { return i + 1 < argc ? std::string(argv[++i]) : std::string(); };
+    if (a == "--dataset")
+      dataset = next();
+    else if (a == "--voxel-size")
+      o.voxel_size_m = std::stof(next());
+    else if (a == "--volume-size")
+      o.volume_size_m = std::stof(next());
+    else if (a == "--frames")
+      frames = std::stoul(next());
+    else {
+      std::cerr << "usage: bench_fusion [--dataset DIR] [--voxel-size M] [--volume-size M] "
+                   "[--frames N]\n";
+      return 2;
+    }
+  }
+  try {
+    if (!std::filesystem::exists(dataset)) {
+      std::cout << nlohmann::json{{"bench", "fusion"},
+                                  {"skipped", "no dataset at " + dataset.string()}}
+                       .dump()
+                << "\n";
+      return 0;
+    }
+    ingest::DatasetOptions dopt;
+    dopt.max_frames = frames;
+    auto source = ingest::open_dataset(dataset, dopt);
+    const proto::Intrinsics& k = source->intrinsics();
+    auto ctx = gpu::Context::create();
+    gpu::PreprocessOptions popt;
+    popt.levels = 1;
+    popt.filter = false;
+    popt.max_depth_m = o.max_depth_m;
+    gpu::DepthPreprocessor pre(ctx, k, popt);
+
+    // Decode everything first so that only fusion is timed; also write the frames for Open3D.
+    auto tmp = std::filesystem::temp_directory_path() / "fusion-bench-fusion";
+    std::filesystem::create_directories(tmp);
+    std::vector<proto::Frame> fs;
+    nlohmann::json manifest_frames = nlohmann::json::array();
+    for (std::size_t i = 0; i < source->size(); ++i) {
+      proto::Frame f = source->frame(i);
+      if (!f.T_world_camera || f.color.empty()) continue;
+      auto d = tmp / ("depth-" + std::to_string(i) + ".png");
+      auto c = tmp / ("color-" + std::to_string(i) + ".png");
+      ingest::write_png16(d, {k.width, k.height, f.depth});
+      ingest::write_png(c, {k.width, k.height, 3, f.color});
+      manifest_frames.push_back(
+          {{"depth", d.string()}, {"color", c.string()}, {"T_world_camera", *f.T_world_camera}});
+      fs.push_back(std::move(f));
+    }
+    if (fs.empty()) throw std::runtime_error("no frame with colour and pose");
+    gpu::VolumeConfig vc = pipeline::volume_config(o, *fs[0].T_world_camera);
+    gpu::TsdfVolume volume(ctx, vc);
+
+    std::vector<double> gpu_ms, wall_ms;
+    std::uint64_t voxels = 0;
+    for (const auto& f : fs) {
+      pre.run(f.depth, f.depth_scale);
+      auto t = Clock::now();
+      volume.integrate(pre.raw_depth_m(), f.color, k, *f.T_world_camera);
+      wall_ms.push_back(ms_since(t));
+      gpu_ms.push_back(volume.timings().empty() ? 0 : volume.timings()[0].ms);
+      voxels += volume.last_integrated_voxels();
+    }
+    gpu::ModelMaps maps(ctx, k);
+    std::vector<double> raycast_ms;
+    for (int r = 0; r < 3; ++r) {
+      volume.raycast(*fs.back().T_world_camera, maps, o.min_depth_m, o.max_depth_m + 1);
+      raycast_ms.push_back(volume.timings()[0].ms);
+    }
+    auto t_mc = Clock::now();
+    proto::MeshArrays mesh = volume.extract_mesh();
+    double mc_wall = ms_since(t_mc);
+    double mc_gpu = 0;
+    for (const auto& t : volume.extract_timings()) mc_gpu += t.ms;
+
+    const double per_frame_voxels = double(voxels) / fs.size();
+    const double gpu_med = median(gpu_ms);
+    const double mvox = per_frame_voxels / (gpu_med * 1e3);
+    // Each voxel update reads and writes its 8 bytes.
+    const double gbps = per_frame_voxels * 16 / (gpu_med * 1e6);
+    const double host_gbps = memcpy_gbps();
+    nlohmann::json base = {{"bench", "fusion"},
+                           {"device", ctx->info().name},
+                           {"frames", fs.size()},
+                           {"image", std::to_string(k.width) + "x" + std::to_string(k.height)},
+                           {"resolution", vc.resolution[0]},
+                           {"voxel_size_m", vc.voxel_size_m}};
+    nlohmann::json integ = base;
+    integ.update({{"op", "integrate"},
+                  {"gpu_median_ms", gpu_med},
+                  {"wall_median_ms", median(wall_ms)},
+                  {"voxels_per_frame", per_frame_voxels},
+                  {"mvoxel_per_s", mvox},
+                  {"gb_per_s", gbps},
+                  {"host_memcpy_gb_per_s", host_gbps},
+                  {"fraction_of_memcpy_bandwidth", gbps / host_gbps}});
+    nlohmann::json ray = base;
+    ray.update({{"op", "raycast"}, {"gpu_median_ms", median(raycast_ms)}});
+    nlohmann::json mc = base;
+    mc.update({{"op", "marching_cubes"},
+               {"gpu_ms", mc_gpu},
+               {"wall_ms", mc_wall},
+               {"vertices", mesh.vertex_count()},
+               {"faces", mesh.face_count()}});
+
+    nlohmann::json manifest = {{"intrinsics",
+                                {{"width", k.width},
+                                 {"height", k.height},
+                                 {"fx", k.fx},
+                                 {"fy", k.fy},
+                                 {"cx", k.cx},
+                                 {"cy", k.cy}}},
+                               {"depth_scale", fs[0].depth_scale},
+                               {"max_depth_m", o.max_depth_m},
+                               {"volume",
+                                {{"size_m", vc.resolution[0] * vc.voxel_size_m},
+                                 {"resolution", vc.resolution[0]},
+                                 {"voxel_size_m", vc.voxel_size_m},
+                                 {"truncation_m", vc.truncation_m},
+                                 {"origin_m", vc.origin_m}}},
+                               {"frames", manifest_frames}};
+    std::ofstream(tmp / "manifest.json") << manifest.dump();
+    nlohmann::json peer = nlohmann::json::parse(
+        run("/usr/bin/python3 " + std::string(FUSION_BENCH_DIR) + "/fusion_open3d.py " +
+            (tmp / "manifest.json").string() + " 2>/dev/null"),
+        nullptr, false);
+    if (peer.is_object() && peer.contains("uniform")) {
+      for (const char* kind : {"uniform", "scalable"}) {
+        const auto& p = peer[kind];
+        integ[std::string("open3d_") + kind + "_median_ms"] = p["integrate_median_ms"];
+        integ[std::string("open3d_") + kind + "_over_fusiond_wall"] =
+            p["integrate_median_ms"].get<double>() / median(wall_ms);
+        mc[std::string("open3d_") + kind + "_extract_ms"] = p["extract_ms"];
+        mc[std::string("open3d_") + kind + "_over_fusiond_wall"] =
+            p["extract_ms"].get<double>() / mc_wall;
+      }
+      integ["open3d_version"] = peer["version"];
+    } else {
+      integ["open3d"] = peer.is_object() && peer.contains("error")
+                            ? peer["error"]
+                            : nlohmann::json("Open3D run failed");
+    }
+    std::cout << integ.dump() << "\n" << ray.dump() << "\n" << mc.dump() << "\n";
+    std::filesystem::remove_all(tmp);
+  } catch (const std::exception& e) {
+    std::cerr << "bench_fusion: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}

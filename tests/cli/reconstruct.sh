@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# `fusion reconstruct --poses given` end to end on the shared TUM sample (skipped without it),
+# and its errors.
+set -u
+fusion=$1
+dir=$(mktemp -d)
+trap 'rm -rf "$dir"' EXIT
+fail() { echo "FAIL: $*"; exit 1; }
+
+"$fusion" reconstruct "$dir/nowhere" -o "$dir/out" 2>"$dir/err.txt" && fail "a missing dataset was accepted"
+grep -q "nowhere" "$dir/err.txt" || fail "the error does not name the folder: $(cat "$dir/err.txt")"
+"$fusion" reconstruct "$dir" -o "$dir/out" --voxel-size abc 2>"$dir/err.txt" && fail "bad number accepted"
+grep -q "voxel-size" "$dir/err.txt" || fail "bad number message: $(cat "$dir/err.txt")"
+"$fusion" reconstruct 2>/dev/null; [[ $? -eq 2 ]] || fail "no arguments should be a usage error"
+
+tum="$(dirname "$0")/../../../shared/data/tum_fr1_xyz_37"
+if [[ ! -d "$tum" ]]; then
+  echo "skipped: no shared TUM sample"
+  exit 0
+fi
+"$fusion" reconstruct "$tum" -o "$dir/out" --poses icp 2>"$dir/err.txt" && fail "--poses icp accepted"
+FUSION_VK_VALIDATION=1 "$fusion" reconstruct "$tum" -o "$dir/out" --poses given --max-frames 4 \
+  --voxel-size 0.03 --volume-size 3 >"$dir/log.txt" 2>&1 || fail "reconstruct: $(cat "$dir/log.txt")"
+grep -q "reconstruct: frame 4/4" "$dir/log.txt" || fail "no progress lines: $(cat "$dir/log.txt")"
+for f in mesh.ply preview-normals.png preview-color.png stats.json; do
+  [[ -s "$dir/out/$f" ]] || fail "missing $f"
+done
+head -c 8 "$dir/out/preview-color.png" | od -An -tx1 | grep -q "89 50 4e 47" || fail "preview is not a PNG"
+python3 - "$dir/out/stats.json" <<'PY' || fail "stats.json"
+import json, sys
+s = json.load(open(sys.argv[1]))
+assert s["frames"]["integrated"] == 4, s["frames"]
+assert s["mesh"]["faces"] > 1000, s["mesh"]["faces"]
+assert s["mesh"]["colors"] is True
+assert s["mesh"]["check"]["manifold"] is True, s["mesh"]["check"]["problems"]
+assert s["volume"]["resolution"] == [100, 100, 100], s["volume"]
+assert s["volume"]["memory_bytes"] == 8 * 100 ** 3
+assert s["ms"]["integrate_gpu"] > 0
+print("ok:", s["mesh"]["vertices"], "vertices,", s["mesh"]["faces"], "faces")
+PY
+"$fusion" mesh-info "$dir/out/mesh.ply" | grep -q "colours" || fail "mesh.ply has no colours"
+echo "ok: reconstruct"
