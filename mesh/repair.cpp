@@ -69,7 +69,7 @@ std::size_t split_fans(Arrays& m, const topology::Edges& e, const std::vector<st
 
 }  // namespace
 
-Arrays repair(const Arrays& in, RepairReport* report) {
+Arrays repair(const Arrays& in, RepairReport* report, const RepairOptions& options) {
   RepairReport r;
   Arrays m = in;
 
@@ -144,7 +144,7 @@ Arrays repair(const Arrays& in, RepairReport* report) {
   }
 
   // 4. Closed components face outward (positive signed volume).
-  {
+  if (options.outward) {
     topology::Edges e = topology::build_edges(m.faces);
     topology::Orientation o = topology::orient(m.faces.size(), e);
     std::vector<double> volume(o.components, 0.0);

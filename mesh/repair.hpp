@@ -31,9 +31,17 @@ struct RepairReport {
   std::vector<std::string> changes() const;
 };
 
+struct RepairOptions {
+  /// Turn closed components with negative signed volume inside out. Right for meshes whose
+  /// orientation means nothing; wrong where it does (marching-cubes output faces the observed
+  /// free space, and a closed cavity must keep facing into itself).
+  bool outward = true;
+};
+
 /// A repaired copy of `mesh`: check(result).clean() holds. Colours and normals follow their
 /// vertices (split copies keep them).
-Arrays repair(const Arrays& mesh, RepairReport* report = nullptr);
+Arrays repair(const Arrays& mesh, RepairReport* report = nullptr,
+              const RepairOptions& options = {});
 
 nlohmann::json to_json(const RepairReport& report);
 

@@ -153,7 +153,7 @@ ReconstructResult reconstruct(const std::shared_ptr<gpu::Context>& ctx,
   mesh::CheckReport raw_check = mesh::check(result.mesh);
   mesh::RepairReport repair;
   if (!result.mesh.faces.empty() && !raw_check.clean())
-    result.mesh = mesh::repair(result.mesh, &repair);
+    result.mesh = mesh::repair(result.mesh, &repair, {.outward = false});
   mesh::CheckReport check = repair.changed() ? mesh::check(result.mesh) : raw_check;
   result.warnings = source.warnings();
   if (skipped)

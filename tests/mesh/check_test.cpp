@@ -83,6 +83,16 @@ TEST(Check, FlippedFaceIsInconsistentAndRepairTurnsItBackOutward) {
   EXPECT_EQ(rep.flipped_faces, 11u);  // all but the one that was already outward
 }
 
+TEST(Check, RepairKeepsAMeaningfulOrientationWhenAsked) {
+  Arrays inward = test::cube();
+  for (auto& f : inward.faces) std::swap(f[1], f[2]);  // consistently inward, like a cavity
+  RepairReport rep;
+  Arrays kept = repair(inward, &rep, {.outward = false});
+  EXPECT_EQ(rep.flipped_faces, 0u);
+  EXPECT_NEAR(signed_volume(kept), -1.0, 1e-6);
+  EXPECT_NEAR(signed_volume(repair(inward)), 1.0, 1e-6);
+}
+
 TEST(Check, MoebiusStripIsNotOrientableAndRepairCutsIt) {
   Arrays m = test::moebius();
   CheckReport r = check(m);
