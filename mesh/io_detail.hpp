@@ -18,6 +18,13 @@ namespace fusion::mesh::detail {
   throw FormatError(name + ": " + what);
 }
 
+/// A token for an error message, quoted and cut to 40 characters (a corrupt file can hold
+/// megabytes in one "token").
+inline std::string quote(std::string_view tok) {
+  if (tok.size() > 40) return "'" + std::string(tok.substr(0, 40)) + "...'";
+  return "'" + std::string(tok) + "'";
+}
+
 inline bool is_space(char c) {
   return c == ' ' || c == '\t' || c == '\r' || c == '\n' || c == '\f' || c == '\v';
 }

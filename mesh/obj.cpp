@@ -26,8 +26,8 @@ ReadResult read_obj(std::string_view data, const std::string& name) {
       int n = 0;
       while (n < 7 && t.next(tok)) {
         if (!parse(tok, v[n]))
-          lines.fail("vertex " + std::to_string(m.positions.size()) + ": '" + std::string(tok) +
-                     "' is not a number");
+          lines.fail("vertex " + std::to_string(m.positions.size()) + ": " + quote(tok) +
+                     " is not a number");
         ++n;
       }
       if (n < 3)
@@ -51,10 +51,10 @@ ReadResult read_obj(std::string_view data, const std::string& name) {
         std::string_view vi = tok.substr(0, tok.find('/'));
         std::int64_t idx;
         if (!parse(vi, idx) || idx == 0)
-          lines.fail("face corner '" + std::string(tok) + "' has no valid vertex index");
+          lines.fail("face corner " + quote(tok) + " has no valid vertex index");
         std::int64_t abs_idx = idx > 0 ? idx - 1 : std::int64_t(m.positions.size()) + idx;
         if (abs_idx < 0 || abs_idx > 4294967295ll)
-          lines.fail("face corner '" + std::string(tok) + "' refers before the first vertex");
+          lines.fail("face corner " + quote(tok) + " refers before the first vertex");
         poly.push_back(std::uint32_t(abs_idx));
         auto s2 = tok.rfind('/');
         if (s2 != std::string_view::npos && tok.find('/') != s2) {  // v/vt/vn or v//vn

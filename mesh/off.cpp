@@ -36,7 +36,7 @@ ReadResult read_off(std::string_view data, const std::string& name) {
   bool colours = false, normals = false;
   if (!k.empty() && k.front() == 'C') colours = true, k.remove_prefix(1);
   if (!k.empty() && k.front() == 'N') normals = true, k.remove_prefix(1);
-  if (k != "OFF") fail(name, "not an OFF file (first keyword '" + std::string(kw) + "')");
+  if (k != "OFF") fail(name, "not an OFF file (first keyword " + quote(kw) + ")");
 
   // Counts may follow the keyword on the same line.
   std::string_view counts_text = head.rest();
@@ -51,7 +51,10 @@ ReadResult read_off(std::string_view data, const std::string& name) {
   std::uint64_t nv = 0, nf = 0;
   if (!counts.next(a) || !counts.next(b) || !parse(a, nv) || !parse(b, nf))
     lines.fail("expected 'vertices faces [edges]' counts");
-  if (nv > data.size() / 2 || nf > data.size() / 2)
+  // Every vertex takes at least two characters per value, every face "3 a b c"; a count the
+  // file cannot hold is refused before allocating for it.
+  const std::uint64_t per_vertex = 2 * (3 + (normals ? 3 : 0) + (colours ? 3 : 0));
+  if (nv > data.size() / per_vertex || nf > data.size() / 8)
     fail(name, "truncated: the header declares " + std::to_string(nv) + " vertices and " +
                    std::to_string(nf) + " faces, more than the file can hold");
 
@@ -60,7 +63,7 @@ ReadResult read_off(std::string_view data, const std::string& name) {
   Arrays& m = out.mesh;
   m.positions.resize(nv);
   if (normals) m.normals.resize(nv);
-  std::vector<std::array<double, 3>> raw_colours;
+  std::vector<Vec3f> raw_colours;
   if (colours) raw_colours.resize(nv);
   bool fractional = false;
   double max_colour = 0;
@@ -73,7 +76,7 @@ ReadResult read_off(std::string_view data, const std::string& name) {
     int n = 0;
     while (n < 10 && t.next(tok)) {
       if (!parse(tok, v[n]))
-        lines.fail("vertex " + std::to_string(i) + ": '" + std::string(tok) + "' is not a number");
+        lines.fail("vertex " + std::to_string(i) + ": " + quote(tok) + " is not a number");
       if (colours && n >= (normals ? 6 : 3) && tok.find_first_of(".eE") != std::string_view::npos)
         fractional = true;
       ++n;
@@ -86,17 +89,16 @@ ReadResult read_off(std::string_view data, const std::string& name) {
     if (normals) m.normals[i] = {float(v[3]), float(v[4]), float(v[5])};
     if (colours) {
       int c0 = normals ? 6 : 3;
-      raw_colours[i] = {v[c0], v[c0 + 1], v[c0 + 2]};
+      raw_colours[i] = {float(v[c0]), float(v[c0 + 1]), float(v[c0 + 2])};
       max_colour = std::max({max_colour, v[c0], v[c0 + 1], v[c0 + 2]});
     }
   }
   if (colours) {
     // Integer colours (or any above 1) are 0-255; fractional ones up to 1 are already [0, 1].
-    double s = (fractional && max_colour <= 1.0) ? 1.0 : 1.0 / 255.0;
+    float s = (fractional && max_colour <= 1.0) ? 1.0f : 1.0f / 255.0f;
     m.colors.resize(nv);
     for (std::uint64_t i = 0; i < nv; ++i)
-      m.colors[i] = {float(raw_colours[i][0] * s), float(raw_colours[i][1] * s),
-                     float(raw_colours[i][2] * s)};
+      m.colors[i] = {raw_colours[i][0] * s, raw_colours[i][1] * s, raw_colours[i][2] * s};
   }
   m.faces.reserve(nf);
   std::vector<std::uint32_t> poly;
@@ -116,8 +118,7 @@ ReadResult read_off(std::string_view data, const std::string& name) {
         lines.fail("face " + std::to_string(i) + " has fewer than " + std::to_string(n) +
                    " indices");
       if (!parse(tok, idx) || idx < 0 || idx > 4294967295ll)
-        lines.fail("face " + std::to_string(i) + ": '" + std::string(tok) +
-                   "' is not a vertex index");
+        lines.fail("face " + std::to_string(i) + ": " + quote(tok) + " is not a vertex index");
       poly.push_back(std::uint32_t(idx));
     }
     if (n < 3) {

@@ -135,6 +135,15 @@ int vertex_slot(const std::string& n) {
   return -1;
 }
 
+// A list's length as read; anything but a whole number in 0..1e6 is a corrupt file.
+std::uint64_t list_length(double n, const std::string& file, const std::string& what,
+                          std::uint64_t index) {
+  if (!(n >= 0 && n <= 1e6) || n != std::floor(n))
+    fail(file,
+         what + " " + std::to_string(index) + " has an invalid list length " + std::to_string(n));
+  return static_cast<std::uint64_t>(n);
+}
+
 // Values of an element in file order, from either encoding.
 class ValueSource {
  public:
@@ -147,8 +156,7 @@ class ValueSource {
       std::string_view tok;
       if (!tokens_.next(tok)) fail(name_, "truncated: " + label(what, index) + " is missing");
       double v;
-      if (!parse(tok, v))
-        fail(name_, label(what, index) + ": '" + std::string(tok) + "' is not a number");
+      if (!parse(tok, v)) fail(name_, label(what, index) + ": " + quote(tok) + " is not a number");
       return v;
     }
     std::size_t n = size_of(t);
@@ -209,7 +217,7 @@ ReadResult read_ply(std::string_view data, const std::string& name) {
       else if (a == "binary_big_endian")
         enc = Encoding::Big;
       else
-        lines.fail("unknown PLY encoding '" + std::string(a) + "'");
+        lines.fail("unknown PLY encoding " + quote(a));
     } else if (kw == "element") {
       Element e;
       if (!t.next(a) || !t.next(b) || !parse(b, e.count))
@@ -224,7 +232,7 @@ ReadResult read_ply(std::string_view data, const std::string& name) {
         if (!t.next(b) || !t.next(c) || !t.next(d))
           lines.fail("list property needs two types and a name");
         auto ct = type_from(b), it = type_from(c);
-        if (!ct || !it) lines.fail("unknown type in list property '" + std::string(d) + "'");
+        if (!ct || !it) lines.fail("unknown type in list property " + quote(d));
         if (!is_integer(*ct)) lines.fail("list count type must be an integer type");
         p.list = true;
         p.count_type = *ct;
@@ -233,13 +241,13 @@ ReadResult read_ply(std::string_view data, const std::string& name) {
       } else {
         if (!t.next(b)) lines.fail("property line without a name");
         auto ty = type_from(a);
-        if (!ty) lines.fail("unknown property type '" + std::string(a) + "'");
+        if (!ty) lines.fail("unknown property type " + quote(a));
         p.type = *ty;
         p.name = b;
       }
       elements.back().props.push_back(std::move(p));
     } else {
-      lines.fail("unexpected header line '" + std::string(line) + "'");
+      lines.fail("unexpected header line " + quote(line));
     }
   }
   if (!ended) fail(name, "truncated header: no end_header");
@@ -262,6 +270,8 @@ ReadResult read_ply(std::string_view data, const std::string& name) {
     if (min_bytes && e.count > (src.remaining() + 1) / min_bytes)
       fail(name, "truncated: the header declares " + std::to_string(e.count) + " " + ename +
                      " elements but the file ends before them");
+    // An element without properties holds no data, whatever its count: nothing to loop over.
+    if (e.props.empty() && ename != "vertex" && ename != "face") continue;
     if (ename == "vertex") {
       if (have_vertices) fail(name, "more than one vertex element");
       have_vertices = true;
@@ -289,7 +299,7 @@ ReadResult read_ply(std::string_view data, const std::string& name) {
         for (std::size_t k = 0; k < e.props.size(); ++k) {
           const Property& p = e.props[k];
           if (p.list) {
-            auto n = static_cast<std::uint64_t>(src.next(p.count_type, "vertex", i));
+            auto n = list_length(src.next(p.count_type, "vertex", i), name, "vertex", i);
             for (std::uint64_t j = 0; j < n; ++j) src.next(p.type, "vertex", i);
             continue;
           }
@@ -317,11 +327,8 @@ ReadResult read_ply(std::string_view data, const std::string& name) {
             src.next(p.type, "face", i);
             continue;
           }
-          double nd = src.next(p.count_type, "face", i);
-          if (nd < 0 || nd > 1e6)
-            fail(name, "face " + std::to_string(i) + " has an invalid vertex count " +
-                           std::to_string(nd));
-          auto n = static_cast<std::size_t>(nd);
+          auto n = static_cast<std::size_t>(
+              list_length(src.next(p.count_type, "face", i), name, "face", i));
           poly.clear();
           for (std::size_t j = 0; j < n; ++j) {
             double idx = src.next(p.type, "face", i);
@@ -345,10 +352,7 @@ ReadResult read_ply(std::string_view data, const std::string& name) {
       for (std::uint64_t i = 0; i < e.count; ++i)
         for (const Property& p : e.props) {
           if (p.list) {
-            auto n = static_cast<std::uint64_t>(src.next(p.count_type, ename.c_str(), i));
-            if (n > 1000000)
-              fail(name,
-                   ename + " " + std::to_string(i) + ": list of " + std::to_string(n) + " values");
+            auto n = list_length(src.next(p.count_type, ename.c_str(), i), name, ename, i);
             for (std::uint64_t j = 0; j < n; ++j) src.next(p.type, ename.c_str(), i);
           } else {
             src.next(p.type, ename.c_str(), i);

@@ -113,7 +113,7 @@ ReadResult read_stl(std::string_view data, const std::string& name) {
       ended = true;
       break;
     } else if (tok != "outer" && tok != "endloop") {
-      lines.fail("unexpected '" + std::string(tok) + "'");
+      lines.fail("unexpected " + quote(tok));
     }
   }
   if (in_facet || !ended)

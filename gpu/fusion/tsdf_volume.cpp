@@ -34,6 +34,11 @@ Mat34 inverse_rigid(const proto::Pose& T) {
 void check_pose(const proto::Pose& T) {
   for (double v : T)
     if (!std::isfinite(v)) throw std::invalid_argument("pose has a non-finite entry");
+  if (T[12] != 0 || T[13] != 0 || T[14] != 0 || T[15] != 1)
+    throw std::invalid_argument("pose's last row is not 0 0 0 1");
+  const double det = T[0] * (T[5] * T[10] - T[6] * T[9]) - T[1] * (T[4] * T[10] - T[6] * T[8]) +
+                     T[2] * (T[4] * T[9] - T[5] * T[8]);
+  if (det < 0) throw std::invalid_argument("pose is a reflection (det R < 0), not a rotation");
   // Rows of R must be orthonormal (a rigid transform).
   for (int a = 0; a < 3; ++a)
     for (int b = 0; b < 3; ++b) {
@@ -68,8 +73,9 @@ const VolumeConfig& validated(const VolumeConfig& c) {
   // Marching cubes names edges 3 * voxel + axis in 32 bits.
   if (voxels_of(c) * 3 >= (1ull << 32)) bad("more than 1.4 billion voxels");
   if (!(c.voxel_size_m > 0) || !std::isfinite(c.voxel_size_m)) bad("voxel size must be positive");
-  if (!(c.truncation_m >= c.voxel_size_m))
-    bad("truncation must be at least one voxel (" + std::to_string(c.voxel_size_m) + " m)");
+  // Raycast normals difference trilinear samples a voxel apart, behind the surface too.
+  if (!(c.truncation_m >= 2 * c.voxel_size_m))
+    bad("truncation must be at least two voxels (" + std::to_string(2 * c.voxel_size_m) + " m)");
   for (float o : c.origin_m)
     if (!std::isfinite(o)) bad("origin must be finite");
   if (c.max_weight < 1 || c.max_weight > 65535) bad("max_weight must be 1..65535");
@@ -94,7 +100,8 @@ ModelMaps::ModelMaps(std::shared_ptr<Context> ctx, const proto::Intrinsics& k)
 TsdfVolume::TsdfVolume(std::shared_ptr<Context> ctx, const VolumeConfig& config)
     : ctx_(ctx),
       config_(validated(config)),
-      voxels_(ctx, voxels_of(config) * 8, Memory::DeviceLocal, "TSDF volume", true),
+      voxels_(ctx, voxels_of(config) * 8, Memory::DeviceLocal, "TSDF volume",
+              Buffer::Use::Addressed),
       integrate_(ctx, "integrate"),
       raycast_(ctx, "raycast"),
       classify_(ctx, "mc_classify"),
@@ -205,7 +212,9 @@ void TsdfVolume::raycast(const proto::Pose& T_world_camera, ModelMaps& maps, flo
   p.width = k.width, p.height = k.height;
   p.near_m = near_m, p.far_m = far_m;
   p.fine_step = std::min(0.5f * config_.voxel_size_m, 0.25f * config_.truncation_m);
-  p.coarse_step = 0.8f * config_.truncation_m;
+  // Never past the observed band in one step: a saturated voxel is a truncation from the surface.
+  p.coarse_step =
+      std::min(0.8f * config_.truncation_m, config_.truncation_m - config_.voxel_size_m);
   write_params(params_, p);
   seq_.dispatch(raycast_, {&params_, &maps.vertices, &maps.normals, &maps.depth_m, &maps.colors},
                 groups_for(raycast_, k.width, k.height), "raycast");

@@ -36,14 +36,15 @@ std::uint32_t pick_memory_type(const VkPhysicalDeviceMemoryProperties& props, st
 }  // namespace
 
 Buffer::Buffer(std::shared_ptr<Context> ctx, std::uint64_t bytes, Memory memory, std::string label,
-               bool addressable)
-    : ctx_(std::move(ctx)), size_(bytes), memory_(memory), label_(std::move(label)) {
+               Use use)
+    : ctx_(std::move(ctx)), size_(bytes), memory_(memory), use_(use), label_(std::move(label)) {
+  const bool addressable = use == Use::Addressed;
   const DeviceLimits& lim = ctx_->limits();
   if (bytes == 0) throw Error("buffer '" + label_ + "' has size 0");
   if (addressable && !ctx_->features().buffer_device_address)
     throw Error("buffer '" + label_ + "' needs buffer device addresses, which " +
                 ctx_->info().name + " does not support");
-  if (!addressable && bytes > lim.max_storage_buffer_range)
+  if (use == Use::Bound && bytes > lim.max_storage_buffer_range)
     throw Error("buffer '" + label_ + "' of " + mib(bytes) +
                 " exceeds this device's maxStorageBufferRange of " +
                 mib(lim.max_storage_buffer_range) + "; split it over several buffers");
@@ -55,8 +56,8 @@ Buffer::Buffer(std::shared_ptr<Context> ctx, std::uint64_t bytes, Memory memory,
   VkDevice dev = ctx_->device();
   VkBufferCreateInfo info{VK_STRUCTURE_TYPE_BUFFER_CREATE_INFO};
   info.size = bytes;
-  info.usage = VK_BUFFER_USAGE_STORAGE_BUFFER_BIT | VK_BUFFER_USAGE_TRANSFER_SRC_BIT |
-               VK_BUFFER_USAGE_TRANSFER_DST_BIT;
+  info.usage = VK_BUFFER_USAGE_TRANSFER_SRC_BIT | VK_BUFFER_USAGE_TRANSFER_DST_BIT;
+  if (use != Use::Transfer) info.usage |= VK_BUFFER_USAGE_STORAGE_BUFFER_BIT;
   if (addressable) info.usage |= VK_BUFFER_USAGE_SHADER_DEVICE_ADDRESS_BIT;
   info.sharingMode = VK_SHARING_MODE_EXCLUSIVE;
   try {
@@ -102,6 +103,7 @@ Buffer::Buffer(Buffer&& o) noexcept
       coherent_(o.coherent_),
       mapped_(std::exchange(o.mapped_, nullptr)),
       address_(std::exchange(o.address_, 0)),
+      use_(o.use_),
       label_(std::move(o.label_)) {}
 
 Buffer& Buffer::operator=(Buffer&& o) noexcept {
@@ -115,6 +117,7 @@ Buffer& Buffer::operator=(Buffer&& o) noexcept {
     coherent_ = o.coherent_;
     mapped_ = std::exchange(o.mapped_, nullptr);
     address_ = std::exchange(o.address_, 0);
+    use_ = o.use_;
     label_ = std::move(o.label_);
   }
   return *this;
@@ -173,7 +176,7 @@ void Buffer::write_bytes(const void* src, std::uint64_t bytes, std::uint64_t off
     flush(offset, bytes);
     return;
   }
-  Buffer staging(ctx_, bytes, Memory::HostVisible, label_ + " (staging)");
+  Buffer staging(ctx_, bytes, Memory::HostVisible, label_ + " (staging)", Use::Transfer);
   std::memcpy(staging.mapped_, src, bytes);
   staging.flush(0, bytes);
   Sequence seq(ctx_);
@@ -189,7 +192,7 @@ void Buffer::read_bytes(void* dst, std::uint64_t bytes, std::uint64_t offset) co
     std::memcpy(dst, mapped_ + offset, bytes);
     return;
   }
-  Buffer staging(ctx_, bytes, Memory::HostVisible, label_ + " (staging)");
+  Buffer staging(ctx_, bytes, Memory::HostVisible, label_ + " (staging)", Use::Transfer);
   Sequence seq(ctx_);
   seq.copy(*this, staging, bytes, offset, 0);
   seq.submit();

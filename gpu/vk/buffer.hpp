@@ -25,12 +25,13 @@ enum class Memory {
 
 class Buffer {
  public:
-  /// A storage buffer of `bytes` bytes (> 0). `label` names it in errors. An `addressable`
-  /// buffer is reached by its device_address() instead of a binding, so only
-  /// maxMemoryAllocationSize bounds it, not maxStorageBufferRange; it needs the device's
-  /// buffer_device_address feature.
+  /// A buffer of `bytes` bytes (> 0). `label` names it in errors. A Bound buffer is a storage
+  /// buffer for kernel bindings, so maxStorageBufferRange bounds it; an Addressed one is reached
+  /// through its device_address() (needs the buffer_device_address feature) and a Transfer one
+  /// only by copies (staging), so only maxMemoryAllocationSize bounds those.
+  enum class Use { Bound, Addressed, Transfer };
   Buffer(std::shared_ptr<Context> ctx, std::uint64_t bytes, Memory memory = Memory::DeviceLocal,
-         std::string label = "buffer", bool addressable = false);
+         std::string label = "buffer", Use use = Use::Bound);
   ~Buffer();
   Buffer(Buffer&& other) noexcept;
   Buffer& operator=(Buffer&& other) noexcept;
@@ -50,6 +51,7 @@ class Buffer {
   std::uint64_t size() const { return size_; }
   Memory memory() const { return memory_; }
   const std::string& label() const { return label_; }
+  Use use() const { return use_; }
   const std::shared_ptr<Context>& context() const { return ctx_; }
 
   /// Copies bytes in or out at `offset`; waits for the transfer. Throws on a range outside the
@@ -103,6 +105,7 @@ class Buffer {
   bool coherent_ = true;
   std::byte* mapped_ = nullptr;
   std::uint64_t address_ = 0;
+  Use use_ = Use::Bound;
   std::string label_;
 };
 

@@ -151,6 +151,13 @@ Sequence& Sequence::dispatch(const Kernel& kernel, std::span<const Buffer* const
   for (std::size_t i = 0; i < buffers.size(); ++i) {
     if (!buffers[i] || !buffers[i]->handle())
       throw Error(who + ": binding " + std::to_string(bindings[i]) + " is missing (null buffer)");
+    if (buffers[i]->use() == Buffer::Use::Transfer)
+      throw Error(who + ": buffer '" + buffers[i]->label() +
+                  "' is a transfer buffer, not bindable");
+    if (buffers[i]->size() > ctx_->limits().max_storage_buffer_range)
+      throw Error(who + ": buffer '" + buffers[i]->label() + "' of " +
+                  std::to_string(buffers[i]->size()) +
+                  " bytes exceeds maxStorageBufferRange; reach it through its device address");
     if (buffers[i]->context().get() != ctx_.get())
       throw Error(who + ": buffer '" + buffers[i]->label() + "' belongs to another context");
   }
@@ -242,15 +249,28 @@ void Sequence::submit() {
   VkSubmitInfo si{VK_STRUCTURE_TYPE_SUBMIT_INFO};
   si.commandBufferCount = 1;
   si.pCommandBuffers = &cmd_;
-  ctx_->submit(si, fence_);
+  try {
+    ctx_->submit(si, fence_);
+  } catch (...) {
+    reset_recording();  // never submitted: drop what was recorded
+    throw;
+  }
   in_flight_ = true;
   auto timeout_ns = static_cast<std::uint64_t>(ctx_->fence_timeout().count()) * 1000000ull;
   VkResult r = vkWaitForFences(dev, 1, &fence_, VK_TRUE, timeout_ns);
-  if (r == VK_TIMEOUT)
-    throw Error(
-        "GPU work did not finish within " + std::to_string(ctx_->fence_timeout().count()) + " ms",
-        r, "vkWaitForFences");
-  check(r, "vkWaitForFences");
+  if (r != VK_SUCCESS) {
+    // The work may still be running and uses buffers the caller is about to free while the
+    // exception unwinds: wait for the device to finish (or declare itself lost) first.
+    vkDeviceWaitIdle(dev);
+    in_flight_ = false;
+    vkResetFences(dev, 1, &fence_);
+    reset_recording();
+    if (r == VK_TIMEOUT)
+      throw Error(
+          "GPU work did not finish within " + std::to_string(ctx_->fence_timeout().count()) + " ms",
+          r, "vkWaitForFences");
+    check(r, "vkWaitForFences");
+  }
   in_flight_ = false;
   FUSION_VK(vkResetFences(dev, 1, &fence_));
 
@@ -268,10 +288,22 @@ void Sequence::submit() {
       timings_.push_back({labels_[i], dt * lim.timestamp_period_ns * 1e-6});
     }
   }
-  FUSION_VK(vkResetCommandPool(dev, pool_, 0));
+  reset_recording();
+  ctx_->check_validation();
+}
+
+void Sequence::reset_recording() noexcept {
+  VkDevice dev = ctx_->device();
+  if (recording_) vkEndCommandBuffer(cmd_);
+  recording_ = false;
+  pending_ = false;
+  vkResetCommandPool(dev, pool_, 0);
   for (auto& p : descriptor_pools_) vkDestroyDescriptorPool(dev, p.pool, nullptr);
   descriptor_pools_.clear();
-  ctx_->check_validation();
+}
+
+void Sequence::discard() noexcept {
+  if (!in_flight_) reset_recording();
 }
 
 double Sequence::ms(std::string_view label) const {

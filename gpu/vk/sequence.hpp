@@ -75,8 +75,14 @@ class Sequence {
   void set_auto_barriers(bool on) { auto_barriers_ = on; }
 
   /// Submits what was recorded, waits for it, and makes the results visible to the host.
-  /// Afterwards the sequence is empty and can record again.
+  /// Afterwards the sequence is empty and can record again, also after an error: a submission
+  /// that times out or fails is waited for (the device idles or reports loss) before the error
+  /// is thrown, so the buffers it used may be freed.
   void submit();
+
+  /// Drops what was recorded since the last submit() (after an error between recording and
+  /// submitting, so the next submit() does not run stale commands).
+  void discard() noexcept;
 
   /// Timings of the labelled commands of the last submit(), in recording order (empty where
   /// the device has no timestamps).
@@ -86,6 +92,7 @@ class Sequence {
 
  private:
   void release() noexcept;
+  void reset_recording() noexcept;
   void begin();
   void before_command();
   VkDescriptorSet allocate_set(const Kernel& kernel);

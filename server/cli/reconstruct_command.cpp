@@ -108,9 +108,11 @@ int run_reconstruct(int argc, char** argv) {
     else if (a == "--max-depth")
       options.max_depth_m = parse_float(a, value());
     else if (a == "--max-frames") {
-      float n = parse_float(a, value());
-      if (n < 1 || n != std::floor(n))
-        throw std::invalid_argument("--max-frames must be a positive integer");
+      std::string text = value();
+      std::uint64_t n = 0;
+      auto [p, ec] = std::from_chars(text.data(), text.data() + text.size(), n);
+      if (ec != std::errc() || p != text.data() + text.size() || n == 0)
+        throw std::invalid_argument("--max-frames: '" + text + "' is not a positive integer");
       options.max_frames = dataset_options.max_frames = static_cast<std::size_t>(n);
     } else if (a == "--intrinsics")
       dataset_options.intrinsics = ingest::parse_intrinsics(value());

@@ -66,6 +66,13 @@ std::size_t nearest(const std::vector<ListEntry>& entries, double t) {
 }
 
 fs::path checked_file(const fs::path& dir, const fs::path& list, const ListEntry& e) {
+  // Lists name files inside the dataset: an uploaded dataset must not reach the host's others.
+  const fs::path rel(e.file);
+  bool escapes = rel.is_absolute() || rel.has_root_name();
+  for (const auto& part : rel) escapes = escapes || part == "..";
+  if (escapes)
+    throw DatasetError(where(list, e.line) + ": " + rel.string() +
+                       " is outside the dataset folder");
   const fs::path path = dir / e.file;
   std::error_code ec;
   if (!fs::is_regular_file(path, ec)) {

@@ -27,8 +27,8 @@ void validate(const ReconstructOptions& o) {
     bad("--volume-size must span at least four voxels");
   if (o.volume_size_m / o.voxel_size_m > 1024)
     bad("--volume-size / --voxel-size gives more than 1024 voxels per axis");
-  if (o.truncation_m < 0 || (o.truncation_m > 0 && o.truncation_m < o.voxel_size_m))
-    bad("--truncation must be at least one voxel");
+  if (o.truncation_m < 0 || (o.truncation_m > 0 && o.truncation_m < 2 * o.voxel_size_m))
+    bad("--truncation must be at least two voxels");
   if (!(o.min_depth_m >= 0) || !(o.max_depth_m > o.min_depth_m))
     bad("need 0 <= min depth < max depth");
 }
@@ -92,10 +92,6 @@ ReconstructResult reconstruct(const std::shared_ptr<gpu::Context>& ctx,
   const std::size_t total =
       options.max_frames ? std::min(options.max_frames, source.size()) : source.size();
   if (total == 0) throw std::invalid_argument(source.name() + ": the dataset has no frames");
-  if (!source.has_poses())
-    throw std::invalid_argument(source.name() +
-                                ": --poses given needs a pose for every frame (TUM "
-                                "groundtruth.txt or 7-Scenes frame-*.pose.txt)");
   const proto::Intrinsics& k = source.intrinsics();
 
   gpu::PreprocessOptions pre_options;
@@ -132,7 +128,10 @@ ReconstructResult reconstruct(const std::shared_ptr<gpu::Context>& ctx,
     ++integrated;
     if (progress) progress(i + 1, total);
   }
-  if (!volume) throw std::invalid_argument(source.name() + ": no frame has a pose");
+  if (!volume)
+    throw std::invalid_argument(source.name() +
+                                ": no frame has a pose; --poses given needs them (TUM "
+                                "groundtruth.txt or 7-Scenes frame-*.pose.txt)");
 
   auto t2 = Clock::now();
   gpu::ModelMaps maps(ctx, k);

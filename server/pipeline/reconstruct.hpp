@@ -47,9 +47,9 @@ struct ReconstructResult {
 /// The volume placement the options give for a first camera pose.
 gpu::VolumeConfig volume_config(const ReconstructOptions& options, const proto::Pose& first_pose);
 
-/// Fuses every frame that has a pose (T_world_camera) at that pose. Throws std::invalid_argument
-/// when the source has no poses at all or the options are out of range, and lets reader and GPU
-/// errors through.
+/// Fuses every frame that has a pose (T_world_camera) at that pose and skips the others (counted
+/// and warned about). Throws std::invalid_argument when no frame has a pose or the options are
+/// out of range, and lets reader and GPU errors through.
 ReconstructResult reconstruct(const std::shared_ptr<gpu::Context>& ctx,
                               const ingest::FrameSource& source, const ReconstructOptions& options,
                               const Progress& progress = {});

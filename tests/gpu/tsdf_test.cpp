@@ -336,8 +336,11 @@ TEST_F(GpuTest, BadIntegrationInputIsRefused) {
   proto::Pose skew = kIdentity;
   skew[0] = 2;
   EXPECT_THROW(vol.integrate(pre.raw_depth_m(), {}, f.k, skew), std::invalid_argument);
+  proto::Pose mirror = kIdentity;
+  mirror[0] = -1;  // orthonormal, but a reflection
+  EXPECT_THROW(vol.integrate(pre.raw_depth_m(), {}, f.k, mirror), std::invalid_argument);
   VolumeConfig bad = cube_config(16, 0.02f, {0, 0, 0});
-  bad.truncation_m = 0.001f;
+  bad.truncation_m = 0.03f;  // under two voxels: raycast normals would find no samples
   EXPECT_THROW(TsdfVolume(ctx, bad), std::invalid_argument);
 }
 

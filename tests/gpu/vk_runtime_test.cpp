@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <cstdint>
 #include <numeric>
 #include <string>
@@ -207,6 +208,51 @@ TEST_F(GpuTest, DispatchesBeyondTheGroupCountLimitAreSplit) {
   auto h = hits.download<std::uint32_t>();
   for (std::uint32_t y = 0; y < gy; ++y)
     for (std::uint32_t x = 0; x < gx; ++x) ASSERT_EQ(h[y * gx + x], x + 1) << x << "," << y;
+}
+
+TEST(ContextTest, ATimedOutSubmissionIsAnErrorAndNothingIsFreedUnderTheGpu) {
+  ContextOptions o;
+  o.fence_timeout = std::chrono::milliseconds(1);
+  auto ctx = Context::create(o);
+  Kernel k = test_kernel(ctx, "group_index", 0);
+  Sequence seq(ctx);
+  {
+    Buffer hits(ctx, std::uint64_t(70000) * 8 * 4, Memory::DeviceLocal, "hits");
+    for (int r = 0; r < 8; ++r) seq.dispatch(k, {&hits}, Groups{70000, 8, 1});
+    try {
+      seq.submit();
+    } catch (const Error& e) {
+      // A device fast enough finishes in time; otherwise the error says what happened.
+      EXPECT_EQ(e.result(), VK_TIMEOUT) << e.what();
+    }
+  }  // `hits` is freed here: only safe because the timed-out work was waited for
+  // The sequence records and runs again (a tiny job may itself exceed 1 ms: that is an error,
+  // not a crash or a validation message).
+  Buffer small(ctx, 64, Memory::HostVisible, "small");
+  seq.fill(small, 7);
+  try {
+    seq.submit();
+    EXPECT_EQ(small.download<std::uint32_t>()[3], 7u);
+  } catch (const Error& e) {
+    EXPECT_EQ(e.result(), VK_TIMEOUT) << e.what();
+  }
+  EXPECT_TRUE(ctx->take_validation_messages().empty());
+}
+
+TEST_F(GpuTest, AddressedBuffersPastTheBindingRangeRoundTrip) {
+  if (!ctx->features().buffer_device_address) GTEST_SKIP() << "no buffer device addresses";
+  const std::uint64_t n = ctx->limits().max_storage_buffer_range + 4096;
+  if (n > ctx->limits().max_memory_allocation_size) GTEST_SKIP() << "allocation limit";
+  Buffer big(ctx, n, Memory::DeviceLocal, "big volume", Buffer::Use::Addressed);
+  EXPECT_NE(big.device_address(), 0u);
+  std::vector<std::uint8_t> tail = pattern(4096);
+  big.upload(tail, n - 4096);
+  std::vector<std::uint8_t> all(n);
+  big.download(std::span<std::uint8_t>(all));  // staging past the binding range
+  EXPECT_TRUE(std::equal(tail.begin(), tail.end(), all.end() - 4096));
+  Kernel add = test_kernel(ctx, "add_one", sizeof(CountPush));
+  Sequence seq(ctx);
+  EXPECT_THROW(seq.dispatch(add, {&big}, CountPush{1}, Groups{1}), Error);  // too big to bind
 }
 
 TEST_F(GpuTest, MissingBindingIsAnErrorNamingIt) {

@@ -307,6 +307,16 @@ TEST_F(ReadersTest, TumErrorsNameTheFile) {
   expect_error<DatasetError>([&] { open_dataset(dir); }, {"depth.txt", "no depth images"});
 }
 
+TEST_F(ReadersTest, TumListsCannotReachOutsideTheDataset) {
+  const fs::path dir = dir_ / "tum";
+  write_tum(dir);
+  const std::string first = fixed(tum_depth_time(0), 6);
+  write_text(dir / "depth.txt", first + " ../../etc/secret.png\n");
+  expect_error<DatasetError>([&] { open_dataset(dir); }, {"outside the dataset", "depth.txt:1"});
+  write_text(dir / "depth.txt", first + " /etc/secret.png\n");
+  expect_error<DatasetError>([&] { open_dataset(dir); }, {"outside the dataset"});
+}
+
 TEST(TumTrajectory, PoseAtInterpolatesAndFallsBackToNearest) {
   std::vector<TumPoseSample> trajectory = {
       {1.0, {0, 0, 0}, {0, 0, 0, 1}},

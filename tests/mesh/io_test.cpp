@@ -42,6 +42,9 @@ Arrays sample() {
   return m;
 }
 
+// Colours stored as bytes come back within half a step (plus float rounding at a step's middle).
+constexpr float kByteStep = 0.5f / 255 + 1e-6f;
+
 struct Case {
   Format format;
   bool ascii;
@@ -84,9 +87,9 @@ TEST_P(RoundTrip, KeepsPositionsFacesAndColours) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Formats, RoundTrip,
-                         ::testing::Values(Case{Format::Ply, false, true, 0.5f / 255},
-                                           Case{Format::Ply, true, true, 0.5f / 255},
-                                           Case{Format::Off, true, true, 0.5f / 255},
+                         ::testing::Values(Case{Format::Ply, false, true, kByteStep},
+                                           Case{Format::Ply, true, true, kByteStep},
+                                           Case{Format::Off, true, true, kByteStep},
                                            Case{Format::Obj, true, true, 0},
                                            Case{Format::Stl, false, false, 0},
                                            Case{Format::Stl, true, false, 0}),
@@ -257,6 +260,29 @@ TEST(BrokenInput, EachKindGivesItsError) {
   expect_error("solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\n", Format::Stl, "truncated");
   expect_error("ply\nformat ascii 1.0\nelement vertex 1\nproperty float q\nend_header\n1\n",
                std::nullopt, "lacks x, y or z");
+}
+
+TEST(BrokenInput, HostileCountsAndTokensStayCheap) {
+  // An element without properties but with an absurd count holds no data: no loop over it.
+  std::string empty_element =
+      "ply\nformat ascii 1.0\nelement junk 1000000000000000000\nelement vertex 1\n"
+      "property float x\nproperty float y\nproperty float z\nend_header\n1 2 3\n";
+  EXPECT_EQ(read_mesh(empty_element, std::nullopt, "junk.ply").mesh.positions.size(), 1u);
+  // A list length that is not a whole number in range.
+  expect_error(
+      "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+      "property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
+      "0 0 0\n1 0 0\n0 1 0\nnan 0 1 2\n",
+      std::nullopt, "invalid list length");
+  // Counts the file cannot hold are refused before anything is allocated for them.
+  expect_error("CNOFF 25000000 0\n" + std::string(1000, 'x'), std::nullopt, "more than the file");
+  // A megabyte "token" is quoted, not copied whole into the message.
+  try {
+    read_mesh("OFF\n1 0 0\n" + std::string(1 << 20, '7') + "x 0 0\n", std::nullopt, "long.off");
+    ADD_FAILURE() << "accepted a garbage coordinate";
+  } catch (const FormatError& e) {
+    EXPECT_LT(std::string(e.what()).size(), 200u) << std::string(e.what()).substr(0, 200);
+  }
 }
 
 TEST(BrokenInput, RandomCorruptionNeverCrashes) {
