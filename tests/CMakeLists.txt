@@ -43,6 +43,6 @@ add_test(NAME cli.mesh COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/mesh_cli.sh $<TAR
 add_test(NAME cli.reconstruct
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/reconstruct.sh $<TARGET_FILE:fusion>)
 
-add_executable(ingest_tests ingest/image_test.cpp ingest/readers_test.cpp)
+add_executable(ingest_tests ingest/image_test.cpp ingest/readers_test.cpp ingest/test_jpeg.cpp)
 target_link_libraries(ingest_tests PRIVATE fusion_ingest PNG::PNG JPEG::JPEG GTest::gtest_main)
 gtest_discover_tests(ingest_tests DISCOVERY_MODE PRE_TEST)

@@ -18,6 +18,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "tests/bench/bench_util.hpp"
+
 #include "gpu/fusion/preprocess.hpp"
 #include "gpu/fusion/tsdf_volume.hpp"
 #include "server/ingest/image.hpp"
@@ -25,18 +27,11 @@
 #include "server/pipeline/reconstruct.hpp"
 
 using namespace fusion;
-using Clock = std::chrono::steady_clock;
+using bench::Clock;
+using bench::median;
+using bench::ms_since;
 
 namespace {
-
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v.empty() ? 0 : v[v.size() / 2];
-}
-
-double ms_since(Clock::time_point t) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - t).count();
-}
 
 // Host memory bandwidth: read + write bytes per second of a large memcpy, median of 5.
 double memcpy_gbps() {
@@ -50,16 +45,6 @@ double memcpy_gbps() {
     a[r] = b[n - 1 - r];  // keep the copies observable
   }
   return 2.0 * n / (median(s) * 1e6);
-}
-
-std::string run(const std::string& cmd) {
-  std::string out;
-  if (FILE* p = popen(cmd.c_str(), "r")) {
-    char buf[4096];
-    while (std::size_t n = fread(buf, 1, sizeof buf, p)) out.append(buf, n);
-    pclose(p);
-  }
-  return out;
 }
 
 }  // namespace
@@ -197,8 +182,9 @@ int main(int argc, char** argv) {
                                {"frames", manifest_frames}};
     std::ofstream(tmp / "manifest.json") << manifest.dump();
     nlohmann::json peer = nlohmann::json::parse(
-        run("/usr/bin/python3 " + std::string(FUSION_BENCH_DIR) + "/fusion_open3d.py " +
-            (tmp / "manifest.json").string() + " 2>/dev/null"),
+        bench::run_command("/usr/bin/python3 " + std::string(FUSION_BENCH_DIR) +
+                           "/fusion_open3d.py " + (tmp / "manifest.json").string() +
+                           " 2>/dev/null"),
         nullptr, false);
     if (peer.is_object() && peer.contains("uniform")) {
       for (const char* kind : {"uniform", "scalable"}) {

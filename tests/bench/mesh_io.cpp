@@ -17,19 +17,17 @@
 
 #include <nlohmann/json.hpp>
 
+#include "tests/bench/bench_util.hpp"
+
 #include "mesh/check.hpp"
 #include "mesh/io.hpp"
 #include "mesh/metrics.hpp"
 
 using namespace fusion;
-using Clock = std::chrono::steady_clock;
+using bench::Clock;
+using bench::median;
 
 namespace {
-
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v[v.size() / 2];
-}
 
 // A wavy coloured height field of about `faces` triangles.
 mesh::Arrays grid(std::size_t faces) {
@@ -48,16 +46,6 @@ mesh::Arrays grid(std::size_t faces) {
       m.faces.push_back({a + 1, a + n + 1, a + n});
     }
   return m;
-}
-
-std::string run(const std::string& cmd) {
-  std::string out;
-  if (FILE* p = popen(cmd.c_str(), "r")) {
-    char buf[4096];
-    while (std::size_t n = fread(buf, 1, sizeof buf, p)) out.append(buf, n);
-    pclose(p);
-  }
-  return out;
 }
 
 }  // namespace
@@ -110,9 +98,9 @@ int main(int argc, char** argv) {
       j["fusiond_median_s"] = s;
       return j;
     };
-    std::string peer_text =
-        run("/usr/bin/python3 " + std::string(FUSION_BENCH_DIR) + "/mesh_io_open3d.py " +
-            file.string() + " " + o3d_out.string() + " " + std::to_string(runs) + " 2>/dev/null");
+    std::string peer_text = bench::run_command(
+        "/usr/bin/python3 " + std::string(FUSION_BENCH_DIR) + "/mesh_io_open3d.py " +
+        file.string() + " " + o3d_out.string() + " " + std::to_string(runs) + " 2>/dev/null");
     nlohmann::json peer = nlohmann::json::parse(peer_text, nullptr, false);
     nlohmann::json r = line("read", read_s), w = line("write", write_s);
     if (peer.is_object() && peer.contains("read_s")) {

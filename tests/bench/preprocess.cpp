@@ -16,21 +16,17 @@
 
 #include <nlohmann/json.hpp>
 
+#include "tests/bench/bench_util.hpp"
+
 #include "gpu/fusion/preprocess.hpp"
 #include "tests/reference/preprocess_ref.hpp"
 #include "tests/support/scenes.hpp"
 
 using namespace fusion;
-using Clock = std::chrono::steady_clock;
+using bench::Clock;
+using bench::median;
 
 namespace {
-
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v.empty()
-             ? 0
-             : (v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]));
-}
 
 double time_ms(const std::function<void()>& f) {
   auto t0 = Clock::now();

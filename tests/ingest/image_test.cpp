@@ -23,6 +23,7 @@
 #include <unistd.h>
 
 #include "server/ingest/image.hpp"
+#include "tests/ingest/test_jpeg.hpp"
 
 namespace fusion::ingest {
 namespace {
@@ -94,60 +95,6 @@ std::string libpng_encode(const PngSpec& spec, std::vector<std::uint8_t> raw) {
   png_destroy_write_struct(&png, &info);
   EXPECT_TRUE(ok) << "libpng failed writing a test image";
   return out;
-}
-
-// A JPEG from 8-bit pixels (components 1 or 3), through libjpeg.
-struct JpegTestError {
-  jpeg_error_mgr pub;
-  std::jmp_buf jump;
-};
-
-void jpeg_test_error_exit(j_common_ptr cinfo) {
-  std::longjmp(reinterpret_cast<JpegTestError*>(cinfo->err)->jump, 1);
-}
-
-// Owns a libjpeg compressor and its output buffer.
-struct JpegTestWriter {
-  jpeg_compress_struct cinfo{};
-  JpegTestError err{};
-  unsigned char* buffer = nullptr;
-  unsigned long size = 0;
-  ~JpegTestWriter() {
-    jpeg_destroy_compress(&cinfo);
-    std::free(buffer);
-  }
-};
-
-// libjpeg longjmps here on error, so only trivially destructible locals.
-bool libjpeg_write_protected(JpegTestWriter* j, std::uint32_t w, std::uint32_t h, int components,
-                             const std::uint8_t* pixels, int quality) {
-  j->cinfo.err = jpeg_std_error(&j->err.pub);
-  j->err.pub.error_exit = jpeg_test_error_exit;
-  if (setjmp(j->err.jump)) return false;
-  jpeg_create_compress(&j->cinfo);
-  jpeg_mem_dest(&j->cinfo, &j->buffer, &j->size);
-  j->cinfo.image_width = w;
-  j->cinfo.image_height = h;
-  j->cinfo.input_components = components;
-  j->cinfo.in_color_space = components == 1 ? JCS_GRAYSCALE : JCS_RGB;
-  jpeg_set_defaults(&j->cinfo);
-  jpeg_set_quality(&j->cinfo, quality, TRUE);
-  jpeg_start_compress(&j->cinfo, TRUE);
-  while (j->cinfo.next_scanline < j->cinfo.image_height) {
-    JSAMPROW row = const_cast<JSAMPROW>(pixels + std::size_t{j->cinfo.next_scanline} * w *
-                                                     static_cast<std::size_t>(components));
-    jpeg_write_scanlines(&j->cinfo, &row, 1);
-  }
-  jpeg_finish_compress(&j->cinfo);
-  return true;
-}
-
-std::string libjpeg_encode(std::uint32_t w, std::uint32_t h, int components,
-                           const std::vector<std::uint8_t>& pixels, int quality) {
-  JpegTestWriter j;
-  const bool ok = libjpeg_write_protected(&j, w, h, components, pixels.data(), quality);
-  EXPECT_TRUE(ok) << "libjpeg failed writing a test image";
-  return ok ? std::string(reinterpret_cast<char*>(j.buffer), j.size) : std::string();
 }
 
 Image8 random_image(std::uint32_t w, std::uint32_t h, std::uint32_t channels, unsigned seed) {
@@ -314,7 +261,7 @@ TEST_F(ImageTest, SixteenBitOneBitAndInterlacedPngsConvert) {
 
 TEST_F(ImageTest, JpegDecodesApproximately) {
   const Image8 source = gradient(64, 48);
-  const std::string jpeg = libjpeg_encode(64, 48, 3, source.pixels, 95);
+  const std::string jpeg = test::libjpeg_encode(64, 48, 3, source.pixels, 95);
   write_bytes(dir_ / "c.jpg", jpeg);
   for (const Image8& rgb : {read_color(jpeg, "c.jpg"), read_color(dir_ / "c.jpg")}) {
     ASSERT_EQ(rgb.width, 64u);
@@ -334,7 +281,7 @@ TEST_F(ImageTest, JpegDecodesApproximately) {
 
   // Grey JPEG: three equal channels.
   const Image8 grey = random_image(16, 8, 1, 9);
-  const Image8 from_grey = read_color(libjpeg_encode(16, 8, 1, grey.pixels, 90), "g.jpg");
+  const Image8 from_grey = read_color(test::libjpeg_encode(16, 8, 1, grey.pixels, 90), "g.jpg");
   ASSERT_EQ(from_grey.pixels.size(), 16u * 8 * 3);
   for (std::size_t i = 0; i < 16 * 8; ++i) {
     EXPECT_EQ(from_grey.pixels[i * 3], from_grey.pixels[i * 3 + 1]);
@@ -355,7 +302,7 @@ TEST_F(ImageTest, Png16RefusesOtherFormats) {
   expect_image_error([&] { read_png16(encode_png(random_image(2, 2, 3, 1)), "rgb8.png"); },
                      {"rgb8.png", "8-bit RGB"});
   const Image8 c = gradient(8, 8);
-  expect_image_error([&] { read_png16(libjpeg_encode(8, 8, 3, c.pixels, 90), "depth.jpg"); },
+  expect_image_error([&] { read_png16(test::libjpeg_encode(8, 8, 3, c.pixels, 90), "depth.jpg"); },
                      {"depth.jpg", "JPEG"});
 }
 
@@ -416,7 +363,7 @@ TEST_F(ImageTest, CorruptPngThrows) {
 
 TEST_F(ImageTest, CorruptAndTruncatedJpegThrows) {
   const Image8 source = gradient(32, 24);
-  const std::string jpeg = libjpeg_encode(32, 24, 3, source.pixels, 90);
+  const std::string jpeg = test::libjpeg_encode(32, 24, 3, source.pixels, 90);
   for (std::size_t n = 1; n < jpeg.size(); ++n)
     expect_image_error([&] { read_color(std::string_view(jpeg).substr(0, n), "cut.jpg"); },
                        {"cut.jpg"});
@@ -442,7 +389,7 @@ TEST_F(ImageTest, OversizedAndZeroSizedImagesAreRefused) {
       [&] { read_png16(libpng_encode(tall, std::vector<std::uint8_t>(40000)), "tall.png"); },
       {"tall.png", "1x20000"});
   const std::vector<std::uint8_t> row(16400 * 3, 128);
-  expect_image_error([&] { read_color(libjpeg_encode(16400, 1, 3, row, 50), "wide.jpg"); },
+  expect_image_error([&] { read_color(test::libjpeg_encode(16400, 1, 3, row, 50), "wide.jpg"); },
                      {"wide.jpg", "16400x1"});
 
   // A PNG whose IHDR (with a valid CRC) says width 0.

@@ -6,8 +6,6 @@
 #include <cstddef>
 #include <cstdio>
 
-#include <jpeglib.h>
-
 #include <unistd.h>
 
 #include <algorithm>
@@ -27,6 +25,7 @@
 #include "server/ingest/open_dataset.hpp"
 #include "server/ingest/seven_scenes.hpp"
 #include "server/ingest/tum.hpp"
+#include "tests/ingest/test_jpeg.hpp"
 
 namespace fusion::ingest {
 namespace {
@@ -75,54 +74,8 @@ bool any_warning_has(const FrameSource& source, const std::vector<std::string>& 
   return false;
 }
 
-// JPEG encoding through libjpeg (the library under test only decodes JPEG).
-struct JpegTestError {
-  jpeg_error_mgr pub;
-  std::jmp_buf jump;
-};
-
-void jpeg_test_error_exit(j_common_ptr cinfo) {
-  std::longjmp(reinterpret_cast<JpegTestError*>(cinfo->err)->jump, 1);
-}
-
-struct JpegTestWriter {
-  jpeg_compress_struct cinfo{};
-  JpegTestError err{};
-  unsigned char* buffer = nullptr;
-  unsigned long size = 0;
-  ~JpegTestWriter() {
-    jpeg_destroy_compress(&cinfo);
-    std::free(buffer);
-  }
-};
-
-// libjpeg longjmps here on error, so only trivially destructible locals.
-bool libjpeg_write_protected(JpegTestWriter* j, const Image8* image) {
-  j->cinfo.err = jpeg_std_error(&j->err.pub);
-  j->err.pub.error_exit = jpeg_test_error_exit;
-  if (setjmp(j->err.jump)) return false;
-  jpeg_create_compress(&j->cinfo);
-  jpeg_mem_dest(&j->cinfo, &j->buffer, &j->size);
-  j->cinfo.image_width = image->width;
-  j->cinfo.image_height = image->height;
-  j->cinfo.input_components = 3;
-  j->cinfo.in_color_space = JCS_RGB;
-  jpeg_set_defaults(&j->cinfo);
-  jpeg_set_quality(&j->cinfo, 95, TRUE);
-  jpeg_start_compress(&j->cinfo, TRUE);
-  while (j->cinfo.next_scanline < j->cinfo.image_height) {
-    JSAMPROW row = const_cast<JSAMPROW>(image->pixels.data() +
-                                        std::size_t{j->cinfo.next_scanline} * image->width * 3);
-    jpeg_write_scanlines(&j->cinfo, &row, 1);
-  }
-  jpeg_finish_compress(&j->cinfo);
-  return true;
-}
-
 void write_jpeg(const fs::path& path, const Image8& image) {
-  JpegTestWriter j;
-  ASSERT_TRUE(libjpeg_write_protected(&j, &image));
-  write_text(path, std::string(reinterpret_cast<char*>(j.buffer), j.size));
+  write_text(path, test::libjpeg_encode(image.width, image.height, 3, image.pixels));
 }
 
 Image8 flat_rgb(std::uint32_t w, std::uint32_t h, std::uint8_t r, std::uint8_t g, std::uint8_t b) {
