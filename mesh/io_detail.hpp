@@ -21,8 +21,14 @@ namespace fusion::mesh::detail {
 /// A token for an error message, quoted and cut to 40 characters (a corrupt file can hold
 /// megabytes in one "token").
 inline std::string quote(std::string_view tok) {
-  if (tok.size() > 40) return "'" + std::string(tok.substr(0, 40)) + "...'";
-  return "'" + std::string(tok) + "'";
+  // Appended piece by piece: GCC 12 warns falsely (-Wrestrict) on "'" + std::string(...).
+  std::string out;
+  out.reserve(46);
+  out += '\'';
+  out.append(tok.substr(0, 40));
+  if (tok.size() > 40) out += "...";
+  out += '\'';
+  return out;
 }
 
 inline bool is_space(char c) {
