@@ -12,5 +12,6 @@ target_link_libraries(fusion_vk PUBLIC Vulkan::Vulkan PRIVATE fusion_shaders)
 add_library(fusion_gpu_fusion STATIC
   fusion/preprocess.cpp
   fusion/tsdf_volume.cpp
-  fusion/marching_cubes_table.cpp)
-target_link_libraries(fusion_gpu_fusion PUBLIC fusion_vk fusion_proto)
+  fusion/marching_cubes_table.cpp
+  fusion/tracker.cpp)
+target_link_libraries(fusion_gpu_fusion PUBLIC fusion_vk fusion_proto PRIVATE Eigen3::Eigen)

@@ -143,6 +143,31 @@ struct MarchingParams {
   uint pad1;
 };
 
+
+// icp.comp: one Gauss-Newton step of projective point-to-plane ICP at one pyramid level. The
+// current frame's vertices and normals (camera frame) meet the model maps raycast at the previous
+// pose (world frame). The 6x6 system is built in the current camera frame: unknown x = (w, v)
+// with T_new = T * exp(x). Read from a storage buffer.
+struct IcpParams {
+  // Current estimate T_world_camera, row-major 3x4.
+  float r00, r01, r02, t0;
+  float r10, r11, r12, t1;
+  float r20, r21, r22, t2;
+  // The model's camera: T_camera_world of the previous pose, row-major 3x4.
+  float m00, m01, m02, mt0;
+  float m10, m11, m12, mt1;
+  float m20, m21, m22, mt2;
+  float fx, fy, cx, cy;  // of this level (model maps are raycast at this level's size)
+  uint width;
+  uint height;
+  float max_distance_m;  // correspondences further apart are rejected
+  float min_normal_cos;  // and those whose normals differ by more than acos of this
+};
+
+// Values each workgroup of icp.comp sums: 21 of the upper triangle of A^T A, 6 of A^T b, then
+// the residual sum of squares and the inlier count.
+#define FUSION_ICP_TERMS 29
+
 #ifdef __cplusplus
 static_assert(sizeof(VolumeParams) == 40);
 }  // namespace fusion::shader
