@@ -8,8 +8,8 @@ target_include_directories(fusion_ingest PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(fusion_ingest PUBLIC fusion_proto PRIVATE PNG::PNG JPEG::JPEG)
 
 # server/pipeline: a reconstruction job, frames -> gpu/fusion -> mesh -> files.
-add_library(fusion_pipeline STATIC pipeline/reconstruct.cpp)
-target_link_libraries(fusion_pipeline PUBLIC fusion_gpu_fusion fusion_mesh fusion_ingest
+add_library(fusion_pipeline STATIC pipeline/reconstruct.cpp pipeline/trajectory.cpp)
+target_link_libraries(fusion_pipeline PRIVATE Eigen3::Eigen PUBLIC fusion_gpu_fusion fusion_mesh fusion_ingest
                                              nlohmann_json::nlohmann_json)
 
 # server/cli: the `fusion` command.

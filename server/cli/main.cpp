@@ -17,7 +17,8 @@ void usage(std::ostream& out) {
          "  info       the Vulkan device in use and every device seen, as JSON\n"
          "  mesh-info  counts, checks and statistics of a mesh file\n"
          "  convert    convert (and optionally repair) a mesh between formats\n"
-         "  reconstruct  fuse a TUM or 7-Scenes dataset into a coloured mesh\n"
+         "  reconstruct  track and fuse a TUM or 7-Scenes dataset into a coloured mesh\n"
+         "  ate        absolute trajectory error of an estimate against ground truth\n"
          "run 'fusion <command> --help' for a command's options\n";
 }
 
@@ -34,6 +35,7 @@ int main(int argc, char** argv) {
     if (command == "mesh-info") return fusion::cli::run_mesh_info(argc, argv);
     if (command == "convert") return fusion::cli::run_convert(argc, argv);
     if (command == "reconstruct") return fusion::cli::run_reconstruct(argc, argv);
+    if (command == "ate") return fusion::cli::run_ate(argc, argv);
     if (command == "-h" || command == "--help" || command == "help") {
       usage(std::cout);
       return 0;

@@ -18,8 +18,9 @@ namespace {
 const char* kUsage =
     "usage: fusion reconstruct DATASET -o OUTDIR [options]\n"
     "Fuses a TUM RGB-D or 7-Scenes folder into a coloured mesh. Writes OUTDIR/mesh.ply,\n"
-    "preview-normals.png, preview-color.png and stats.json.\n"
-    "  --poses given           fuse at the dataset's poses (groundtruth.txt, frame-*.pose.txt)\n"
+    "preview-normals.png, preview-color.png, trajectory.txt and stats.json.\n"
+    "  --poses icp|given       track with ICP (default; the first camera is the origin) or fuse\n"
+    "                          at the dataset's poses (groundtruth.txt, frame-*.pose.txt)\n"
     "  --voxel-size M          voxel edge in metres (default 0.01)\n"
     "  --volume-size M         side of the cubic volume in metres (default 3)\n"
     "  --volume-origin X,Y,Z   world position of its minimum corner (default: in front of\n"
@@ -76,8 +77,23 @@ class ProgressReport {
 
 }  // namespace
 
+int run_ate(int argc, char** argv) {
+  if (argc != 4 || std::string(argv[2]) == "--help") {
+    std::cerr << "usage: fusion ate ESTIMATE GROUND_TRUTH\n"
+                 "Absolute trajectory error of two TUM-format trajectories (rigid alignment,\n"
+                 "timestamps matched within 20 ms), as JSON.\n";
+    return argc == 3 ? 0 : 2;
+  }
+  auto a = pipeline::absolute_trajectory_error(pipeline::read_trajectory(argv[2]),
+                                               pipeline::read_trajectory(argv[3]));
+  nlohmann::json j = {{"rmse_m", a.rmse_m}, {"mean_m", a.mean_m},   {"median_m", a.median_m},
+                      {"max_m", a.max_m},   {"matched", a.matched}, {"estimated", a.estimated}};
+  std::cout << j.dump(2) << "\n";
+  return 0;
+}
+
 int run_reconstruct(int argc, char** argv) {
-  std::string dataset, outdir, poses = "given";
+  std::string dataset, outdir, poses = "icp";
   pipeline::ReconstructOptions options;
   ingest::DatasetOptions dataset_options;
   gpu::ContextOptions ctx_options;
@@ -129,9 +145,12 @@ int run_reconstruct(int argc, char** argv) {
     std::cerr << kUsage;
     return 2;
   }
-  if (poses != "given")
-    throw std::invalid_argument("--poses " + poses +
-                                ": only 'given' is available (ICP tracking is not built yet)");
+  if (poses == "icp")
+    options.poses = pipeline::ReconstructOptions::Poses::Icp;
+  else if (poses == "given")
+    options.poses = pipeline::ReconstructOptions::Poses::Given;
+  else
+    throw std::invalid_argument("--poses must be 'icp' or 'given', not '" + poses + "'");
 
   auto source = ingest::open_dataset(dataset, dataset_options);
   auto ctx = gpu::Context::create(ctx_options);
@@ -142,6 +161,11 @@ int run_reconstruct(int argc, char** argv) {
   pipeline::ReconstructResult r = pipeline::reconstruct(ctx, *source, options, std::ref(progress));
   pipeline::write_outputs(r, outdir);
   for (const auto& w : r.warnings) std::cerr << "warning: " << w << "\n";
+  const auto& ate = r.stats["tracking"]["ate_vs_ground_truth"];
+  if (!ate.is_null())
+    std::cerr << "reconstruct: ATE against the dataset's ground truth "
+              << ate["rmse_m"].get<double>() * 100 << " cm RMSE over " << ate["matched"]
+              << " frames, " << r.stats["frames"]["lost"] << " frames lost\n";
   const auto& check = r.stats["mesh"]["check"];
   std::cerr << "reconstruct: wrote " << outdir << "/mesh.ply (" << r.mesh.vertex_count()
             << " vertices, " << r.mesh.face_count() << " faces, "

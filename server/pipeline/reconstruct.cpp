@@ -94,37 +94,64 @@ ReconstructResult reconstruct(const std::shared_ptr<gpu::Context>& ctx,
   if (total == 0) throw std::invalid_argument(source.name() + ": the dataset has no frames");
   const proto::Intrinsics& k = source.intrinsics();
 
+  const bool icp = options.poses == ReconstructOptions::Poses::Icp;
   gpu::PreprocessOptions pre_options;
   pre_options.min_depth_m = options.min_depth_m;
   pre_options.max_depth_m = options.max_depth_m;
-  pre_options.levels = 1;  // given poses: integration uses the raw metric depth only
-  pre_options.filter = false;
+  if (!icp) {
+    pre_options.levels = 1;  // given poses: integration uses the raw metric depth only
+    pre_options.filter = false;
+  }
   gpu::DepthPreprocessor pre(ctx, k, pre_options);
+  std::optional<gpu::Tracker> tracker;
+  if (icp) tracker.emplace(ctx, k, options.tracker);
 
   std::optional<gpu::TsdfVolume> volume;
   ReconstructResult result;
-  double decode_ms = 0, preprocess_gpu_ms = 0, integrate_gpu_ms = 0, frame_wall_ms = 0;
+  double decode_ms = 0, preprocess_gpu_ms = 0, integrate_gpu_ms = 0, icp_gpu_ms = 0,
+         track_wall_ms = 0, frame_wall_ms = 0;
   std::uint64_t integrated_voxels = 0;
-  std::size_t integrated = 0, skipped = 0;
+  std::size_t integrated = 0, skipped = 0, lost = 0;
+  nlohmann::json lost_frames = nlohmann::json::array();
+  std::vector<StampedPose> truth;
   proto::Pose last_pose{};
+  const proto::Pose identity = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
   for (std::size_t i = 0; i < total; ++i) {
     auto t0 = Clock::now();
     proto::Frame f = source.frame(i);
     decode_ms += ms_since(t0);
-    if (!f.T_world_camera) {
+    if (f.T_world_camera) truth.push_back({f.timestamp, *f.T_world_camera});
+    if (!icp && !f.T_world_camera) {
       ++skipped;
       if (progress) progress(i + 1, total);
       continue;
     }
-    if (!volume) volume.emplace(ctx, volume_config(options, *f.T_world_camera));
     auto t1 = Clock::now();
     pre.run(f.depth, f.depth_scale);
     for (const auto& t : pre.stage_timings()) preprocess_gpu_ms += t.ms;
-    volume->integrate(pre.raw_depth_m(), f.color, k, *f.T_world_camera);
+    proto::Pose pose = icp ? identity : *f.T_world_camera;
+    if (icp && volume) {
+      auto tt = Clock::now();
+      gpu::TrackResult r = tracker->track(pre, *volume, last_pose, last_pose);
+      track_wall_ms += ms_since(tt);
+      icp_gpu_ms += tracker->icp_ms();
+      if (!r.tracked) {
+        ++lost;
+        if (lost_frames.size() < 50)
+          lost_frames.push_back({{"frame", i}, {"status", r.status}, {"inliers", r.inliers}});
+        frame_wall_ms += ms_since(t1);
+        if (progress) progress(i + 1, total);
+        continue;  // keep the last good pose; the next frame tries to re-acquire from it
+      }
+      pose = r.T_world_camera;
+    }
+    if (!volume) volume.emplace(ctx, volume_config(options, pose));
+    volume->integrate(pre.raw_depth_m(), f.color, k, pose);
     integrate_gpu_ms += volume->timings().empty() ? 0 : volume->timings()[0].ms;
     integrated_voxels += volume->last_integrated_voxels();
     frame_wall_ms += ms_since(t1);
-    last_pose = *f.T_world_camera;
+    last_pose = pose;
+    result.trajectory.push_back({f.timestamp, pose});
     ++integrated;
     if (progress) progress(i + 1, total);
   }
@@ -157,45 +184,61 @@ ReconstructResult reconstruct(const std::shared_ptr<gpu::Context>& ctx,
   result.warnings = source.warnings();
   if (skipped)
     result.warnings.push_back(std::to_string(skipped) + " frames without a pose skipped");
+  if (lost) result.warnings.push_back(std::to_string(lost) + " frames lost by tracking, not fused");
+  nlohmann::json ate = nullptr;
+  if (icp && truth.size() >= 3 && result.trajectory.size() >= 3) {
+    AteResult a = absolute_trajectory_error(result.trajectory, truth);
+    ate = {{"rmse_m", a.rmse_m},
+           {"mean_m", a.mean_m},
+           {"median_m", a.median_m},
+           {"max_m", a.max_m},
+           {"matched", a.matched}};
+  }
   const gpu::VolumeConfig& vc = volume->config();
-  result.stats = {
-      {"dataset", source.name()},
-      {"device", ctx->info().name},
-      {"poses", "given"},
-      {"frames", {{"total", total}, {"integrated", integrated}, {"skipped_no_pose", skipped}}},
-      {"image",
-       {{"width", k.width},
-        {"height", k.height},
-        {"fx", k.fx},
-        {"fy", k.fy},
-        {"cx", k.cx},
-        {"cy", k.cy}}},
-      {"volume",
-       {{"resolution", vc.resolution},
-        {"voxel_size_m", vc.voxel_size_m},
-        {"truncation_m", vc.truncation_m},
-        {"origin_m", vc.origin_m},
-        {"voxels", volume->voxel_count()},
-        {"memory_bytes", volume->memory_bytes()},
-        {"integrated_voxels", integrated_voxels}}},
-      {"ms",
-       {{"decode", decode_ms},
-        {"preprocess_gpu", preprocess_gpu_ms},
-        {"integrate_gpu", integrate_gpu_ms},
-        {"frames_wall", frame_wall_ms},
-        {"raycast_gpu", raycast_gpu_ms},
-        {"raycast_and_previews_wall", raycast_wall_ms},
-        {"marching_cubes_gpu", mc_gpu},
-        {"marching_cubes_wall", mc_wall_ms},
-        {"total_wall", ms_since(t_start)}}},
-      {"mesh",
-       {{"vertices", result.mesh.vertex_count()},
-        {"faces", result.mesh.face_count()},
-        {"colors", result.mesh.has_colors()},
-        {"marching_cubes_check", mesh::to_json(raw_check)},
-        {"repair", mesh::to_json(repair)},
-        {"check", mesh::to_json(check)}}},
-      {"warnings", result.warnings}};
+  result.stats = {{"dataset", source.name()},
+                  {"device", ctx->info().name},
+                  {"poses", icp ? "icp" : "given"},
+                  {"frames",
+                   {{"total", total},
+                    {"integrated", integrated},
+                    {"skipped_no_pose", skipped},
+                    {"lost", lost}}},
+                  {"tracking", {{"lost_frames", lost_frames}, {"ate_vs_ground_truth", ate}}},
+                  {"image",
+                   {{"width", k.width},
+                    {"height", k.height},
+                    {"fx", k.fx},
+                    {"fy", k.fy},
+                    {"cx", k.cx},
+                    {"cy", k.cy}}},
+                  {"volume",
+                   {{"resolution", vc.resolution},
+                    {"voxel_size_m", vc.voxel_size_m},
+                    {"truncation_m", vc.truncation_m},
+                    {"origin_m", vc.origin_m},
+                    {"voxels", volume->voxel_count()},
+                    {"memory_bytes", volume->memory_bytes()},
+                    {"integrated_voxels", integrated_voxels}}},
+                  {"ms",
+                   {{"decode", decode_ms},
+                    {"preprocess_gpu", preprocess_gpu_ms},
+                    {"integrate_gpu", integrate_gpu_ms},
+                    {"icp_gpu", icp_gpu_ms},
+                    {"tracking_wall", track_wall_ms},
+                    {"frames_wall", frame_wall_ms},
+                    {"raycast_gpu", raycast_gpu_ms},
+                    {"raycast_and_previews_wall", raycast_wall_ms},
+                    {"marching_cubes_gpu", mc_gpu},
+                    {"marching_cubes_wall", mc_wall_ms},
+                    {"total_wall", ms_since(t_start)}}},
+                  {"mesh",
+                   {{"vertices", result.mesh.vertex_count()},
+                    {"faces", result.mesh.face_count()},
+                    {"colors", result.mesh.has_colors()},
+                    {"marching_cubes_check", mesh::to_json(raw_check)},
+                    {"repair", mesh::to_json(repair)},
+                    {"check", mesh::to_json(check)}}},
+                  {"warnings", result.warnings}};
   return result;
 }
 
@@ -204,6 +247,7 @@ void write_outputs(const ReconstructResult& r, const std::filesystem::path& dir)
   mesh::write_mesh(r.mesh, dir / "mesh.ply");
   ingest::write_png(dir / "preview-normals.png", r.preview_normals);
   ingest::write_png(dir / "preview-color.png", r.preview_color);
+  write_trajectory(dir / "trajectory.txt", r.trajectory);
   std::filesystem::path tmp = dir / "stats.json.tmp";
   {
     std::ofstream out(tmp);

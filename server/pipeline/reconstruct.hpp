@@ -14,15 +14,21 @@
 #include <nlohmann/json.hpp>
 
 #include "gpu/fusion/preprocess.hpp"
+#include "gpu/fusion/tracker.hpp"
 #include "gpu/fusion/tsdf_volume.hpp"
 #include "proto/frame.hpp"
 #include "proto/mesh.hpp"
 #include "server/ingest/frame_source.hpp"
 #include "server/ingest/image.hpp"
+#include "server/pipeline/trajectory.hpp"
 
 namespace fusion::pipeline {
 
 struct ReconstructOptions {
+  /// Given: fuse at the dataset's poses. Icp: track every frame against the model (KinectFusion;
+  /// the first camera is the world origin) and fuse at the tracked poses.
+  enum class Poses { Given, Icp } poses = Poses::Icp;
+  gpu::TrackerOptions tracker;
   float voxel_size_m = 0.01f;
   float volume_size_m = 3.0f;  // cube side
   /// World position of the volume's minimum corner; unset: centred laterally on the first
@@ -42,20 +48,25 @@ struct ReconstructResult {
   ingest::Image8 preview_color;    // its colour
   nlohmann::json stats;
   std::vector<std::string> warnings;
+  std::vector<StampedPose> trajectory;  // the poses frames were fused at, in frame order
 };
 
 /// The volume placement the options give for a first camera pose.
 gpu::VolumeConfig volume_config(const ReconstructOptions& options, const proto::Pose& first_pose);
 
-/// Fuses every frame that has a pose (T_world_camera) at that pose and skips the others (counted
-/// and warned about). Throws std::invalid_argument when no frame has a pose or the options are
-/// out of range, and lets reader and GPU errors through.
+/// Given poses: fuses every frame that has a pose (T_world_camera) at that pose and skips the
+/// others (counted and warned about); throws std::invalid_argument when no frame has one. ICP:
+/// tracks each frame from the last good pose; lost frames are counted, reported per frame in the
+/// statistics and not fused, and the next frame tries to re-acquire. Where the frames carry
+/// ground truth, the statistics give the ATE of the tracked trajectory. Throws
+/// std::invalid_argument when the options are out of range, and lets reader and GPU errors
+/// through.
 ReconstructResult reconstruct(const std::shared_ptr<gpu::Context>& ctx,
                               const ingest::FrameSource& source, const ReconstructOptions& options,
                               const Progress& progress = {});
 
-/// Writes mesh.ply (binary, coloured), preview-normals.png, preview-color.png and stats.json into
-/// `dir` (created if missing).
+/// Writes mesh.ply (binary, coloured), preview-normals.png, preview-color.png, trajectory.txt
+/// (TUM format) and stats.json into `dir` (created if missing).
 void write_outputs(const ReconstructResult& result, const std::filesystem::path& dir);
 
 /// Shades model maps into the two previews: Lambertian grey lit from the camera, and colour.

@@ -18,7 +18,8 @@ if [[ ! -d "$tum" ]]; then
   echo "skipped: no shared TUM sample"
   exit 0
 fi
-"$fusion" reconstruct "$tum" -o "$dir/out" --poses icp 2>"$dir/err.txt" && fail "--poses icp accepted"
+"$fusion" reconstruct "$tum" -o "$dir/out" --poses bogus 2>"$dir/err.txt" && fail "--poses bogus accepted"
+grep -q "'icp' or 'given'" "$dir/err.txt" || fail "--poses message: $(cat "$dir/err.txt")"
 FUSION_VK_VALIDATION=1 "$fusion" reconstruct "$tum" -o "$dir/out" --poses given --max-frames 4 \
   --voxel-size 0.03 --volume-size 3 >"$dir/log.txt" 2>&1 || fail "reconstruct: $(cat "$dir/log.txt")"
 grep -q "reconstruct: frame 4/4" "$dir/log.txt" || fail "no progress lines: $(cat "$dir/log.txt")"
@@ -39,4 +40,20 @@ assert s["ms"]["integrate_gpu"] > 0
 print("ok:", s["mesh"]["vertices"], "vertices,", s["mesh"]["faces"], "faces")
 PY
 "$fusion" mesh-info "$dir/out/mesh.ply" | grep -q "colours" || fail "mesh.ply has no colours"
+
+# Tracking: ICP from the first camera, trajectory.txt, ATE against the ground truth.
+FUSION_VK_VALIDATION=1 "$fusion" reconstruct "$tum" -o "$dir/icp" --max-frames 6 --voxel-size 0.03 \
+  --volume-size 3 --intrinsics 517.3,516.5,318.6,255.3 >"$dir/log.txt" 2>&1 || fail "icp: $(cat "$dir/log.txt")"
+[[ $(grep -vc '^#' "$dir/icp/trajectory.txt") -eq 6 ]] || fail "trajectory.txt: $(cat "$dir/icp/trajectory.txt")"
+python3 - "$dir/icp/stats.json" <<'PY' || fail "icp stats.json"
+import json, sys
+s = json.load(open(sys.argv[1]))
+assert s["poses"] == "icp" and s["frames"]["lost"] == 0, s["frames"]
+ate = s["tracking"]["ate_vs_ground_truth"]
+assert ate["matched"] == 6 and ate["rmse_m"] < 0.02, ate
+print("ok: icp ATE", ate["rmse_m"])
+PY
+"$fusion" ate "$dir/icp/trajectory.txt" "$tum/groundtruth.txt" >"$dir/ate.json" || fail "fusion ate"
+python3 -c "import json,sys; j=json.load(open(sys.argv[1])); assert j['matched'] == 6, j" "$dir/ate.json" || fail "ate output"
+"$fusion" ate "$dir/icp/trajectory.txt" "$dir/missing.txt" 2>/dev/null && fail "ate of a missing file"
 echo "ok: reconstruct"
