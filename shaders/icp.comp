@@ -19,7 +19,9 @@ layout(std430, binding = 5) writeonly buffer Partials { float partials[]; };
 
 const uint N = FUSION_ICP_TERMS;
 const uint THREADS = 256u;
-shared float sums[THREADS];
+// All 29 terms reduce together (29 x 256 floats = 29 KiB of the 32 KiB guaranteed): one tree of
+// eight barrier-separated levels instead of one tree per term.
+shared float sums[N * THREADS];
 
 void main() {
   uvec2 px = gl_GlobalInvocationID.xy;
@@ -41,8 +43,8 @@ void main() {
       if (mc.z > 0.0) {
         int u = int(round(p.fx * mc.x / mc.z + p.cx));
         int w = int(round(p.fy * mc.y / mc.z + p.cy));
-        if (u >= 0 && w >= 0 && u < int(p.width) && w < int(p.height)) {
-          uint j = uint(w) * p.width + uint(u);
+        if (u >= 0 && w >= 0 && u < int(p.model_width) && w < int(p.model_height)) {
+          uint j = uint(w) * p.model_width + uint(u);
           vec4 d4 = model_vertices[j];
           vec4 m4 = model_normals[j];
           if (d4.w > 0.0 && m4.w > 0.0 && distance(d4.xyz, s) <= p.max_distance_m &&
@@ -60,34 +62,19 @@ void main() {
       }
     }
   }
-  // Reduce each of the 29 terms in turn through the same shared array (fixed tree order).
-  uint group = gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x;
+  // This invocation's terms: A^T A upper triangle row by row with A^T b after each row's last
+  // element (b = 6), then the squared residual and the inlier flag.
   uint term = 0u;
-  for (int a = 0; a < 7; ++a) {
-    for (int b = a; b < 7; ++b) {
-      if (a == 6) break;
-      // Terms: A^T A upper triangle (a <= b < 6), then A^T b (b == 6).
-      sums[lid] = row[a] * row[b];
-      barrier();  // every invocation's product is in shared memory before the tree
-      for (uint stride = THREADS / 2u; stride > 0u; stride >>= 1) {
-        if (lid < stride) sums[lid] += sums[lid + stride];
-        barrier();  // this level's sums are complete before the next reads them
-      }
-      if (lid == 0u) partials[group * N + term] = sums[0];
-      barrier();  // sums[0] is read before the next term overwrites the array
-      ++term;
-    }
+  for (int a = 0; a < 6; ++a)
+    for (int b = a; b < 7; ++b) sums[(term++) * THREADS + lid] = row[a] * row[b];
+  sums[(term++) * THREADS + lid] = row[6] * row[6];
+  sums[term * THREADS + lid] = inlier ? 1.0 : 0.0;
+  barrier();  // every invocation's terms are in shared memory before the tree
+  for (uint stride = THREADS / 2u; stride > 0u; stride >>= 1) {
+    if (lid < stride)
+      for (uint k = 0u; k < N; ++k) sums[k * THREADS + lid] += sums[k * THREADS + lid + stride];
+    barrier();  // this level's sums are complete before the next level reads them
   }
-  // Residual sum of squares and inlier count.
-  for (int k = 0; k < 2; ++k) {
-    sums[lid] = k == 0 ? row[6] * row[6] : (inlier ? 1.0 : 0.0);
-    barrier();
-    for (uint stride = THREADS / 2u; stride > 0u; stride >>= 1) {
-      if (lid < stride) sums[lid] += sums[lid + stride];
-      barrier();
-    }
-    if (lid == 0u) partials[group * N + term] = sums[0];
-    barrier();
-    ++term;
-  }
+  uint group = gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x;
+  if (lid < N) partials[group * N + lid] = sums[lid * THREADS];
 }

@@ -157,9 +157,11 @@ struct IcpParams {
   float m00, m01, m02, mt0;
   float m10, m11, m12, mt1;
   float m20, m21, m22, mt2;
-  float fx, fy, cx, cy;  // of this level (model maps are raycast at this level's size)
-  uint width;
+  float fx, fy, cx, cy;  // of the model maps
+  uint width;            // of the current level's maps
   uint height;
+  uint model_width;      // of the model maps (the finest level uses the half-size model)
+  uint model_height;
   float max_distance_m;  // correspondences further apart are rejected
   float min_normal_cos;  // and those whose normals differ by more than acos of this
 };

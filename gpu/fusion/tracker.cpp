@@ -2,6 +2,7 @@
 
 #include <Eigen/Dense>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <stdexcept>
@@ -123,14 +124,20 @@ TrackResult Tracker::track(const DepthPreprocessor& current, Volume& volume,
   for (int l = 2; l >= 0; --l) {
     if (options_.iterations[l] <= 0) continue;
     const PyramidLevel& level = current.level(l);
-    ModelMaps& maps = model_[l];
-    volume.raycast(previous, maps, options_.near_m, options_.far_m);
+    // The finest level associates against the half-resolution model: raycasting is the costly
+    // part of tracking, and point-to-plane residuals use the model's points and tangent planes,
+    // not its pixel grid.
+    const int model_level = std::max(l, 1);
+    ModelMaps& maps = model_[model_level];
+    if (l != 0 || options_.iterations[1] <= 0)
+      volume.raycast(previous, maps, options_.near_m, options_.far_m);
+    const proto::Intrinsics& mk = maps.intrinsics;
     for (int it = 0; it < options_.iterations[l]; ++it) {
       shader::IcpParams p{};
       put_3x4(&p.r00, to_eigen(T));
       put_3x4(&p.m00, model_from_world);
-      p.fx = level.intrinsics.fx, p.fy = level.intrinsics.fy;
-      p.cx = level.intrinsics.cx, p.cy = level.intrinsics.cy;
+      p.fx = mk.fx, p.fy = mk.fy, p.cx = mk.cx, p.cy = mk.cy;
+      p.model_width = mk.width, p.model_height = mk.height;
       p.width = level.intrinsics.width, p.height = level.intrinsics.height;
       p.max_distance_m = options_.max_distance_m;
       p.min_normal_cos = static_cast<float>(std::cos(options_.max_angle_deg * kPi / 180));
@@ -170,9 +177,10 @@ TrackResult Tracker::track(const DepthPreprocessor& current, Volume& volume,
         break;
       }
       T = apply_increment(T, step.x);
-      double norm = 0;
-      for (double v : step.x) norm += v * v;
-      if (norm < 1e-14) break;  // converged
+      double rot = 0, trans = 0;
+      for (int i = 0; i < 3; ++i)
+        rot += step.x[i] * step.x[i], trans += step.x[i + 3] * step.x[i + 3];
+      if (rot < 1e-10 && trans < 1e-10) break;  // converged: under 10 um and 1e-5 rad
     }
     if (ill_conditioned) break;
   }
