@@ -35,6 +35,11 @@ void validate(const ReconstructOptions& o) {
 
 }  // namespace
 
+nlohmann::json intrinsics_json(const proto::Intrinsics& k) {
+  return {{"width", k.width}, {"height", k.height}, {"fx", k.fx},
+          {"fy", k.fy},       {"cx", k.cx},         {"cy", k.cy}};
+}
+
 gpu::VolumeConfig volume_config(const ReconstructOptions& o, const proto::Pose& T) {
   gpu::VolumeConfig c;
   auto n = static_cast<std::uint32_t>(std::ceil(o.volume_size_m / o.voxel_size_m));
@@ -204,13 +209,7 @@ ReconstructResult reconstruct(const std::shared_ptr<gpu::Context>& ctx,
                     {"skipped_no_pose", skipped},
                     {"lost", lost}}},
                   {"tracking", {{"lost_frames", lost_frames}, {"ate_vs_ground_truth", ate}}},
-                  {"image",
-                   {{"width", k.width},
-                    {"height", k.height},
-                    {"fx", k.fx},
-                    {"fy", k.fy},
-                    {"cx", k.cx},
-                    {"cy", k.cy}}},
+                  {"image", intrinsics_json(k)},
                   {"volume",
                    {{"resolution", vc.resolution},
                     {"voxel_size_m", vc.voxel_size_m},

@@ -51,6 +51,9 @@ struct ReconstructResult {
   std::vector<StampedPose> trajectory;  // the poses frames were fused at, in frame order
 };
 
+/// {"width", "height", "fx", "fy", "cx", "cy"} of an intrinsics, as stats.json writes it.
+nlohmann::json intrinsics_json(const proto::Intrinsics& k);
+
 /// The volume placement the options give for a first camera pose.
 gpu::VolumeConfig volume_config(const ReconstructOptions& options, const proto::Pose& first_pose);
 

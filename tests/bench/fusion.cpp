@@ -164,13 +164,7 @@ int main(int argc, char** argv) {
                {"vertices", mesh.vertex_count()},
                {"faces", mesh.face_count()}});
 
-    nlohmann::json manifest = {{"intrinsics",
-                                {{"width", k.width},
-                                 {"height", k.height},
-                                 {"fx", k.fx},
-                                 {"fy", k.fy},
-                                 {"cx", k.cx},
-                                 {"cy", k.cy}}},
+    nlohmann::json manifest = {{"intrinsics", pipeline::intrinsics_json(k)},
                                {"depth_scale", fs[0].depth_scale},
                                {"max_depth_m", o.max_depth_m},
                                {"volume",

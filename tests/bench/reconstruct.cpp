@@ -87,13 +87,7 @@ int main(int argc, char** argv) {
       frames.push_back({{"depth", d.string()}, {"color", c.string()}, {"t", f.timestamp}});
     }
     const gpu::VolumeConfig vc = pipeline::volume_config(o, r.trajectory.front().T_world_camera);
-    nlohmann::json manifest = {{"intrinsics",
-                                {{"width", k.width},
-                                 {"height", k.height},
-                                 {"fx", k.fx},
-                                 {"fy", k.fy},
-                                 {"cx", k.cx},
-                                 {"cy", k.cy}}},
+    nlohmann::json manifest = {{"intrinsics", pipeline::intrinsics_json(k)},
                                {"depth_scale", source->frame(0).depth_scale},
                                {"max_depth_m", o.max_depth_m},
                                {"voxel_size_m", vc.voxel_size_m},
