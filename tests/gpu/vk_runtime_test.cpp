@@ -217,8 +217,9 @@ TEST(ContextTest, ATimedOutSubmissionIsAnErrorAndNothingIsFreedUnderTheGpu) {
   Kernel k = test_kernel(ctx, "group_index", 0);
   Sequence seq(ctx);
   {
-    Buffer hits(ctx, std::uint64_t(70000) * 8 * 4, Memory::DeviceLocal, "hits");
-    for (int r = 0; r < 8; ++r) seq.dispatch(k, {&hits}, Groups{70000, 8, 1});
+    // 280,000 workgroups: far more than 1 ms of work, on lavapipe and on a GPU alike.
+    Buffer hits(ctx, std::uint64_t(70000) * 4 * 4, Memory::DeviceLocal, "hits");
+    seq.dispatch(k, {&hits}, Groups{70000, 4, 1});
     try {
       seq.submit();
     } catch (const Error& e) {
