@@ -24,7 +24,7 @@ const uint THREADS = 256u;
 shared float sums[N * THREADS];
 
 void main() {
-  uvec2 px = gl_GlobalInvocationID.xy;
+  uvec2 px = gl_GlobalInvocationID.xy * p.stride;
   uint lid = gl_LocalInvocationIndex;
   float row[7];  // a[0..5], b
   bool inlier = false;

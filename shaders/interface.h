@@ -162,6 +162,8 @@ struct IcpParams {
   uint height;
   uint model_width;      // of the model maps (the finest level uses the half-size model)
   uint model_height;
+  uint stride;           // use every stride-th pixel of the current level in x and y
+  uint pad0;
   float max_distance_m;  // correspondences further apart are rejected
   float min_normal_cos;  // and those whose normals differ by more than acos of this
 };

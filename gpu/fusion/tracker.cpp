@@ -118,7 +118,14 @@ TrackResult Tracker::track(const DepthPreprocessor& current, Volume& volume,
 
   // Valid current vertices at the finest level iterated, for the inlier fraction.
   std::size_t inliers = 0, valid = 0;
-  for (const Vec4& n : current.level(finest).normals.download<Vec4>()) valid += n[3] > 0;
+  const std::uint32_t stride = finest == 0 ? std::max<std::uint32_t>(1, options_.finest_stride) : 1;
+  {
+    const proto::Intrinsics& fk = current.level(finest).intrinsics;
+    auto normals = current.level(finest).normals.download<Vec4>();
+    for (std::uint32_t y = 0; y < fk.height; y += stride)
+      for (std::uint32_t x = 0; x < fk.width; x += stride)
+        valid += normals[y * fk.width + x][3] > 0;
+  }
   double sse = 0;
   bool ill_conditioned = false;
   for (int l = 2; l >= 0; --l) {
@@ -139,20 +146,24 @@ TrackResult Tracker::track(const DepthPreprocessor& current, Volume& volume,
       p.fx = mk.fx, p.fy = mk.fy, p.cx = mk.cx, p.cy = mk.cy;
       p.model_width = mk.width, p.model_height = mk.height;
       p.width = level.intrinsics.width, p.height = level.intrinsics.height;
+      p.stride = l == 0 ? std::max<std::uint32_t>(1, options_.finest_stride) : 1;
       p.max_distance_m = options_.max_distance_m;
       p.min_normal_cos = static_cast<float>(std::cos(options_.max_angle_deg * kPi / 180));
       std::memcpy(params_.mapped().data(), &p, sizeof p);
+      const Groups groups = groups_for(icp_, (p.width + p.stride - 1) / p.stride,
+                                       (p.height + p.stride - 1) / p.stride);
       seq_.dispatch(
           icp_,
           {&params_, &level.vertices, &level.normals, &maps.vertices, &maps.normals, &partials_[l]},
-          groups_for(icp_, p.width, p.height), "icp");
+          groups, "icp");
       seq_.submit();
       icp_ms_ += seq_.ms("icp");
       // Sum the workgroups' partials in double, in order.
       const auto* partial = reinterpret_cast<const float*>(partials_[l].mapped().data());
-      const std::size_t groups = partials_[l].size() / (FUSION_ICP_TERMS * 4);
+      // Only the workgroups dispatched wrote partials (a strided level uses fewer).
+      const std::size_t dispatched = std::size_t(groups.x) * groups.y;
       std::array<double, FUSION_ICP_TERMS> sum{};
-      for (std::size_t g = 0; g < groups; ++g)
+      for (std::size_t g = 0; g < dispatched; ++g)
         for (int k = 0; k < FUSION_ICP_TERMS; ++k) sum[k] += partial[g * FUSION_ICP_TERMS + k];
       std::array<double, 21> AtA{};
       std::array<double, 6> Atb{};

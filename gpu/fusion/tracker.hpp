@@ -30,6 +30,7 @@ struct TrackerOptions {
   double max_translation_m = 0.15;          // a larger jump between frames is implausible
   double max_rotation_deg = 20.0;
   float near_m = 0.2f, far_m = 6.0f;  // raycast range of the model maps
+  std::uint32_t finest_stride = 2;    // the finest level uses every n-th pixel in x and y
 };
 
 /// What tracking one frame found.
