@@ -19,7 +19,7 @@ layout(std430, binding = 5) writeonly buffer Partials { float partials[]; };
 
 const uint N = FUSION_ICP_TERMS;
 const uint THREADS = 256u;
-// All 29 terms reduce together (29 x 256 floats = 29 KiB of the 32 KiB guaranteed): one tree of
+// All 30 terms reduce together (30 x 256 floats = 30 KiB of the 32 KiB guaranteed): one tree of
 // eight barrier-separated levels instead of one tree per term.
 shared float sums[N * THREADS];
 
@@ -28,12 +28,14 @@ void main() {
   uint lid = gl_LocalInvocationIndex;
   float row[7];  // a[0..5], b
   bool inlier = false;
+  bool valid = false;
   for (int k = 0; k < 7; ++k) row[k] = 0.0;
   if (px.x < p.width && px.y < p.height) {
     uint i = px.y * p.width + px.x;
     vec4 v4 = cur_vertices[i];
     vec4 n4 = cur_normals[i];
-    if (v4.w > 0.0 && n4.w > 0.0) {
+    valid = v4.w > 0.0 && n4.w > 0.0;
+    if (valid) {
       mat3 R = mat3(vec3(p.r00, p.r10, p.r20), vec3(p.r01, p.r11, p.r21), vec3(p.r02, p.r12, p.r22));
       vec3 t = vec3(p.t0, p.t1, p.t2);
       vec3 s = R * v4.xyz + t;  // world
@@ -68,7 +70,8 @@ void main() {
   for (int a = 0; a < 6; ++a)
     for (int b = a; b < 7; ++b) sums[(term++) * THREADS + lid] = row[a] * row[b];
   sums[(term++) * THREADS + lid] = row[6] * row[6];
-  sums[term * THREADS + lid] = inlier ? 1.0 : 0.0;
+  sums[(term++) * THREADS + lid] = inlier ? 1.0 : 0.0;
+  sums[term * THREADS + lid] = valid ? 1.0 : 0.0;
   barrier();  // every invocation's terms are in shared memory before the tree
   for (uint stride = THREADS / 2u; stride > 0u; stride >>= 1) {
     if (lid < stride)

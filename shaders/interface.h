@@ -169,8 +169,8 @@ struct IcpParams {
 };
 
 // Values each workgroup of icp.comp sums: 21 of the upper triangle of A^T A, 6 of A^T b, then
-// the residual sum of squares and the inlier count.
-#define FUSION_ICP_TERMS 29
+// the residual sum of squares, the inlier count and the count of valid current pixels.
+#define FUSION_ICP_TERMS 30
 
 #ifdef __cplusplus
 static_assert(sizeof(VolumeParams) == 40);

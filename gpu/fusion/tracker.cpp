@@ -116,16 +116,8 @@ TrackResult Tracker::track(const DepthPreprocessor& current, Volume& volume,
   if (current.levels() <= 2 && options_.iterations[2] > 0)
     throw std::invalid_argument("tracker: the preprocessor has fewer than 3 pyramid levels");
 
-  // Valid current vertices at the finest level iterated, for the inlier fraction.
+  // Inliers and valid current pixels of the last step, for the inlier fraction.
   std::size_t inliers = 0, valid = 0;
-  const std::uint32_t stride = finest == 0 ? std::max<std::uint32_t>(1, options_.finest_stride) : 1;
-  {
-    const proto::Intrinsics& fk = current.level(finest).intrinsics;
-    auto normals = current.level(finest).normals.download<Vec4>();
-    for (std::uint32_t y = 0; y < fk.height; y += stride)
-      for (std::uint32_t x = 0; x < fk.width; x += stride)
-        valid += normals[y * fk.width + x][3] > 0;
-  }
   double sse = 0;
   bool ill_conditioned = false;
   for (int l = 2; l >= 0; --l) {
@@ -176,6 +168,7 @@ TrackResult Tracker::track(const DepthPreprocessor& current, Volume& volume,
         }
       sse = sum[27];
       inliers = static_cast<std::size_t>(sum[28]);
+      valid = static_cast<std::size_t>(sum[29]);  // of the pixels this level's step used
       ++result.iterations;
       if (inliers < 6) {
         result.conditioning = 0;
