@@ -138,6 +138,31 @@ inline void add_polygon(Arrays& m, const std::uint32_t* idx, std::size_t n) {
   for (std::size_t k = 1; k + 1 < n; ++k) m.faces.push_back({idx[0], idx[k], idx[k + 1]});
 }
 
+/// The ascii body shared by PLY and OFF: per vertex "x y z [nx ny nz] [r g b]<colour_suffix>"
+/// (shortest round-trip floats, colours as bytes), then per face "3 a b c".
+inline void append_ascii_body(std::string& out, const Arrays& m, bool normals, bool colours,
+                              const char* colour_suffix = "") {
+  for (std::size_t i = 0; i < m.positions.size(); ++i) {
+    for (int c = 0; c < 3; ++c) {
+      if (c) out += ' ';
+      append_number(out, m.positions[i][c]);
+    }
+    if (normals)
+      for (int c = 0; c < 3; ++c) out += ' ', append_number(out, m.normals[i][c]);
+    if (colours) {
+      for (int c = 0; c < 3; ++c)
+        out += ' ', append_number(out, std::uint64_t(to_u8(m.colors[i][c])));
+      out += colour_suffix;
+    }
+    out += '\n';
+  }
+  for (const Triangle& f : m.faces) {
+    out += '3';
+    for (int c = 0; c < 3; ++c) out += ' ', append_number(out, std::uint64_t(f[c]));
+    out += '\n';
+  }
+}
+
 /// The warnings every polygon reader gives: faces too small to keep, polygons split into triangles.
 inline void polygon_warnings(ReadResult& r, std::size_t too_small, std::size_t triangulated) {
   if (too_small)

@@ -382,23 +382,7 @@ std::string write_ply(const Arrays& m, const WriteOptions& o) {
   append_number(out, std::uint64_t(m.faces.size()));
   out += "\nproperty list uchar int vertex_indices\nend_header\n";
   if (o.ascii) {
-    for (std::size_t i = 0; i < m.positions.size(); ++i) {
-      for (int c = 0; c < 3; ++c) {
-        if (c) out += ' ';
-        append_number(out, m.positions[i][c]);
-      }
-      if (normals)
-        for (int c = 0; c < 3; ++c) out += ' ', append_number(out, m.normals[i][c]);
-      if (colours)
-        for (int c = 0; c < 3; ++c)
-          out += ' ', append_number(out, std::uint64_t(to_u8(m.colors[i][c])));
-      out += '\n';
-    }
-    for (const Triangle& f : m.faces) {
-      out += '3';
-      for (int c = 0; c < 3; ++c) out += ' ', append_number(out, std::uint64_t(f[c]));
-      out += '\n';
-    }
+    append_ascii_body(out, m, normals, colours);
     return out;
   }
   static_assert(std::endian::native == std::endian::little, "binary writers assume little endian");
