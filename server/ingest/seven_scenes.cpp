@@ -145,7 +145,7 @@ DatasetIndex index_seven_scenes(const fs::path& dir, const DatasetOptions& optio
   for (const FrameFile& f : files) {
     IndexEntry e;
     e.depth = dir / (f.stem + std::string(kDepthSuffix));
-    e.timestamp = static_cast<double>(f.index) / kSevenScenesFrameRate;
+    e.timestamp = static_cast<double>(f.index);
     for (const char* ext : {".color.png", ".color.jpg", ".color.jpeg"}) {
       if (is_file(dir / (f.stem + ext))) {
         e.color = dir / (f.stem + ext);

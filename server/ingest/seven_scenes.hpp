@@ -17,8 +17,8 @@ namespace fusion::ingest {
 inline constexpr proto::Intrinsics kSevenScenesDefaultIntrinsics{
     .fx = 585.0f, .fy = 585.0f, .cx = 320.0f, .cy = 240.0f};
 inline constexpr float kSevenScenesDepthScale = 1000.0f;
-/// Frames carry no time; frame N gets timestamp N / kSevenScenesFrameRate seconds (Kinect v1).
-inline constexpr double kSevenScenesFrameRate = 30.0;
+/// Frames carry no time; frame N gets timestamp N (the frame index), so that trajectory files
+/// name frames as the dataset does and timestamps still match ground truth exactly.
 
 /// Whether `dir` holds at least one frame-<digits>.depth.png.
 bool looks_like_seven_scenes(const std::filesystem::path& dir);

@@ -11,7 +11,7 @@
 namespace fusion::pipeline {
 
 struct StampedPose {
-  double t = 0;  // seconds (7-Scenes: frame index / 30)
+  double t = 0;  // seconds (7-Scenes: the frame index)
   proto::Pose T_world_camera{};
 };
 

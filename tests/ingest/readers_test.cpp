@@ -355,7 +355,7 @@ TEST_F(ReadersTest, SevenScenesReadsFramesPosesAndCalibration) {
   for (std::size_t i = 0; i < 3; ++i) {
     SCOPED_TRACE("frame " + std::to_string(indices[i]));
     const proto::Frame f = source->frame(i);
-    EXPECT_DOUBLE_EQ(f.timestamp, indices[i] / 30.0);
+    EXPECT_DOUBLE_EQ(f.timestamp, indices[i]);  // 7-Scenes has no clock: the frame index
     EXPECT_FLOAT_EQ(f.depth_scale, 1000.0f);
     ASSERT_EQ(f.depth.size(), kSevenW * kSevenH);
     EXPECT_EQ(f.depth[5], 0);  // 65535: invalid
