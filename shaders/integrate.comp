@@ -2,7 +2,8 @@
 // Fuses one frame into the TSDF volume (KinectFusion's projective TSDF): every voxel of the
 // frustum box projects into the depth image; where the measured depth d lies less than the
 // truncation behind it, sdf = d - z (along the optical axis) updates the running averages.
-// Each voxel is written by exactly one invocation, so no atomics are needed.
+// Each voxel is written by exactly one invocation, so no atomics are needed for voxels; bricks
+// that receive a value below 1 are marked occupied (atomically: many columns share a brick).
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_buffer_reference : require
 #extension GL_EXT_buffer_reference_uvec2 : require
@@ -13,6 +14,7 @@ layout(local_size_x = 8, local_size_y = 8) in;
 layout(std430, binding = 0) readonly buffer Params { IntegrateParams p; };
 layout(std430, binding = 1) readonly buffer Depth { float depth_m[]; };
 layout(std430, binding = 2) readonly buffer Color { uint rgba[]; };
+layout(std430, binding = 3) coherent buffer Bricks { uint bricks[]; };
 
 // One invocation per (x, y) column of the box, walking z: the camera-frame position advances by
 // one column of R per voxel, as in PCL kinfu's tsdf23.
@@ -84,5 +86,9 @@ void main() {
       cw = min(cw + 1u, 255u);
     }
     data.voxels[index] = pack_voxel(fused, new_weight, rgb, cw);
+    if (fused < 1.0) {
+      uint b = brick_index(v, ivec3(vi.xy, int(p.box_min_z + k)));
+      if (bricks[b] == 0u) atomicOr(bricks[b], 1u);
+    }
   }
 }

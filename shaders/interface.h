@@ -76,6 +76,10 @@ FUSION_PUSH_BLOCK(NormalMapParams)
 //   word 0: TSDF in [-1, 1] as int16 (x 32767) in the low half, integration weight in the high half
 //   word 1: RGB8 colour in the low 24 bits, colour weight (0..255) in the high 8
 // Weight 0 means never observed.
+// Voxels per side of a brick of the occupancy grid that raycasts use to skip empty space: one uint
+// per brick, nonzero once any of its voxels held a TSDF value below 1 (a surface's band).
+#define FUSION_BRICK 8
+
 struct VolumeParams {
   uint address_lo;  // buffer device address of the voxels
   uint address_hi;
@@ -127,8 +131,10 @@ struct RaycastParams {
   float far_m;        // and end at this one
   float fine_step;    // ray step (metres) near and behind surfaces
   float coarse_step;  // ray step through empty and unobserved space
-  uint pad0;
-  uint pad1;
+  // Inside the truncation band a step is max(fine_step, tsdf * band_step): the TSDF is a
+  // distance estimate in truncations, so a ray need not crawl from the band's edge to the surface.
+  float band_step;
+  uint with_colors;  // 0: leave the colour map 0 (tracking needs only vertices and normals)
 };
 
 // Words per case of the marching-cubes table (gpu/fusion/marching_cubes_table.hpp).

@@ -15,6 +15,7 @@ layout(std430, binding = 1) writeonly buffer Vertices { vec4 vertices[]; };
 layout(std430, binding = 2) writeonly buffer Normals { vec4 normals[]; };
 layout(std430, binding = 3) writeonly buffer Depth { float depth_m[]; };
 layout(std430, binding = 4) writeonly buffer Colors { uint colors[]; };
+layout(std430, binding = 5) readonly buffer Bricks { uint bricks[]; };
 
 void main() {
   uvec2 px = gl_GlobalInvocationID.xy;
@@ -43,7 +44,9 @@ void main() {
   float t_exit = min(min(tmax.x, tmax.y), min(tmax.z, p.far_m));
   if (t_enter >= t_exit) return;
 
-  float fine = p.fine_step / dir_len, coarse = p.coarse_step / dir_len;
+  float coarse = p.coarse_step / dir_len;
+  // The ray in grid coordinates, g(t) = g0 + t * gd, for leaving unoccupied bricks in one step.
+  vec3 g0 = to_grid(v, origin), gd = dir / v.voxel_size;
   float t = t_enter;
   float prev_t = t;
   float prev_f = 0.0;
@@ -54,6 +57,19 @@ void main() {
     // trilinear sample is not needed: saturated TSDF (1) or weight 0.
     ivec3 nearest = ivec3(round(g));
     if (in_volume(v, nearest)) {
+      if (bricks[brick_index(v, nearest)] == 0u) {
+        // No voxel of this brick was ever in a band: no surface, so leave it. Its voxels span
+        // grid [8b - 0.5, 8b + 7.5] per axis (rounding decided the brick, so exit by that box).
+        vec3 b_lo = vec3((nearest / FUSION_BRICK) * FUSION_BRICK) - 0.5;
+        vec3 b_hi = b_lo + float(FUSION_BRICK);
+        vec3 bound = mix(b_lo, b_hi, greaterThan(gd, vec3(0.0)));
+        float t_next = 3.0e38;
+        for (int a = 0; a < 3; ++a)
+          if (gd[a] != 0.0) t_next = min(t_next, (bound[a] - g0[a]) / gd[a]);
+        have_prev = false;
+        t = max(t_next + 1e-3 * v.voxel_size / dir_len, t + 1e-4);
+        continue;
+      }
       uvec2 vox = data.voxels[voxel_index(v, nearest)];
       if (voxel_weight(vox) == 0u || voxel_tsdf(vox) >= 1.0) {
         have_prev = voxel_weight(vox) != 0u;
@@ -68,6 +84,15 @@ void main() {
     if (ok && have_prev) {
       if (prev_f > 0.0 && f <= 0.0) {
         float th = prev_t + (t - prev_t) * prev_f / (prev_f - f);
+        // A long bracketing step: one secant refinement with the sample at the first estimate.
+        float fm;
+        if ((t - prev_t) * dir_len > 1.5 * p.fine_step &&
+            sample_tsdf(v, data, to_grid(v, origin + th * dir), fm)) {
+          if (fm > 0.0)
+            th = th + (t - th) * fm / (fm - f);
+          else
+            th = prev_t + (th - prev_t) * prev_f / (prev_f - fm);
+        }
         vec3 hit = origin + th * dir;
         vec3 g = to_grid(v, hit);
         vec3 n;
@@ -76,7 +101,7 @@ void main() {
           normals[i] = vec4(n, 1.0);
           depth_m[i] = th;
           vec3 rgb;
-          if (sample_rgb(v, data, g, rgb)) {
+          if (p.with_colors != 0u && sample_rgb(v, data, g, rgb)) {
             uvec3 c = uvec3(clamp(round(rgb), 0.0, 255.0));
             colors[i] = c.r | (c.g << 8) | (c.b << 16) | (255u << 24);
           }
@@ -88,7 +113,8 @@ void main() {
     have_prev = ok;
     prev_f = f;
     prev_t = t;
-    // Saturated or unobserved space is at least a truncation from any surface seen so far.
-    t += (ok && f < 1.0) ? fine : coarse;
+    // Saturated or unobserved space is at least a truncation from any surface seen so far; in the
+    // band the TSDF says roughly how far the surface is.
+    t += (ok && f < 1.0) ? max(p.fine_step, f * p.band_step) / dir_len : coarse;
   }
 }

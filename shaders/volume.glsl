@@ -30,6 +30,15 @@ uvec2 pack_voxel(float tsdf, uint weight, vec3 rgb, uint color_weight) {
                c.r | (c.g << 8) | (c.b << 16) | (color_weight << 24));
 }
 
+// The occupancy brick of voxel p (see FUSION_BRICK) and the brick grid's size.
+uvec3 brick_grid(VolumeParams v) {
+  return (uvec3(v.res_x, v.res_y, v.res_z) + uint(FUSION_BRICK - 1)) / uint(FUSION_BRICK);
+}
+uint brick_index(VolumeParams v, ivec3 p) {
+  uvec3 b = uvec3(p) / uint(FUSION_BRICK), n = brick_grid(v);
+  return (b.z * n.y + b.y) * n.x + b.x;
+}
+
 // Position in voxel coordinates (voxel centres at integers) of a world point.
 vec3 to_grid(VolumeParams v, vec3 world) {
   return (world - vec3(v.origin_x, v.origin_y, v.origin_z)) / v.voxel_size - 0.5;

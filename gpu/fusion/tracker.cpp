@@ -13,6 +13,14 @@ namespace fusion::gpu {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
+// Samples per invocation of icp.comp in x and y (its BLOCK) and its 8x8 workgroup.
+constexpr std::uint32_t kIcpBlock = 4, kIcpGroupSide = 8 * kIcpBlock;
+
+// Workgroups of icp.comp covering a width x height grid of samples.
+Groups icp_groups(std::uint32_t width, std::uint32_t height) {
+  return {(width + kIcpGroupSide - 1) / kIcpGroupSide, (height + kIcpGroupSide - 1) / kIcpGroupSide,
+          1};
+}
 
 Eigen::Matrix4d to_eigen(const proto::Pose& T) {
   Eigen::Matrix4d m;
@@ -90,13 +98,13 @@ Tracker::Tracker(std::shared_ptr<Context> ctx, const proto::Intrinsics& intrinsi
     : ctx_(ctx),
       intrinsics_(intrinsics),
       options_(options),
-      icp_(ctx, "icp"),
+      icp_(ctx, "icp", 0, {SpecConstant::u32(0, kIcpBlock)}),
       params_(ctx, sizeof(shader::IcpParams), Memory::HostVisible, "icp parameters"),
+      model_(ctx, level_intrinsics(intrinsics, 1)),
       seq_(ctx) {
   for (int l = 0; l < 3; ++l) {
     proto::Intrinsics k = level_intrinsics(intrinsics, l);
-    model_.emplace_back(ctx, k);
-    Groups g = groups_for(icp_, k.width, k.height);
+    Groups g = icp_groups(k.width, k.height);
     partials_.emplace_back(ctx, std::uint64_t(g.x) * g.y * FUSION_ICP_TERMS * 4,
                            Memory::HostVisible, "icp partial sums");
   }
@@ -120,17 +128,15 @@ TrackResult Tracker::track(const DepthPreprocessor& current, Volume& volume,
   std::size_t inliers = 0, valid = 0;
   double sse = 0;
   bool ill_conditioned = false;
+  // Every level associates against one half-resolution model raycast: raycasting is the costly
+  // part of tracking, and point-to-plane residuals use the model's points and tangent planes, not
+  // its pixel grid, so a coarser current level only samples it more sparsely.
+  volume.raycast(previous, model_, options_.near_m, options_.far_m, false);
+  raycast_ms_ = volume.timings().empty() ? 0 : volume.timings()[0].ms;
   for (int l = 2; l >= 0; --l) {
     if (options_.iterations[l] <= 0) continue;
     const PyramidLevel& level = current.level(l);
-    // The finest level associates against the half-resolution model: raycasting is the costly
-    // part of tracking, and point-to-plane residuals use the model's points and tangent planes,
-    // not its pixel grid.
-    const int model_level = std::max(l, 1);
-    ModelMaps& maps = model_[model_level];
-    if (l != 0 || options_.iterations[1] <= 0)
-      volume.raycast(previous, maps, options_.near_m, options_.far_m);
-    const proto::Intrinsics& mk = maps.intrinsics;
+    const proto::Intrinsics& mk = model_.intrinsics;
     for (int it = 0; it < options_.iterations[l]; ++it) {
       shader::IcpParams p{};
       put_3x4(&p.r00, to_eigen(T));
@@ -142,12 +148,12 @@ TrackResult Tracker::track(const DepthPreprocessor& current, Volume& volume,
       p.max_distance_m = options_.max_distance_m;
       p.min_normal_cos = static_cast<float>(std::cos(options_.max_angle_deg * kPi / 180));
       std::memcpy(params_.mapped().data(), &p, sizeof p);
-      const Groups groups = groups_for(icp_, (p.width + p.stride - 1) / p.stride,
-                                       (p.height + p.stride - 1) / p.stride);
-      seq_.dispatch(
-          icp_,
-          {&params_, &level.vertices, &level.normals, &maps.vertices, &maps.normals, &partials_[l]},
-          groups, "icp");
+      const Groups groups =
+          icp_groups((p.width + p.stride - 1) / p.stride, (p.height + p.stride - 1) / p.stride);
+      seq_.dispatch(icp_,
+                    {&params_, &level.vertices, &level.normals, &model_.vertices, &model_.normals,
+                     &partials_[l]},
+                    groups, "icp");
       seq_.submit();
       icp_ms_ += seq_.ms("icp");
       // Sum the workgroups' partials in double, in order.

@@ -56,8 +56,10 @@ class Tracker {
                     const proto::Pose& initial);
 
   const TrackerOptions& options() const { return options_; }
-  /// GPU milliseconds of the last track()'s ICP steps (the model raycasts are the volume's).
+  /// GPU milliseconds of the last track()'s ICP steps.
   double icp_ms() const { return icp_ms_; }
+  /// GPU milliseconds of the last track()'s model raycast.
+  double raycast_ms() const { return raycast_ms_; }
 
  private:
   std::shared_ptr<Context> ctx_;
@@ -65,10 +67,10 @@ class Tracker {
   TrackerOptions options_;
   Kernel icp_;
   Buffer params_;
-  std::vector<ModelMaps> model_;  // per level
+  ModelMaps model_;               // raycast at half resolution, shared by every level
   std::vector<Buffer> partials_;  // per level, host-visible
   Sequence seq_;
-  double icp_ms_ = 0;
+  double icp_ms_ = 0, raycast_ms_ = 0;
 };
 
 /// Solves the normal equations of one ICP step (upper triangle of A^T A row by row, then A^T b,

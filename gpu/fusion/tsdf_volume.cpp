@@ -66,6 +66,18 @@ std::uint64_t voxels_of(const VolumeConfig& c) {
   return std::uint64_t(c.resolution[0]) * c.resolution[1] * c.resolution[2];
 }
 
+// Occupancy bricks of a volume: FUSION_BRICK voxels per side, rounded up.
+std::array<std::uint32_t, 3> brick_grid(const VolumeConfig& c) {
+  std::array<std::uint32_t, 3> n{};
+  for (int a = 0; a < 3; ++a) n[a] = (c.resolution[a] + FUSION_BRICK - 1) / FUSION_BRICK;
+  return n;
+}
+
+std::uint64_t bricks_of(const VolumeConfig& c) {
+  auto n = brick_grid(c);
+  return std::uint64_t(n[0]) * n[1] * n[2];
+}
+
 const VolumeConfig& validated(const VolumeConfig& c) {
   auto bad = [](const std::string& m) { throw std::invalid_argument("volume: " + m); };
   for (auto r : c.resolution)
@@ -102,6 +114,7 @@ TsdfVolume::TsdfVolume(std::shared_ptr<Context> ctx, const VolumeConfig& config)
       config_(validated(config)),
       voxels_(ctx, voxels_of(config) * 8, Memory::DeviceLocal, "TSDF volume",
               Buffer::Use::Addressed),
+      bricks_(ctx, bricks_of(config_) * 4, Memory::DeviceLocal, "TSDF occupancy bricks"),
       integrate_(ctx, "integrate"),
       raycast_(ctx, "raycast"),
       classify_(ctx, "mc_classify"),
@@ -117,6 +130,7 @@ TsdfVolume::TsdfVolume(std::shared_ptr<Context> ctx, const VolumeConfig& config)
 
 void TsdfVolume::reset() {
   seq_.fill(voxels_, 0);  // weight 0 everywhere: nothing observed
+  seq_.fill(bricks_, 0);  // and no brick holds a surface
   seq_.submit();
 }
 
@@ -192,13 +206,13 @@ void TsdfVolume::integrate(const Buffer& depth_m, std::span<const std::uint8_t> 
   p.near_m = near_m;
   p.far_m = far_m;
   write_params(params_, p);
-  seq_.dispatch(integrate_, {&params_, &depth_m, &*color_},
+  seq_.dispatch(integrate_, {&params_, &depth_m, &*color_, &bricks_},
                 groups_for(integrate_, box.size[0], box.size[1]), "integrate");
   seq_.submit();
 }
 
 void TsdfVolume::raycast(const proto::Pose& T_world_camera, ModelMaps& maps, float near_m,
-                         float far_m) {
+                         float far_m, bool with_colors) {
   check_pose(T_world_camera);
   if (!(near_m >= 0) || !(far_m > near_m))
     throw std::invalid_argument("raycast: need 0 <= near < far");
@@ -215,8 +229,13 @@ void TsdfVolume::raycast(const proto::Pose& T_world_camera, ModelMaps& maps, flo
   // Never past the observed band in one step: a saturated voxel is a truncation from the surface.
   p.coarse_step =
       std::min(0.8f * config_.truncation_m, config_.truncation_m - config_.voxel_size_m);
+  // Half the distance the TSDF promises: projective TSDF values overstate the distance along
+  // rays other than the integrating camera's, and a crossing is refined once when a step was long.
+  p.band_step = 0.5f * config_.truncation_m;
+  p.with_colors = with_colors ? 1u : 0u;
   write_params(params_, p);
-  seq_.dispatch(raycast_, {&params_, &maps.vertices, &maps.normals, &maps.depth_m, &maps.colors},
+  seq_.dispatch(raycast_,
+                {&params_, &maps.vertices, &maps.normals, &maps.depth_m, &maps.colors, &bricks_},
                 groups_for(raycast_, k.width, k.height), "raycast");
   seq_.submit();
 }
@@ -336,6 +355,10 @@ std::vector<Voxel> TsdfVolume::download() const {
   return out;
 }
 
+std::vector<std::uint32_t> TsdfVolume::download_bricks() const {
+  return bricks_.download<std::uint32_t>();
+}
+
 void TsdfVolume::upload(std::span<const Voxel> voxels) {
   if (voxels.size() != voxel_count())
     throw std::invalid_argument("volume upload: " + std::to_string(voxels.size()) +
@@ -349,6 +372,17 @@ void TsdfVolume::upload(std::span<const Voxel> voxels) {
                   std::min<std::uint32_t>(v.color_weight, 255) << 24};
   }
   voxels_.write_bytes(raw.data(), raw.size() * 8);
+  // The occupancy the integrations would have left: bricks with an observed value below 1.
+  const auto& res = config_.resolution;
+  const auto nb = brick_grid(config_);
+  std::vector<std::uint32_t> bricks(bricks_of(config_), 0);
+  for (std::uint32_t z = 0, i = 0; z < res[2]; ++z)
+    for (std::uint32_t y = 0; y < res[1]; ++y)
+      for (std::uint32_t x = 0; x < res[0]; ++x, ++i)
+        if (voxels[i].weight > 0 && voxels[i].tsdf < 1.0f)
+          bricks[(std::size_t(z / FUSION_BRICK) * nb[1] + y / FUSION_BRICK) * nb[0] +
+                 x / FUSION_BRICK] = 1;
+  bricks_.upload(bricks);
 }
 
 }  // namespace fusion::gpu

@@ -59,13 +59,16 @@ class Volume {
                          const proto::Intrinsics& intrinsics,
                          const proto::Pose& T_world_camera) = 0;
   /// Model maps seen from T_world_camera with rays between near_m and far_m camera depth.
+  /// Without `with_colors` the colour map is left 0 (tracking needs only vertices and normals).
   virtual void raycast(const proto::Pose& T_world_camera, ModelMaps& maps, float near_m,
-                       float far_m) = 0;
+                       float far_m, bool with_colors = true) = 0;
   /// The zero level set as a welded, indexed mesh with normals and colours; empty when nothing
   /// was observed.
   virtual proto::MeshArrays extract_mesh() = 0;
   virtual std::uint64_t memory_bytes() const = 0;
   virtual void reset() = 0;
+  /// GPU milliseconds of the last integrate() or raycast().
+  virtual const std::vector<Timing>& timings() const = 0;
 };
 
 class TsdfVolume : public Volume {
@@ -76,8 +79,8 @@ class TsdfVolume : public Volume {
 
   void integrate(const Buffer& depth_m, std::span<const std::uint8_t> rgb,
                  const proto::Intrinsics& intrinsics, const proto::Pose& T_world_camera) override;
-  void raycast(const proto::Pose& T_world_camera, ModelMaps& maps, float near_m,
-               float far_m) override;
+  void raycast(const proto::Pose& T_world_camera, ModelMaps& maps, float near_m, float far_m,
+               bool with_colors = true) override;
   proto::MeshArrays extract_mesh() override;
   std::uint64_t memory_bytes() const override { return voxels_.size(); }
   void reset() override;
@@ -86,14 +89,16 @@ class TsdfVolume : public Volume {
   std::uint64_t voxel_count() const;
   /// Voxels integrated by the last integrate() call (the frustum box), for throughput figures.
   std::uint64_t last_integrated_voxels() const { return last_box_voxels_; }
-  /// GPU milliseconds of the last integrate() or raycast().
-  const std::vector<Timing>& timings() const { return seq_.timings(); }
+  const std::vector<Timing>& timings() const override { return seq_.timings(); }
   /// GPU milliseconds of the last extract_mesh()'s passes.
   const std::vector<Timing>& extract_timings() const { return extract_timings_; }
 
   /// All voxels in storage order (x fastest), and their replacement (tests: analytic SDFs).
   std::vector<Voxel> download() const;
   void upload(std::span<const Voxel> voxels);
+  /// The occupancy bricks (FUSION_BRICK^3 voxels, x fastest): nonzero where a voxel has held a
+  /// TSDF value below 1. Raycasts leave the others in one step.
+  std::vector<std::uint32_t> download_bricks() const;
 
  private:
   struct Box {
@@ -105,6 +110,7 @@ class TsdfVolume : public Volume {
   std::shared_ptr<Context> ctx_;
   VolumeConfig config_;
   Buffer voxels_;  // addressable, 8 bytes per voxel
+  Buffer bricks_;  // occupancy per FUSION_BRICK^3 brick, a uint each (see interface.h)
   Kernel integrate_, raycast_, classify_, triangles_, vertices_;
   Buffer params_;                // host-visible parameter block of the current operation
   std::optional<Buffer> color_;  // host-visible RGBA8 of the current frame

@@ -114,7 +114,7 @@ ReconstructResult reconstruct(const std::shared_ptr<gpu::Context>& ctx,
   std::optional<gpu::TsdfVolume> volume;
   ReconstructResult result;
   double decode_ms = 0, preprocess_gpu_ms = 0, integrate_gpu_ms = 0, icp_gpu_ms = 0,
-         track_wall_ms = 0, frame_wall_ms = 0;
+         track_raycast_gpu_ms = 0, track_wall_ms = 0, frame_wall_ms = 0;
   std::uint64_t integrated_voxels = 0;
   std::size_t integrated = 0, skipped = 0, lost = 0;
   nlohmann::json lost_frames = nlohmann::json::array();
@@ -140,6 +140,7 @@ ReconstructResult reconstruct(const std::shared_ptr<gpu::Context>& ctx,
       gpu::TrackResult r = tracker->track(pre, *volume, last_pose, last_pose);
       track_wall_ms += ms_since(tt);
       icp_gpu_ms += tracker->icp_ms();
+      track_raycast_gpu_ms += tracker->raycast_ms();
       if (!r.tracked) {
         ++lost;
         if (lost_frames.size() < 50)
@@ -223,6 +224,7 @@ ReconstructResult reconstruct(const std::shared_ptr<gpu::Context>& ctx,
                     {"preprocess_gpu", preprocess_gpu_ms},
                     {"integrate_gpu", integrate_gpu_ms},
                     {"icp_gpu", icp_gpu_ms},
+                    {"tracking_raycast_gpu", track_raycast_gpu_ms},
                     {"tracking_wall", track_wall_ms},
                     {"frames_wall", frame_wall_ms},
                     {"raycast_gpu", raycast_gpu_ms},

@@ -12,6 +12,7 @@
 #include "gpu/fusion/preprocess.hpp"
 #include "gpu/fusion/tsdf_volume.hpp"
 #include "mesh/check.hpp"
+#include "shaders/interface.h"
 #include "tests/support/gpu_test.hpp"
 #include "tests/support/scenes.hpp"
 
@@ -221,6 +222,42 @@ TEST_F(GpuTest, IntegratedSphereTsdfIsWithinHalfAVoxelNearTheSurface) {
       }
   EXPECT_GT(near_surface, 300);
   EXPECT_LT(worst, 0.5 * vs);
+}
+
+TEST_F(GpuTest, IntegrationMarksExactlyTheBricksOfTheSurfaceBand) {
+  // 72 voxels: the last brick along each axis is partial.
+  auto cfg = cube_config(72, 0.01f, {-0.36f, -0.36f, 0.45f});
+  TsdfVolume vol(ctx, cfg);
+  Integrated f;
+  f.k = kQvga;
+  f.raw = test::render(test::Sphere({0.0, 0.0, 0.8}, 0.2), f.k, 50000.0);
+  DepthPreprocessor pre(ctx, f.k);
+  pre.run(f.raw, 50000.0f);
+  vol.integrate(pre.raw_depth_m(), {}, f.k, kIdentity);
+  auto voxels = vol.download();
+  const std::uint32_t nb = (72 + FUSION_BRICK - 1) / FUSION_BRICK;
+  std::vector<std::uint32_t> expected(nb * nb * nb, 0);
+  for (std::uint32_t z = 0, i = 0; z < 72; ++z)
+    for (std::uint32_t y = 0; y < 72; ++y)
+      for (std::uint32_t x = 0; x < 72; ++x, ++i)
+        if (voxels[i].weight > 0 && voxels[i].tsdf < 1.0f)
+          expected[((z / FUSION_BRICK) * nb + y / FUSION_BRICK) * nb + x / FUSION_BRICK] = 1;
+  auto bricks = vol.download_bricks();
+  ASSERT_EQ(bricks.size(), expected.size());
+  std::size_t occupied = 0, mismatched = 0;
+  for (std::size_t b = 0; b < bricks.size(); ++b) {
+    occupied += expected[b];
+    mismatched += (bricks[b] != 0) != (expected[b] != 0);
+  }
+  EXPECT_GT(occupied, 20u);
+  EXPECT_LT(occupied, bricks.size() / 2);  // most of the volume is skippable
+  EXPECT_EQ(mismatched, 0u);
+  // A reset forgets them; an upload derives them from its voxels.
+  vol.reset();
+  for (std::uint32_t b : vol.download_bricks()) ASSERT_EQ(b, 0u);
+  vol.upload(voxels);
+  bricks = vol.download_bricks();
+  for (std::size_t b = 0; b < bricks.size(); ++b) ASSERT_EQ(bricks[b] != 0, expected[b] != 0);
 }
 
 TEST_F(GpuTest, RaycastDepthOfAPlaneAndASphereIsWithinAMillimetre) {
