@@ -475,12 +475,12 @@ double nearest_rank(const std::vector<double>& sorted, std::size_t percent) {
   return sorted[std::max<std::size_t>(rank, 1) - 1];
 }
 
-int intensity_bin(const Vec3f& c) {
-  const double intensity = (static_cast<double>(c[0]) + c[1] + c[2]) / 3.0;
+}  // namespace
+
+int intensity_bin(const Vec3f& rgb) {
+  const double intensity = (static_cast<double>(rgb[0]) + rgb[1] + rgb[2]) / 3.0;
   return static_cast<int>(std::clamp(std::round(255.0 * intensity), 0.0, 255.0));
 }
-
-}  // namespace
 
 double SurfaceDistance::hausdorff() const {
   return std::max(a_to_b.max, b_to_a.max);
@@ -654,14 +654,22 @@ std::array<std::uint64_t, 256> intensity_histogram(const Arrays& m) {
   return h;
 }
 
+std::vector<double> vertex_areas(const Arrays& m) {
+  check_faces(m, "vertex_areas");
+  std::vector<double> areas(m.positions.size(), 0.0);
+  for (const Triangle& f : m.faces) {
+    const double third = norm(face_cross(m, f)) / 6.0;  // a third of the area
+    for (std::uint32_t v : f) areas[v] += third;
+  }
+  return areas;
+}
+
 std::array<double, 256> intensity_histogram_weighted(const Arrays& m) {
   check_colors(m, "intensity_histogram_weighted");
   check_faces(m, "intensity_histogram_weighted");
+  const std::vector<double> areas = vertex_areas(m);
   std::array<double, 256> h{};
-  for (const Triangle& f : m.faces) {
-    const double third = norm(face_cross(m, f)) / 6.0;  // a third of the area
-    for (std::uint32_t v : f) h[intensity_bin(m.colors[v])] += third;
-  }
+  for (std::size_t v = 0; v < areas.size(); ++v) h[intensity_bin(m.colors[v])] += areas[v];
   return h;
 }
 

@@ -140,13 +140,23 @@ struct AngleStats {
 // std::invalid_argument on bad faces.
 AngleStats angle_stats(const Arrays& m);
 
+// The intensity bin of one colour: clamp(round(255 I), 0, 255) with I = (R + G + B) / 3 computed
+// in double (halves round up: 0.5 -> 128). The binning of the histograms below and of
+// mesh/equalize.hpp.
+int intensity_bin(const Vec3f& rgb);
+
+// Each vertex's one-third share of the areas of the faces using it (0 for a vertex no face uses),
+// so that the shares sum to the mesh's total area; degenerate faces add 0. Throws
+// std::invalid_argument on a face with an out-of-range index or a non-finite vertex.
+std::vector<double> vertex_areas(const Arrays& m);
+
 // Histogram of the HSI intensity I = (R + G + B) / 3 of the vertex colours, one count per vertex,
 // bin = clamp(round(255 I), 0, 255) (halves round up: 0.5 -> 128). Throws std::invalid_argument
 // when the mesh has no colours, not one per vertex, or a non-finite one.
 std::array<std::uint64_t, 256> intensity_histogram(const Arrays& m);
 
-// The same histogram with each vertex weighted by its one-third share of the areas of the faces
-// using it, so that the weights sum to the mesh's total area (all zero without faces). Throws as
+// The same histogram with each vertex weighted by vertex_areas(), so that the weights sum to the
+// mesh's total area (all zero without faces). Throws as
 // intensity_histogram() and on bad faces.
 std::array<double, 256> intensity_histogram_weighted(const Arrays& m);
 

@@ -633,6 +633,19 @@ TEST(IntensityHistogram, AreaWeighted) {
   EXPECT_NEAR(total, 2.5, 1e-12);
 }
 
+TEST(VertexAreas, ThirdsOfIncidentFaces) {
+  Arrays m;
+  m.positions = {{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {2, 1, 0}, {0, 3, 0}, {5, 5, 5}};
+  m.faces = {{0, 1, 2}, {2, 3, 4}, {0, 0, 1}};  // areas 0.5, 2 and a degenerate one
+  const std::vector<double> a = vertex_areas(m);
+  ASSERT_EQ(a.size(), 6u);
+  const std::array<double, 6> expected{0.5 / 3, 0.5 / 3, 0.5 / 3 + 2.0 / 3, 2.0 / 3, 2.0 / 3, 0};
+  for (int v = 0; v < 6; ++v) EXPECT_NEAR(a[v], expected[v], 1e-12) << "vertex " << v;
+  m.faces.push_back({0, 1, 6});
+  expect_invalid([&] { vertex_areas(m); }, {"vertex_areas", "face 3", "6"});
+  EXPECT_EQ(vertex_areas(Arrays{}).size(), 0u);
+}
+
 TEST(IntensityHistogram, RejectsBadInput) {
   Arrays m;
   m.positions = {{0, 0, 0}, {1, 0, 0}, {0, 1, 0}};
