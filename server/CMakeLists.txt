@@ -8,12 +8,14 @@ target_include_directories(fusion_ingest PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(fusion_ingest PUBLIC fusion_proto PRIVATE PNG::PNG JPEG::JPEG)
 
 # server/pipeline: a reconstruction job, frames -> gpu/fusion -> mesh -> files.
-add_library(fusion_pipeline STATIC pipeline/reconstruct.cpp pipeline/trajectory.cpp)
+add_library(fusion_pipeline STATIC pipeline/reconstruct.cpp pipeline/trajectory.cpp
+                                   pipeline/enhance.cpp)
 target_link_libraries(fusion_pipeline PRIVATE Eigen3::Eigen PUBLIC fusion_gpu_fusion fusion_mesh fusion_ingest
                                              nlohmann_json::nlohmann_json)
 
 # server/cli: the `fusion` command.
-add_executable(fusion cli/main.cpp cli/info.cpp cli/mesh_commands.cpp cli/reconstruct_command.cpp)
+add_executable(fusion cli/main.cpp cli/args.cpp cli/info.cpp cli/mesh_commands.cpp
+                      cli/reconstruct_command.cpp cli/enhance_command.cpp)
 target_link_libraries(fusion PRIVATE fusion_vk fusion_mesh fusion_pipeline
                                      nlohmann_json::nlohmann_json)
 # The binary lands at build/fusion, the path the README uses.

@@ -41,9 +41,14 @@ add_executable(mesh_tests mesh/io_test.cpp mesh/check_test.cpp mesh/metrics_test
 target_link_libraries(mesh_tests PRIVATE fusion_mesh GTest::gtest_main)
 gtest_discover_tests(mesh_tests DISCOVERY_MODE PRE_TEST)
 add_test(NAME cli.mesh COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/mesh_cli.sh $<TARGET_FILE:fusion>)
+add_test(NAME cli.enhance COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/enhance_cli.sh $<TARGET_FILE:fusion>)
 add_test(NAME cli.reconstruct
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/reconstruct.sh $<TARGET_FILE:fusion>)
 
 add_executable(ingest_tests ingest/image_test.cpp ingest/readers_test.cpp ingest/test_jpeg.cpp)
 target_link_libraries(ingest_tests PRIVATE fusion_ingest PNG::PNG JPEG::JPEG GTest::gtest_main)
 gtest_discover_tests(ingest_tests DISCOVERY_MODE PRE_TEST)
+
+add_executable(pipeline_tests pipeline/enhance_test.cpp)
+target_link_libraries(pipeline_tests PRIVATE fusion_pipeline GTest::gtest_main)
+gtest_discover_tests(pipeline_tests DISCOVERY_MODE PRE_TEST)

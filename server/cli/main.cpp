@@ -5,6 +5,7 @@
 #include <string>
 
 #include "gpu/vk/error.hpp"
+#include "server/cli/enhance_command.hpp"
 #include "server/cli/info.hpp"
 #include "server/cli/mesh_commands.hpp"
 #include "server/cli/reconstruct_command.hpp"
@@ -19,6 +20,7 @@ void usage(std::ostream& out) {
          "  convert    convert (and optionally repair) a mesh between formats\n"
          "  reconstruct  track and fuse a TUM or 7-Scenes dataset into a coloured mesh\n"
          "  ate        absolute trajectory error of an estimate against ground truth\n"
+         "  enhance    butterfly subdivision and colour equalization of a mesh\n"
          "run 'fusion <command> --help' for a command's options\n";
 }
 
@@ -36,6 +38,7 @@ int main(int argc, char** argv) {
     if (command == "convert") return fusion::cli::run_convert(argc, argv);
     if (command == "reconstruct") return fusion::cli::run_reconstruct(argc, argv);
     if (command == "ate") return fusion::cli::run_ate(argc, argv);
+    if (command == "enhance") return fusion::cli::run_enhance(argc, argv);
     if (command == "-h" || command == "--help" || command == "help") {
       usage(std::cout);
       return 0;

@@ -9,6 +9,7 @@
 #include <string>
 
 #include "gpu/vk/context.hpp"
+#include "server/cli/args.hpp"
 #include "server/ingest/open_dataset.hpp"
 #include "server/pipeline/reconstruct.hpp"
 
@@ -30,28 +31,6 @@ const char* kUsage =
     "  --max-frames N          use the first N frames only\n"
     "  --intrinsics FX,FY,CX,CY   override the camera (TUM default 525,525,319.5,239.5)\n"
     "  --device NAME|INDEX     Vulkan device (as FUSION_VK_DEVICE)\n";
-
-float parse_float(const std::string& flag, const std::string& text) {
-  float v = 0;
-  auto [p, ec] = std::from_chars(text.data(), text.data() + text.size(), v);
-  if (ec != std::errc() || p != text.data() + text.size() || !std::isfinite(v))
-    throw std::invalid_argument(flag + ": '" + text + "' is not a number");
-  return v;
-}
-
-std::array<float, 3> parse_vec3(const std::string& flag, const std::string& text) {
-  std::array<float, 3> out{};
-  std::size_t start = 0;
-  for (int i = 0; i < 3; ++i) {
-    std::size_t comma = text.find(',', start);
-    if ((i < 2) != (comma != std::string::npos))
-      throw std::invalid_argument(flag + " needs three comma-separated numbers, got '" + text +
-                                  "'");
-    out[i] = parse_float(flag, text.substr(start, comma - start));
-    start = comma + 1;
-  }
-  return out;
-}
 
 // A progress bar on a terminal, a line per tenth of the frames otherwise.
 class ProgressReport {

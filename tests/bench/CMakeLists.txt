@@ -19,6 +19,6 @@ target_link_libraries(bench_reconstruct PRIVATE fusion_pipeline nlohmann_json::n
 target_compile_definitions(bench_reconstruct PRIVATE FUSION_BENCH_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 set_target_properties(bench_reconstruct PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
 
-add_executable(bench_subdivide subdivide.cpp)
-target_link_libraries(bench_subdivide PRIVATE fusion_mesh nlohmann_json::nlohmann_json)
-set_target_properties(bench_subdivide PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
+add_executable(bench_enhance enhance.cpp)
+target_link_libraries(bench_enhance PRIVATE fusion_mesh nlohmann_json::nlohmann_json)
+set_target_properties(bench_enhance PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)

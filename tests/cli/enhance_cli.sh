@@ -1,0 +1,101 @@
+#!/usr/bin/env bash
+# `fusion enhance` end to end: subdivision counts, equalization, plots, JSON, repair, errors.
+set -u
+fusion=$1
+dir=$(mktemp -d)
+trap 'rm -rf "$dir"' EXIT
+fail() { echo "FAIL: $*"; exit 1; }
+
+# An octahedron (closed, 6 vertices, 12 edges, 8 faces) with dim, low-contrast colours.
+cat >"$dir/octa.off" <<'OFF'
+COFF
+6 8 0
+1 0 0 100 90 80 255
+-1 0 0 110 100 90 255
+0 1 0 120 110 100 255
+0 -1 0 105 95 85 255
+0 0 1 115 105 95 255
+0 0 -1 125 115 105 255
+3 0 2 4
+3 2 1 4
+3 1 3 4
+3 3 0 4
+3 2 0 5
+3 1 2 5
+3 3 1 5
+3 0 3 5
+OFF
+
+"$fusion" enhance "$dir/octa.off" -o "$dir/out.ply" --subdivide 2 --equalize global \
+  --plots "$dir/plots" >"$dir/out.txt" || fail "enhance failed: $(cat "$dir/out.txt")"
+grep -q "before: 6 vertices, 8 faces, manifold, closed" "$dir/out.txt" || fail "before line: $(cat "$dir/out.txt")"
+# V' = V + E per level: 6 -> 18 -> 66 vertices; F' = 4F: 8 -> 128 faces.
+grep -q "subdivide: 2 butterfly iterations (omega 0.0625): 6 -> 66 vertices, 8 -> 128 faces" \
+  "$dir/out.txt" || fail "subdivide line: $(cat "$dir/out.txt")"
+grep -q "equalize: global (count-weighted)" "$dir/out.txt" || fail "equalize line"
+grep -q "after: 66 vertices, 128 faces, manifold, closed" "$dir/out.txt" || fail "after line"
+for f in intensity-before.svg intensity-after.svg intensity.svg; do
+  python3 -c "import xml.dom.minidom,sys; xml.dom.minidom.parse(sys.argv[1])" "$dir/plots/$f" ||
+    fail "$f is not well-formed SVG"
+done
+"$fusion" mesh-info "$dir/out.ply" --json >"$dir/info.json" || fail "mesh-info of the result"
+python3 - "$dir/info.json" <<'PY' || fail "result content"
+import json, sys
+j = json.load(open(sys.argv[1]))
+assert j["vertices"] == 66 and j["faces"] == 128 and j["colors"], j
+assert j["check"]["manifold"] and j["check"]["closed"], j["check"]
+PY
+
+# --json: the stages and the spread of intensities after equalization.
+"$fusion" enhance "$dir/octa.off" -o "$dir/eq.off" --equalize adaptive --regions 4 \
+  --clip-limit 300 --json >"$dir/stats.json" || fail "enhance --json"
+python3 - "$dir/stats.json" <<'PY' || fail "--json content: $(cat "$dir/stats.json")"
+import json, sys
+j = json.load(open(sys.argv[1]))
+st = j["stages"]
+assert len(st) == 1 and st[0]["stage"] == "equalize" and st[0]["mode"] == "adaptive", st
+assert st[0]["regions"] == 4, st
+b, a = j["before"]["intensity"], j["after"]["intensity"]
+assert a["std"] > 3 * b["std"], (b, a)   # 6 vertices spread over the range
+assert a["max"] > 0.85, a   # the brightest, reddish, is scaled back into gamut
+PY
+
+# A non-manifold mesh is repaired for subdivision (or refused with --strict).
+cat >"$dir/bowtie.off" <<'MESH'
+OFF
+5 2 0
+0 0 0
+1 0 0
+1 1 0
+-1 0 0
+-1 -1 0
+3 0 1 2
+3 0 3 4
+MESH
+"$fusion" enhance "$dir/bowtie.off" -o "$dir/b.ply" --subdivide 1 >"$dir/b.txt" ||
+  fail "bowtie subdivision: $(cat "$dir/b.txt")"
+grep -q "repair: " "$dir/b.txt" || fail "no repair line: $(cat "$dir/b.txt")"
+grep -q "after: 12 vertices, 8 faces" "$dir/b.txt" || fail "bowtie result: $(cat "$dir/b.txt")"
+if "$fusion" enhance "$dir/bowtie.off" -o "$dir/s.ply" --subdivide 1 --strict 2>"$dir/err.txt"; then
+  fail "--strict accepted a non-manifold mesh"
+fi
+grep -q "non-manifold" "$dir/err.txt" || fail "--strict message: $(cat "$dir/err.txt")"
+
+# Bad requests fail with a message naming the problem, and write nothing.
+expect_error() {
+  local pattern=$1
+  shift
+  if "$fusion" enhance "$@" >"$dir/o.txt" 2>"$dir/e.txt"; then fail "accepted: $*"; fi
+  grep -q -- "$pattern" "$dir/e.txt" || fail "message for '$*': $(cat "$dir/e.txt")"
+}
+expect_error "no vertex colours" "$dir/bowtie.off" -o "$dir/x.ply" --equalize global
+expect_error "omega" "$dir/octa.off" -o "$dir/x.ply" --subdivide 1 --omega 0.5
+expect_error "--subdivide: 'two' is not an integer" "$dir/octa.off" -o "$dir/x.ply" --subdivide two
+expect_error "none, global or adaptive" "$dir/octa.off" -o "$dir/x.ply" --equalize local
+expect_error "clip limit" "$dir/octa.off" -o "$dir/x.ply" --equalize adaptive --clip-limit 1
+expect_error "unknown output extension" "$dir/octa.off" -o "$dir/x.xyz"
+expect_error "unknown option" "$dir/octa.off" -o "$dir/x.ply" --smoothe
+printf 'COFF\n6 8 0\n1 0 0\n' >"$dir/truncated.off"
+expect_error "truncated.off" "$dir/truncated.off" -o "$dir/x.ply"
+[[ ! -e "$dir/x.ply" ]] || fail "a failed run wrote output"
+echo "enhance CLI: ok"
