@@ -1,0 +1,158 @@
+#pragma once
+// Quadric surface fitting with optimum (MIC) vertex projection, isotropic and anisotropic
+// (feature-preserving): thesis ch. 3.2-3.3 after Wang & Yu (Graphical Models 73, 2011; JCST
+// 2012). The papers' bodies were not available; the details below are this project's choices.
+//
+// Host side and CPU oracle. build_fit_inputs() turns a manifold mesh into the CSR arrays that a
+// GPU kernel uploads (FitInputs); fit_step_cpu() runs one Jacobi step of the per-vertex kernel
+// of mesh/fit_kernel.hpp (which documents the per-vertex maths) over every vertex on threads;
+// smooth_cpu() is the whole loop. A GPU implementation runs the same kernel over the same arrays.
+//
+// Host preprocessing (once):
+//  - Scale and origin: fit space = (world - origin) / scale with origin the bounding-box centre
+//    and scale the mean length of the mesh's edges (1 where they all have length 0; nothing then
+//    moves). Tolerances and moves are in these units ("mean edge lengths").
+//  - Topology: faces with a repeated vertex index are ignored (no area, no orientation). The rest
+//    must be manifold and consistently oriented (at most two faces per edge, running along it in
+//    opposite directions; one fan of faces per vertex); otherwise std::invalid_argument names the
+//    first offending edge or vertex: run mesh::repair() first (it is not run here, because it
+//    would renumber the vertices that smooth_cpu() moves in place). Geometric degeneracy (zero
+//    area, coincident or duplicated points) is accepted.
+//  - Per vertex the ordered 1-ring (counter-clockwise, following the faces' winding); vertices on
+//    a boundary (an open fan) are flagged and fixed, as are isolated vertices and vertices with
+//    more than kMaxRing = 16 neighbours.
+//  - Fit candidates: the 1-, 2-, ..., max_rings-ring by breadth-first search, in that order, at
+//    most kMaxFit = 64 (the last ring is truncated in search order). The kernel takes the first
+//    ring level with at least 2 x 6 points (p included) and adds further levels only while the
+//    normal equations are ill-conditioned (adaptive rings).
+//
+// Anisotropic mode, rebuilt by update_fit_inputs() before every iteration (what depends on the
+// current normals; the isotropic mode rebuilds nothing):
+//  - Face normals n_f filtered by `normal_filter_passes` passes of bilateral normal filtering
+//    (after Zheng et al. 2011): n'_f = normalise(sum_g A_g w_s w_r n_g) over the faces g sharing
+//    a vertex with f (counted once per shared vertex, so edge neighbours weigh twice), w_s =
+//    exp(-|c_f - c_g|^2 / 2) (centroids, one mean edge as sigma), w_r = exp(-|n_f - n_g|^2 /
+//    (2 sigma_r^2)), sigma_r = 2 sin(normal_sigma_deg / 2) (a chord of the unit sphere).
+//  - Sides of an interior vertex: its fan of faces is cut at every edge whose two faces' filtered
+//    normals differ by more than crease_angle_deg; adjacent sectors whose area-weighted mean
+//    normals differ by less than that are merged again. 0 or 1 cut: a regular vertex (one side);
+//    2: a crease (kFlagCrease; direction t = N_0 x N_1, crease neighbours = the two cut edges'
+//    far ends); 3: a corner (kFlagCorner); more: fixed (kFlagFixedFeature).
+//  - Each side s has a reference triangle t_s: the face of the side whose filtered normal is
+//    closest to the side's mean normal (for a regular vertex: the fan's face closest to the
+//    vertex normal). A candidate q is represented, for side s, by its incident face t_q whose
+//    filtered normal is closest to that of t_s, and belongs to the side when the normal-weighted
+//    distance
+//        D(t_s, t_q) = (|c_s - c_q| / aniso_radius)^2 + ((1 - n_s.n_q) / (1 - cos crease_angle))^2
+//    is at most 1 (c: centroids, fit space). Points on a crease have faces on both sides and join
+//    both; points across a crease have none like t_s and are left out. Regular vertices fit the
+//    quadric to their side's points; crease and corner vertices fit one plane per side.
+//  - What is rebuilt: `fit` (same slots as the candidates, each vertex's kept points compacted
+//    to the front, side masks in the top bits), each FitVertex's fit_end* / flags / feature, and
+//    `features`. The GPU uploads those three again; `ring` never changes.
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include "mesh/arrays.hpp"
+#include "mesh/fit_kernel.hpp"
+
+namespace fusion::mesh {
+
+enum class FitMode { Isotropic, Anisotropic };
+
+// Parameters; validate_fit_options() throws std::invalid_argument naming a bad one.
+struct FitOptions {
+  FitMode mode = FitMode::Isotropic;
+  int iterations = 10;      // at most this many Jacobi steps, >= 0
+  double tolerance = 1e-3;  // stop once the largest move < tolerance mean edge lengths, >= 0
+  double max_move = 0.5;    // a step moves a vertex at most this times its h (mean spoke), > 0
+  int max_rings = 3;        // fit candidates up to this ring, 1..3
+  // The kernel fits over the first ring level with at least points_per_unknown x 6 points (p
+  // included), 1..10. 2 (the 2-ring on a regular mesh) keeps curved surfaces where they are; 4
+  // (the 3-ring) smooths noise more per step but drifts more on strongly curved surfaces.
+  int points_per_unknown = 2;
+  // Fraction of the way to the MIC centre (crease: to the crease neighbours' midpoint) taken per
+  // step, (0, 1]. Jacobi steps with the whole way (1) leave the alternating mode of the
+  // tangential update undamped (neighbours swap sides step after step); 0.5 damps every mode.
+  double relaxation = 0.5;
+  // Anisotropic mode only:
+  double crease_angle_deg = 45;  // dihedral angle of a crease (filtered normals), (0, 180)
+  double aniso_radius = 4;       // distance scale of D(), mean edge lengths, > 0
+  int normal_filter_passes = 3;  // bilateral normal filtering passes, 0..20
+  double normal_sigma_deg = 20;  // its range sigma as an angle, (0, 180)
+  unsigned threads = 0;          // worker threads; 0 = the hardware's (at most 16)
+};
+
+void validate_fit_options(const FitOptions& options);
+
+// What smooth_cpu() did. Per-vertex counts are those of the last iteration.
+struct FitReport {
+  int iterations = 0;                 // Jacobi steps run
+  double last_max_move = 0;           // largest move of the last step, in mean edge lengths
+  std::size_t plane_fallbacks = 0;    // quadric ill-conditioned: plane (or tangent plane) used
+  std::size_t tangled = 0;            // vertices whose projected 1-ring has an empty kernel
+  std::size_t crease_vertices = 0;    // anisotropic: moved along a crease
+  std::size_t corner_vertices = 0;    // anisotropic: moved to a corner
+  std::size_t boundary_vertices = 0;  // fixed on a boundary
+  std::size_t fixed_vertices = 0;     // fixed for any reason, boundary ones included
+};
+
+// Exactly what a GPU implementation uploads (the first block) plus what the host keeps for the
+// anisotropic rebuilds. Fit-space positions are the per-iteration state, kept outside.
+struct FitInputs {
+  fitk::FitParams params{};                // uniforms
+  std::vector<fitk::FitVertex> vertices;   // one per vertex
+  std::vector<std::uint32_t> ring;         // ordered 1-rings, FitVertex::ring_begin/count
+  std::vector<std::uint32_t> fit;          // fit points: index | side mask << kSideShift
+  std::vector<fitk::FitFeature> features;  // crease and corner vertices (anisotropic)
+
+  std::array<double, 3> origin{};  // fit space = (world - origin) / scale
+  double scale = 1;                // the mean edge length, world units
+
+  // Host only.
+  FitOptions options;
+  std::vector<Triangle> faces;                // the faces used (repeated-index ones dropped)
+  std::vector<std::uint32_t> fan_begin, fan;  // per vertex its faces in fan order (CSR)
+  std::vector<std::uint32_t> candidates;      // anisotropic: unfiltered, same slots as `fit`
+  std::vector<std::array<std::uint32_t, 3>> candidate_end;  // per vertex: ends of rings 1..3
+  std::size_t boundary_vertices = 0;
+
+  std::size_t vertex_count() const { return vertices.size(); }
+};
+
+// Validates `options` and `mesh` (see the header comment for what is refused) and builds the
+// inputs; anisotropic mode classifies the vertices from mesh.positions too.
+FitInputs build_fit_inputs(const Arrays& mesh, const FitOptions& options);
+
+// Anisotropic mode: rebuilds what depends on the normals from fit-space positions `fit_positions`
+// (one per vertex, finite). Isotropic mode: nothing to do.
+void update_fit_inputs(FitInputs& inputs, const std::vector<Vec3f>& fit_positions);
+
+// World <-> fit space.
+std::vector<Vec3f> to_fit_space(const FitInputs& inputs, const std::vector<Vec3f>& world);
+std::vector<Vec3f> from_fit_space(const FitInputs& inputs, const std::vector<Vec3f>& fit_space);
+
+// One Jacobi step's per-vertex outcome, summed.
+struct FitStepStats {
+  double max_move = 0;  // largest |out - in|, fit space (mean edge lengths)
+  std::size_t quadric = 0, plane = 0, tangent = 0, feature = 0, tangled = 0, clamped = 0,
+              rejected = 0, degenerate = 0, fixed = 0;
+};
+
+// One Jacobi step over all vertices: out[v] = fit_vertex(v) reading only `in` (fit space).
+// Throws std::invalid_argument when in.size() differs from the vertex count or a position is not
+// finite. `out` is resized; it must not be `in`.
+FitStepStats fit_step_cpu(const FitInputs& inputs, const std::vector<Vec3f>& in,
+                          std::vector<Vec3f>& out);
+
+// The whole loop on `mesh` in place: build, then up to options.iterations steps (rebuilding the
+// anisotropic inputs before each but the first), stopping once a step's largest move is below
+// options.tolerance. Vertices that never moved keep their exact coordinates; faces and colours
+// are untouched; normals, where the mesh has them, are recomputed (area-weighted). Throws as
+// build_fit_inputs().
+FitReport smooth_cpu(Arrays& mesh, const FitOptions& options);
+
+}  // namespace fusion::mesh

@@ -1,0 +1,641 @@
+#pragma once
+// The per-vertex kernel of quadric surface fitting with optimum (MIC) projection: the maths that
+// the CPU oracle (mesh/fit.cpp, fit_step_cpu) runs over every vertex and that a GLSL compute
+// shader transliterates. It is written in the subset both languages share: float maths, 4-byte
+// scalars, fixed-size local arrays, loops with compile-time bounds, no allocation, no recursion,
+// no std containers, no exceptions. Buffers are plain pointers here (SSBOs in GLSL); the structs
+// hold only 4-byte scalars, so std430 and C++ agree on every offset.
+//
+// Coordinates are in "fit space": (world - origin) / scale with scale = the input's mean edge
+// length (FitInputs in mesh/fit.hpp), so one unit is one mean edge. Per vertex the kernel works in
+// local units on top of that: offsets from the vertex divided by h, the mean length of its 1-ring
+// spokes, so that the x^4 entries of the normal equations are O(1) whatever the mesh's size and
+// sampling.
+//
+// One vertex p with ordered 1-ring q_0..q_{k-1} (counter-clockwise around the outward normal) and
+// fit points F (1-ring, 2-ring, 3-ring in that order; FitVertex::fit_end marks where each ends):
+//  1. h = mean |q_i - p|; nothing moves where h is not clearly above float resolution.
+//  2. Base level: the first ring level whose points, p included, number at least min_fit_points
+//     (by default 2 x 6, twice the quadric's unknowns), else the last level.
+//  3. Normal n: plane fit (PCA) of p and the base level's points, the eigenvector of the smallest
+//     eigenvalue of their covariance C, by 16 power iterations on trace(C) I - C started from the
+//     1-ring's vector area n0 = sum (q_i - p) x (q_{i+1} - p) (the area-weighted normal of the
+//     1-ring's faces, which does not depend on p); oriented along n0. Frame (e_x, e_y, n) by the
+//     branch-free orthonormal basis of Duff et al. (2017).
+//  4. Height field z = a x^2 + b xy + c y^2 + d x + e y + f by least squares over p and the fit
+//     points in that frame: 6x6 normal equations, columns scaled to a unit diagonal, LDL^T; a
+//     pivot below kMinPivot means ill-conditioned. Levels are added one at a time from the base
+//     level on until the solve is well-conditioned. Fallbacks: the plane z = d x + e y + f (the
+//     lower 3x3 block of the same equations, needing at least 6 points), then z = 0 (the tangent
+//     plane through p: the vertex only slides).
+//  5. The 1-ring projected to the tangent plane, u_i = ((q_i - p).e_x, (q_i - p).e_y) / h, and
+//     its MIC centre c (mic_center(): of the centres whose inscribed circle in every edge's
+//     half-plane is within kMicSlack of the largest, the one nearest to p, which keeps a
+//     star-shaped non-convex ring's triangles (c, u_i, u_{i+1}) positively oriented; where the
+//     kernel is empty the status says kStatusTangled).
+//  6. New position p + h (c'_x e_x + c'_y e_y + z(c') n) with c' = relaxation c: the (damped) MIC
+//     centre projected onto the quadric along the normal; the move is shortened to at most
+//     max_move h.
+//  Crease vertices (anisotropic mode; FitFeature with sides = 2): the host marks which fit points
+//  belong to which side (bits above kSideShift) and gives each side's mean normal N_s. Each side
+//  gets a least-squares plane through p and its points (centroid, and the covariance's smallest
+//  eigenvector by power iteration from N_s, which also orients it). p goes to the closest point
+//  of the two planes' intersection line, then slides along the line (t = n_0 x n_1) relaxation
+//  times the way to the projection of the midpoint of its two crease neighbours (the 1-D MIC).
+//  Corner vertices (sides = 3) go to the three planes' intersection point; nearly parallel side
+//  planes (Gram determinant below kMinCornerDet) leave it fixed. Either moves at most max_move h.
+//  Fixed vertices (boundary, isolated, valence above kMaxRing, unresolvable features) stay.
+// Any non-finite intermediate leaves the vertex where it was (kStatusRejected).
+
+#include <cmath>
+#include <cstdint>
+
+namespace fusion::mesh::fitk {
+
+using uint = std::uint32_t;
+
+constexpr uint kMaxRing = 16;   // 1-ring neighbours the kernel handles (more: the vertex is fixed)
+constexpr uint kMaxFit = 64;    // fit points per vertex (the host truncates the last ring)
+constexpr uint kMaxLevels = 3;  // ring levels of the fit set
+constexpr uint kQuadricUnknowns = 6;
+constexpr uint kSideShift = 29;  // fit entry: vertex index | side mask << kSideShift
+constexpr uint kIndexMask = (1u << kSideShift) - 1u;
+constexpr uint kNoFeature = 0xffffffffu;
+
+constexpr int kPowerIterations = 16;
+constexpr float kMinPivot = 1e-5f;      // LDL^T pivot of the unit-diagonal normal matrix
+constexpr float kMinEdge = 1e-5f;       // MIC: shorter polygon edges (local units) are ignored
+constexpr float kMinDet = 1e-6f;        // MIC: near-parallel edge triples are skipped
+constexpr float kFeasibleTol = 1e-5f;   // MIC: how far a candidate may violate a half-plane
+constexpr float kMicSlack = 0.05f;      // MIC: accepted shortfall of the radius, see mic_center()
+constexpr float kMinCornerDet = 0.05f;  // corner: Gram determinant of the three side normals
+constexpr float kMinScaleRel = 1e-6f;   // h must exceed this times (1 + max |p_k|)
+
+// FitVertex::flags.
+constexpr uint kFlagBoundary = 1u;      // on a boundary loop: fixed
+constexpr uint kFlagIsolated = 2u;      // no face uses it: fixed
+constexpr uint kFlagHighValence = 4u;   // more than kMaxRing neighbours: fixed
+constexpr uint kFlagFixedFeature = 8u;  // anisotropic: more than three sides: fixed
+constexpr uint kFlagCrease = 16u;       // anisotropic: two sides, moves along the crease
+constexpr uint kFlagCorner = 32u;       // anisotropic: three sides, goes to their corner
+constexpr uint kFlagFixedMask =
+    kFlagBoundary | kFlagIsolated | kFlagHighValence | kFlagFixedFeature;
+
+// fit_vertex() status bits.
+constexpr uint kStatusFixed = 1u;       // flagged fixed, not computed
+constexpr uint kStatusQuadric = 2u;     // quadric fit used
+constexpr uint kStatusPlane = 4u;       // quadric ill-conditioned: plane fit used
+constexpr uint kStatusTangent = 8u;     // plane too: tangent plane through p (slide only)
+constexpr uint kStatusFeature = 16u;    // crease or corner path
+constexpr uint kStatusTangled = 32u;    // the MIC has no positive radius (or the ring is inverted)
+constexpr uint kStatusClamped = 64u;    // the move was shortened to max_move h
+constexpr uint kStatusRejected = 128u;  // something non-finite: kept in place
+constexpr uint kStatusDegenerate = 256u;  // h too small (coincident points): kept in place
+
+// One vertex's slices of the shared arrays. 32 bytes.
+struct FitVertex {
+  uint ring_begin;  // first entry of its ordered 1-ring in `ring`
+  uint ring_count;  // neighbours (boundary: the open fan's k + 1; fixed vertices may have any)
+  uint fit_begin;   // first entry of its fit points in `fit`
+  uint fit_end0;    // one past the last 1-ring fit point (absolute index into `fit`)
+  uint fit_end1;    // ... 2-ring
+  uint fit_end2;    // ... 3-ring (the end of the set)
+  uint flags;       // kFlag*
+  uint feature;     // index into `features` for crease and corner vertices, else kNoFeature
+};
+static_assert(sizeof(FitVertex) == 32, "FitVertex must match the std430 layout");
+
+// A crease or corner vertex's side planes. 64 bytes.
+struct FitFeature {
+  float normal[9];     // unit side normals N_0, N_1 (, N_2), xyz each
+  float direction[3];  // crease: unit N_0 x N_1; corner: 0
+  uint sides;          // 2 = crease, 3 = corner
+  uint crease_slot0;   // crease: ring slots (0..ring_count-1) of the neighbours along the crease
+  uint crease_slot1;
+  uint pad;
+};
+static_assert(sizeof(FitFeature) == 64, "FitFeature must match the std430 layout");
+
+// Uniforms (push constants on the GPU).
+struct FitParams {
+  float max_move;    // in units of the vertex's h
+  float relaxation;  // fraction of the tangential move (to the MIC centre) taken per step
+  uint vertex_count;
+  uint min_fit_points;  // base level: the first ring level with this many points, p included
+};
+static_assert(sizeof(FitParams) == 16, "FitParams must match the std430 layout");
+
+// --- small vector helpers ---------------------------------------------------------------------
+
+inline float dot3(const float a[3], const float b[3]) {
+  return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
+inline void cross3(const float a[3], const float b[3], float out[3]) {
+  out[0] = a[1] * b[2] - a[2] * b[1];
+  out[1] = a[2] * b[0] - a[0] * b[2];
+  out[2] = a[0] * b[1] - a[1] * b[0];
+}
+inline bool finite3(const float a[3]) {
+  return std::isfinite(a[0]) && std::isfinite(a[1]) && std::isfinite(a[2]);
+}
+// Offset of point `idx` from p, divided by h.
+inline void local_offset(const float* pos, uint idx, const float p[3], float inv_h, float out[3]) {
+  out[0] = (pos[3 * idx + 0] - p[0]) * inv_h;
+  out[1] = (pos[3 * idx + 1] - p[1]) * inv_h;
+  out[2] = (pos[3 * idx + 2] - p[2]) * inv_h;
+}
+
+// Orthonormal e_x, e_y with (e_x, e_y, n) right-handed, for a unit n (Duff et al., "Building an
+// Orthonormal Basis, Revisited", JCGT 2017).
+inline void tangent_frame(const float n[3], float ex[3], float ey[3]) {
+  const float sign = n[2] >= 0.0f ? 1.0f : -1.0f;
+  const float a = -1.0f / (sign + n[2]);
+  const float b = n[0] * n[1] * a;
+  ex[0] = 1.0f + sign * n[0] * n[0] * a;
+  ex[1] = sign * b;
+  ex[2] = -sign * n[0];
+  cross3(n, ex, ey);
+}
+
+// --- least squares --------------------------------------------------------------------------
+
+// Adds the sample z = f(x, y) to the normal equations M beta = b of the basis
+// (x^2, xy, y^2, x, y, 1); only M's upper triangle (row-major 6x6) is written.
+inline void add_sample(float M[36], float b[6], float x, float y, float z) {
+  const float phi[6] = {x * x, x * y, y * y, x, y, 1.0f};
+  for (int i = 0; i < 6; ++i) {
+    b[i] += phi[i] * z;
+    for (int j = i; j < 6; ++j) M[i * 6 + j] += phi[i] * phi[j];
+  }
+}
+
+// Solves the block [first, 6) of M beta = b (upper triangle of M read) with the columns scaled to
+// a unit diagonal and LDL^T; beta's other entries become 0. Returns false, beta all 0, when a
+// diagonal entry is not positive or a pivot falls below kMinPivot (ill-conditioned).
+inline bool solve_block(const float M[36], const float b[6], int first, float beta[6]) {
+  float s[6], L[36], D[6], y[6];
+  for (int i = 0; i < 6; ++i) {
+    beta[i] = 0.0f;
+    s[i] = 0.0f;
+    D[i] = 0.0f;
+    y[i] = 0.0f;
+  }
+  for (int i = 0; i < 36; ++i) L[i] = 0.0f;
+  for (int i = first; i < 6; ++i) {
+    const float d = M[i * 6 + i];
+    if (!(d > 0.0f)) return false;
+    s[i] = 1.0f / std::sqrt(d);
+  }
+  // L D L^T of A = S M S (unit diagonal); L[i][j] for i > j.
+  for (int j = first; j < 6; ++j) {
+    float dj = M[j * 6 + j] * s[j] * s[j];
+    for (int k = first; k < j; ++k) dj -= L[j * 6 + k] * L[j * 6 + k] * D[k];
+    if (!(dj >= kMinPivot)) return false;
+    D[j] = dj;
+    for (int i = j + 1; i < 6; ++i) {
+      float v = M[j * 6 + i] * s[j] * s[i];
+      for (int k = first; k < j; ++k) v -= L[i * 6 + k] * L[j * 6 + k] * D[k];
+      L[i * 6 + j] = v / dj;
+    }
+  }
+  for (int i = first; i < 6; ++i) {  // L y = S b
+    float v = b[i] * s[i];
+    for (int k = first; k < i; ++k) v -= L[i * 6 + k] * y[k];
+    y[i] = v;
+  }
+  for (int i = first; i < 6; ++i) y[i] /= D[i];
+  for (int i = 5; i >= first; --i) {  // L^T w = y, beta = S w
+    float v = y[i];
+    for (int k = i + 1; k < 6; ++k) v -= L[k * 6 + i] * beta[k];
+    beta[i] = v;
+  }
+  bool ok = true;
+  for (int i = first; i < 6; ++i) {
+    beta[i] *= s[i];
+    ok = ok && std::isfinite(beta[i]);
+  }
+  if (!ok)
+    for (int i = 0; i < 6; ++i) beta[i] = 0.0f;
+  return ok;
+}
+
+// The fallback chain of step 4 for accumulated equations of `count` samples: the quadric when
+// well-conditioned (`allow_quadric`), else the plane when there are at least 6 samples, else 0.
+// Returns kStatusQuadric, kStatusPlane or kStatusTangent.
+inline uint solve_height_field(const float M[36], const float b[6], uint count, bool allow_quadric,
+                               float beta[6]) {
+  if (allow_quadric && count >= kQuadricUnknowns && solve_block(M, b, 0, beta))
+    return kStatusQuadric;
+  if (count >= 2u * 3u && solve_block(M, b, 3, beta)) return kStatusPlane;
+  for (int i = 0; i < 6; ++i) beta[i] = 0.0f;
+  return kStatusTangent;
+}
+
+inline float eval_height(const float beta[6], float x, float y) {
+  return beta[0] * x * x + beta[1] * x * y + beta[2] * y * y + beta[3] * x + beta[4] * y + beta[5];
+}
+
+// --- maximum inscribed circle ---------------------------------------------------------------
+
+// The optimum projection target in the plane: a centre (cx, cy) whose inscribed circle, radius
+// r, in the closed polygon u_0..u_{n-1} (counter-clockwise; the inside of edge u_i -> u_{i+1} is
+// on its left) is within kMicSlack of the largest, taking of those centres the one nearest to the
+// reference point (px, py) (the vertex's current position).
+//  - The largest radius: maximise r subject to s_i(c) = m_i.(c - u_i) >= r, m_i the edge's inward
+//    unit normal. That linear programme's optimum r* is at a vertex of the polyhedron {(c, r)},
+//    where three constraints are tight, so every triple of edges is solved (Cramer) and kept when
+//    it satisfies all constraints (within kFeasibleTol).
+//  - Why not the Chebyshev centre itself: it need not be unique and jumps with tiny changes of
+//    the polygon (two nearly parallel edges, as in every regular grid's hexagon, leave a whole
+//    segment of near-optimal centres), so Jacobi steps never settle. The set K = {c: s_i(c) >=
+//    rho}, rho = r* - (kMicSlack |r*| + kFeasibleTol), is convex, contains a disc around the
+//    optimum and moves continuously with the polygon, and so does the point of K nearest to
+//    (px, py): that point itself when inside, else the foot of its perpendicular on an edge line
+//    of K or a corner of K (two lines), whichever is feasible and nearest (O(n^3)).
+//  - Non-convex (star-shaped) polygons: K lies in the polygon's kernel, so every triangle
+//    (c, u_i, u_{i+1}) is positively oriented when r* > 0. r* <= 0 says the kernel is empty; c
+//    then (nearly) minimises the largest violation.
+// r = min_i s_i(c) >= rho. Edges shorter than kMinEdge are ignored. Returns false, c = 0 and
+// r = 0, without three usable, non-parallel edges. O(n^4): fine for n <= kMaxRing.
+inline bool mic_center(const float ux[kMaxRing], const float uy[kMaxRing], uint n, float px,
+                       float py, float* cx, float* cy, float* r) {
+  float mx[kMaxRing], my[kMaxRing], g[kMaxRing];
+  uint m = 0;
+  *cx = 0.0f;
+  *cy = 0.0f;
+  *r = 0.0f;
+  if (n > kMaxRing) n = kMaxRing;
+  for (uint i = 0; i < n; ++i) {
+    const uint j = i + 1 < n ? i + 1 : 0u;
+    const float dx = ux[j] - ux[i], dy = uy[j] - uy[i];
+    const float len = std::sqrt(dx * dx + dy * dy);
+    if (!(len > kMinEdge)) continue;
+    mx[m] = -dy / len;
+    my[m] = dx / len;
+    g[m] = mx[m] * ux[i] + my[m] * uy[i];
+    ++m;
+  }
+  if (m < 3) return false;
+  // The optimum r* over the vertices of {(c, r): s_i(c) >= r}.
+  float best = 0.0f;
+  bool found = false;
+  for (uint a = 0; a < m; ++a) {
+    for (uint b = a + 1; b < m; ++b) {
+      for (uint c = b + 1; c < m; ++c) {
+        // [m_a -1; m_b -1; m_c -1] (x, y, r) = (g_a, g_b, g_c)
+        const float det =
+            mx[a] * (-my[b] + my[c]) - my[a] * (-mx[b] + mx[c]) - (mx[b] * my[c] - my[b] * mx[c]);
+        if (!(std::fabs(det) > kMinDet)) continue;
+        const float dxs =
+            g[a] * (-my[b] + my[c]) - my[a] * (-g[b] + g[c]) - (g[b] * my[c] - my[b] * g[c]);
+        const float dys =
+            mx[a] * (-g[b] + g[c]) - g[a] * (-mx[b] + mx[c]) - (mx[b] * g[c] - g[b] * mx[c]);
+        const float drs = mx[a] * (my[b] * g[c] - g[b] * my[c]) -
+                          my[a] * (mx[b] * g[c] - g[b] * mx[c]) +
+                          g[a] * (mx[b] * my[c] - my[b] * mx[c]);
+        const float x = dxs / det, y = dys / det, rr = drs / det;
+        if (!(std::isfinite(x) && std::isfinite(y) && std::isfinite(rr))) continue;
+        if (found && !(rr > best)) continue;
+        bool feasible = true;
+        for (uint l = 0; l < m && feasible; ++l)
+          feasible = mx[l] * x + my[l] * y - g[l] >= rr - kFeasibleTol;
+        if (!feasible) continue;
+        best = rr;
+        found = true;
+      }
+    }
+  }
+  if (!found) return false;
+  // The point of K = {c: s_i(c) >= rho} nearest to (px, py): (px, py) itself, the foot of its
+  // perpendicular on an edge line of K, or a corner of K (two lines meeting).
+  const float rho = best - (kMicSlack * std::fabs(best) + kFeasibleTol);
+  float bx = 0.0f, by = 0.0f, bd = 3.0e38f;
+  bool have = false;
+  for (uint a = 0; a <= m; ++a) {
+    for (uint b = a; b <= m; ++b) {
+      float x = px, y = py;
+      if (a < m && b == a) {  // foot on line a
+        const float t = g[a] + rho - (mx[a] * px + my[a] * py);
+        x = px + t * mx[a];
+        y = py + t * my[a];
+      } else if (a < m && b < m) {  // corner of lines a and b
+        const float det = mx[a] * my[b] - my[a] * mx[b];
+        if (!(std::fabs(det) > kMinDet)) continue;
+        const float ga = g[a] + rho, gb = g[b] + rho;
+        x = (ga * my[b] - my[a] * gb) / det;
+        y = (mx[a] * gb - ga * mx[b]) / det;
+      } else if (a < m) {
+        continue;  // (a, m) pairs: nothing
+      }
+      if (!(std::isfinite(x) && std::isfinite(y))) continue;
+      const float d = (x - px) * (x - px) + (y - py) * (y - py);
+      if (have && !(d < bd)) continue;
+      bool feasible = true;
+      for (uint l = 0; l < m && feasible; ++l)
+        feasible = mx[l] * x + my[l] * y - g[l] >= rho - kFeasibleTol;
+      if (!feasible) continue;
+      bx = x;
+      by = y;
+      bd = d;
+      have = true;
+    }
+  }
+  if (!have) return false;
+  float rad = mx[0] * bx + my[0] * by - g[0];
+  for (uint l = 1; l < m; ++l) rad = std::fmin(rad, mx[l] * bx + my[l] * by - g[l]);
+  if (!std::isfinite(rad)) return false;
+  *cx = bx;
+  *cy = by;
+  *r = rad;
+  return true;
+}
+
+// --- the kernel -------------------------------------------------------------------------------
+
+// Raw moments of a point set (local units) for a plane fit: count, sums, sums of products.
+struct Moments {
+  float n;
+  float s[3];
+  float ss[6];  // xx, xy, xz, yy, yz, zz
+};
+inline void moments_clear(Moments& m) {
+  m.n = 0.0f;
+  for (int k = 0; k < 3; ++k) m.s[k] = 0.0f;
+  for (int k = 0; k < 6; ++k) m.ss[k] = 0.0f;
+}
+inline void moments_add(Moments& m, const float d[3]) {
+  m.n += 1.0f;
+  for (int k = 0; k < 3; ++k) m.s[k] += d[k];
+  m.ss[0] += d[0] * d[0];
+  m.ss[1] += d[0] * d[1];
+  m.ss[2] += d[0] * d[2];
+  m.ss[3] += d[1] * d[1];
+  m.ss[4] += d[1] * d[2];
+  m.ss[5] += d[2] * d[2];
+}
+
+// Least-squares plane of the points: their centroid, and the unit normal of smallest spread (the
+// covariance's smallest eigenvector, by kPowerIterations power iterations on trace(C) I - C
+// started from `start`, which also orients it). Where the points do not determine a direction
+// (all in one place, or on a line along which start has no component) the result stays near
+// `start`; a non-finite or vanishing iterate returns `start` itself. Returns the centroid in c.
+inline void moments_plane(const Moments& m, const float start[3], float n[3], float c[3]) {
+  const float inv = m.n > 0.0f ? 1.0f / m.n : 0.0f;
+  for (int k = 0; k < 3; ++k) c[k] = m.s[k] * inv;
+  const float C[9] = {
+      m.ss[0] * inv - c[0] * c[0], m.ss[1] * inv - c[0] * c[1], m.ss[2] * inv - c[0] * c[2],
+      m.ss[1] * inv - c[0] * c[1], m.ss[3] * inv - c[1] * c[1], m.ss[4] * inv - c[1] * c[2],
+      m.ss[2] * inv - c[0] * c[2], m.ss[4] * inv - c[1] * c[2], m.ss[5] * inv - c[2] * c[2]};
+  const float tr = C[0] + C[4] + C[8];
+  float v[3] = {start[0], start[1], start[2]};
+  for (int it = 0; it < kPowerIterations; ++it) {
+    float w[3];
+    for (int a = 0; a < 3; ++a)
+      w[a] = tr * v[a] - (C[a * 3 + 0] * v[0] + C[a * 3 + 1] * v[1] + C[a * 3 + 2] * v[2]);
+    const float len = std::sqrt(dot3(w, w));
+    if (!(len > 0.0f) || !std::isfinite(len)) break;
+    for (int a = 0; a < 3; ++a) v[a] = w[a] / len;
+  }
+  if (dot3(v, start) < 0.0f)
+    for (int a = 0; a < 3; ++a) v[a] = -v[a];
+  const float len = std::sqrt(dot3(v, v));
+  if (!(len > 0.5f) || !finite3(v)) {
+    for (int a = 0; a < 3; ++a) n[a] = start[a];
+    return;
+  }
+  for (int a = 0; a < 3; ++a) n[a] = v[a] / len;
+}
+
+// Finishes a move: bounds |delta| by max_move h (delta in local units), writes p + h delta to
+// out and returns the status bits it adds.
+inline uint commit_move(const float p[3], float h, float max_move, float delta[3], float out[3]) {
+  uint status = 0;
+  const float len = std::sqrt(dot3(delta, delta));
+  if (!std::isfinite(len)) return kStatusRejected;
+  if (len > max_move) {
+    const float f = max_move / len;
+    for (int k = 0; k < 3; ++k) delta[k] *= f;
+    status |= kStatusClamped;
+  }
+  float q[3];
+  for (int k = 0; k < 3; ++k) q[k] = p[k] + h * delta[k];
+  if (!finite3(q)) return kStatusRejected;
+  for (int k = 0; k < 3; ++k) out[k] = q[k];
+  return status;
+}
+
+// Crease and corner vertices (see the header comment).
+inline uint fit_feature(const FitVertex& V, const FitFeature& F, const uint* ring, const uint* fit,
+                        const float* pos, const float p[3], float h, float max_move,
+                        float relaxation, float out[3]) {
+  const float inv_h = 1.0f / h;
+  const uint sides = F.sides == 3u ? 3u : 2u;
+  Moments mom[3];
+  const float origin[3] = {0.0f, 0.0f, 0.0f};
+  for (uint s = 0; s < 3; ++s) {
+    moments_clear(mom[s]);
+    moments_add(mom[s], origin);  // p itself is on every side
+  }
+  for (uint j = V.fit_begin; j < V.fit_end2; ++j) {
+    const uint e = fit[j];
+    float d[3];
+    local_offset(pos, e & kIndexMask, p, inv_h, d);
+    for (uint s = 0; s < sides; ++s)
+      if (((e >> kSideShift) & (1u << s)) != 0u) moments_add(mom[s], d);
+  }
+  // Side planes n_s.x = off_s (local units, p at the origin), normals started from the host's.
+  float N[9], off[3];
+  for (uint s = 0; s < 3; ++s) {
+    off[s] = 0.0f;
+    for (int k = 0; k < 3; ++k) N[3 * s + k] = 0.0f;
+    if (s >= sides) continue;
+    float c[3];
+    moments_plane(mom[s], &F.normal[3 * s], &N[3 * s], c);
+    off[s] = dot3(&N[3 * s], c);
+  }
+  // delta = sum_s alpha_s n_s with G alpha = off, G the Gram matrix n_s.n_t: the point of the
+  // planes' intersection (line or point) closest to p.
+  float G[9];
+  for (uint s = 0; s < 3; ++s)
+    for (uint t = 0; t < 3; ++t)
+      G[s * 3 + t] = (s < sides && t < sides) ? dot3(&N[3 * s], &N[3 * t]) : (s == t ? 1.0f : 0.0f);
+  const float det = G[0] * (G[4] * G[8] - G[5] * G[7]) - G[1] * (G[3] * G[8] - G[5] * G[6]) +
+                    G[2] * (G[3] * G[7] - G[4] * G[6]);
+  if (!(det > (sides == 3u ? kMinCornerDet : kMinPivot))) return kStatusFeature | kStatusFixed;
+  float alpha[3];
+  for (int c = 0; c < 3; ++c) {  // Cramer: replace column c by off
+    float A[9];
+    for (int k = 0; k < 9; ++k) A[k] = G[k];
+    for (int rr = 0; rr < 3; ++rr) A[rr * 3 + c] = off[rr];
+    alpha[c] = (A[0] * (A[4] * A[8] - A[5] * A[7]) - A[1] * (A[3] * A[8] - A[5] * A[6]) +
+                A[2] * (A[3] * A[7] - A[4] * A[6])) /
+               det;
+  }
+  float delta[3] = {0.0f, 0.0f, 0.0f};
+  for (uint s = 0; s < sides; ++s)
+    for (int k = 0; k < 3; ++k) delta[k] += alpha[s] * N[3 * s + k];
+  if (sides == 2u && F.crease_slot0 < V.ring_count && F.crease_slot1 < V.ring_count) {
+    float qa[3], qb[3];
+    local_offset(pos, ring[V.ring_begin + F.crease_slot0], p, inv_h, qa);
+    local_offset(pos, ring[V.ring_begin + F.crease_slot1], p, inv_h, qb);
+    float mid[3];
+    for (int k = 0; k < 3; ++k) mid[k] = 0.5f * (qa[k] + qb[k]) - delta[k];
+    // The crease direction of the fitted planes (the host's where they are parallel).
+    float t[3];
+    cross3(&N[0], &N[3], t);
+    const float tl = std::sqrt(dot3(t, t));
+    for (int k = 0; k < 3; ++k) t[k] = tl > 1e-3f ? t[k] / tl : F.direction[k];
+    const float slide = relaxation * dot3(mid, t);
+    for (int k = 0; k < 3; ++k) delta[k] += slide * t[k];
+  }
+  return kStatusFeature | commit_move(p, h, max_move, delta, out);
+}
+
+// One Jacobi update of vertex v: reads `pos` (fit space, xyz per vertex), writes its new position
+// to out[0..2] (the old one where it stays) and returns kStatus* bits. `features` may be null
+// when no vertex has a feature.
+inline uint fit_vertex(uint v, const FitParams& params, const FitVertex* vertices, const uint* ring,
+                       const uint* fit, const FitFeature* features, const float* pos,
+                       float out[3]) {
+  const FitVertex V = vertices[v];
+  const float p[3] = {pos[3 * v], pos[3 * v + 1], pos[3 * v + 2]};
+  out[0] = p[0];
+  out[1] = p[1];
+  out[2] = p[2];
+  if ((V.flags & kFlagFixedMask) != 0u || V.ring_count < 3u || V.ring_count > kMaxRing)
+    return kStatusFixed;
+  const uint k = V.ring_count;
+
+  // 1. Local scale.
+  float h = 0.0f;
+  for (uint i = 0; i < k; ++i) {
+    float d[3];
+    local_offset(pos, ring[V.ring_begin + i], p, 1.0f, d);
+    h += std::sqrt(dot3(d, d));
+  }
+  h /= float(k);
+  const float mag = std::fmax(std::fabs(p[0]), std::fmax(std::fabs(p[1]), std::fabs(p[2])));
+  if (!std::isfinite(h) || !(h > kMinScaleRel * (1.0f + mag))) return kStatusDegenerate;
+  const float inv_h = 1.0f / h;
+  const float max_move = params.max_move;
+
+  if ((V.flags & (kFlagCrease | kFlagCorner)) != 0u && features != nullptr &&
+      V.feature != kNoFeature)
+    return fit_feature(V, features[V.feature], ring, fit, pos, p, h, max_move, params.relaxation,
+                       out);
+
+  // 2. Base level.
+  const uint ends[kMaxLevels] = {V.fit_end0, V.fit_end1, V.fit_end2};
+  uint base = kMaxLevels - 1u;
+  for (uint l = 0; l < kMaxLevels; ++l) {
+    if (ends[l] - V.fit_begin + 1u >= params.min_fit_points) {
+      base = l;
+      break;
+    }
+  }
+
+  // 3. Normal and frame.
+  float n0[3] = {0.0f, 0.0f, 0.0f};
+  {
+    float a[3];
+    local_offset(pos, ring[V.ring_begin + k - 1u], p, inv_h, a);
+    for (uint i = 0; i < k; ++i) {
+      float b[3], c[3];
+      local_offset(pos, ring[V.ring_begin + i], p, inv_h, b);
+      cross3(a, b, c);
+      for (int t = 0; t < 3; ++t) n0[t] += c[t];
+      for (int t = 0; t < 3; ++t) a[t] = b[t];
+    }
+  }
+  float area = std::sqrt(dot3(n0, n0));
+  bool flat_ring = !(area > 1e-6f) || !std::isfinite(area);
+  if (flat_ring) {
+    n0[0] = 0.0f;
+    n0[1] = 0.0f;
+    n0[2] = 1.0f;
+  } else {
+    for (int t = 0; t < 3; ++t) n0[t] /= area;
+  }
+  float n[3], ex[3], ey[3];
+  {
+    Moments mom;
+    moments_clear(mom);
+    const float origin[3] = {0.0f, 0.0f, 0.0f};
+    moments_add(mom, origin);
+    for (uint j = V.fit_begin; j < ends[base]; ++j) {
+      float d[3];
+      local_offset(pos, fit[j] & kIndexMask, p, inv_h, d);
+      moments_add(mom, d);
+    }
+    float centroid[3];
+    moments_plane(mom, n0, n, centroid);
+  }
+  tangent_frame(n, ex, ey);
+
+  // 4. Height field, growing levels from the base one while ill-conditioned.
+  float M[36], b[6], beta[6];
+  for (int i = 0; i < 36; ++i) M[i] = 0.0f;
+  for (int i = 0; i < 6; ++i) {
+    b[i] = 0.0f;
+    beta[i] = 0.0f;
+  }
+  add_sample(M, b, 0.0f, 0.0f, 0.0f);
+  uint count = 1;
+  uint status = 0;
+  uint start = V.fit_begin;
+  for (uint l = 0; l < kMaxLevels; ++l) {
+    for (uint j = start; j < ends[l]; ++j) {
+      float d[3];
+      local_offset(pos, fit[j] & kIndexMask, p, inv_h, d);
+      add_sample(M, b, dot3(d, ex), dot3(d, ey), dot3(d, n));
+      ++count;
+    }
+    start = ends[l];
+    if (l < base) continue;
+    // The last level with points decides with the fallbacks; earlier ones only take the quadric.
+    if (l + 1u == kMaxLevels || ends[l] == V.fit_end2) {
+      status = solve_height_field(M, b, count, true, beta);
+      break;
+    }
+    if (solve_block(M, b, 0, beta)) {
+      status = kStatusQuadric;
+      break;
+    }
+  }
+
+  // 5. MIC of the projected 1-ring.
+  float ux[kMaxRing], uy[kMaxRing];
+  for (uint i = 0; i < kMaxRing; ++i) {
+    ux[i] = 0.0f;
+    uy[i] = 0.0f;
+  }
+  float signed_area = 0.0f;
+  for (uint i = 0; i < k; ++i) {
+    float d[3];
+    local_offset(pos, ring[V.ring_begin + i], p, inv_h, d);
+    ux[i] = dot3(d, ex);
+    uy[i] = dot3(d, ey);
+  }
+  for (uint i = 0; i < k; ++i) {
+    const uint j = i + 1u < k ? i + 1u : 0u;
+    signed_area += ux[i] * uy[j] - ux[j] * uy[i];
+  }
+  float cx = 0.0f, cy = 0.0f, rad = 0.0f;
+  if (!flat_ring && signed_area > 0.0f && mic_center(ux, uy, k, 0.0f, 0.0f, &cx, &cy, &rad)) {
+    if (!(rad > 0.0f)) status |= kStatusTangled;
+  } else {
+    cx = 0.0f;
+    cy = 0.0f;
+    status |= kStatusTangled;
+  }
+
+  // 6. Onto the quadric along n, bounded.
+  cx *= params.relaxation;
+  cy *= params.relaxation;
+  const float z = eval_height(beta, cx, cy);
+  float delta[3];
+  for (int t = 0; t < 3; ++t) delta[t] = cx * ex[t] + cy * ey[t] + z * n[t];
+  return status | commit_move(p, h, max_move, delta, out);
+}
+
+}  // namespace fusion::mesh::fitk
