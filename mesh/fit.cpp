@@ -88,8 +88,14 @@ Fans build_fans(const Arrays& mesh, double* mean_edge) {
   const std::size_t nv = mesh.positions.size();
   Fans t;
   t.faces.reserve(mesh.faces.size());
-  for (const Triangle& f : mesh.faces)
-    if (f[0] != f[1] && f[1] != f[2] && f[0] != f[2]) t.faces.push_back(f);
+  std::vector<std::uint32_t> original;  // index in mesh.faces of each kept face
+  original.reserve(mesh.faces.size());
+  for (std::size_t f = 0; f < mesh.faces.size(); ++f) {
+    const Triangle& tri = mesh.faces[f];
+    if (tri[0] == tri[1] || tri[1] == tri[2] || tri[0] == tri[2]) continue;
+    t.faces.push_back(tri);
+    original.push_back(static_cast<std::uint32_t>(f));
+  }
   if (t.faces.empty())
     throw std::invalid_argument(
         "surface fitting: every face repeats a vertex index; there is no surface to fit");
@@ -117,10 +123,10 @@ Fans build_fans(const Arrays& mesh, double* mean_edge) {
     }
     if (edges.size(g) == 2 && h[0].forward == h[1].forward) {
       std::string msg = "surface fitting needs a consistently oriented mesh: faces ";
-      msg += std::to_string(h[0].face);
+      msg += std::to_string(original[h[0].face]);
       msg += " and ";
-      msg += std::to_string(h[1].face);
-      msg += " (among the faces without repeated indices) both run the same way along ";
+      msg += std::to_string(original[h[1].face]);
+      msg += " both run the same way along ";
       msg += edge_name();
       msg += "; run mesh::repair() first";
       throw std::invalid_argument(msg);
@@ -291,9 +297,9 @@ FaceGeometry face_geometry(const FitInputs& in, const std::vector<Vec3f>& pos, u
         for (std::uint32_t v : in.faces[f]) {
           for (std::uint32_t k = in.fan_begin[v]; k < in.fan_begin[v + 1]; ++k) {
             const std::uint32_t h = in.fan[k];
-            const double ws = std::exp(-0.5 * dist2(g.centroid[f], g.centroid[h]));
-            const double wr = std::exp(-dist2(g.normal[f], g.normal[h]) * inv_2sr2);
-            sum = add(sum, scale(g.normal[h], g.area[h] * ws * wr));
+            const double w = std::exp(-0.5 * dist2(g.centroid[f], g.centroid[h]) -
+                                      dist2(g.normal[f], g.normal[h]) * inv_2sr2);
+            sum = add(sum, scale(g.normal[h], g.area[h] * w));
           }
         }
         const D3 n = normalized(sum);

@@ -23,8 +23,11 @@
 //    more than kMaxRing = 16 neighbours.
 //  - Fit candidates: the 1-, 2-, ..., max_rings-ring by breadth-first search, in that order, at
 //    most kMaxFit = 64 (the last ring is truncated in search order). The kernel takes the first
-//    ring level with at least 2 x 6 points (p included) and adds further levels only while the
-//    normal equations are ill-conditioned (adaptive rings).
+//    ring level with at least points_per_unknown x 6 points (p included; 12 by default: the
+//    2-ring on a regular mesh) and adds further levels only while the normal equations are
+//    ill-conditioned (adaptive rings).
+//  - Each step is a Jacobi step (every vertex reads the previous positions), which is what a GPU
+//    dispatch does; `relaxation` damps the tangential part so that such steps converge.
 //
 // Anisotropic mode, rebuilt by update_fit_inputs() before every iteration (what depends on the
 // current normals; the isotropic mode rebuilds nothing):
@@ -46,7 +49,8 @@
 //        D(t_s, t_q) = (|c_s - c_q| / aniso_radius)^2 + ((1 - n_s.n_q) / (1 - cos crease_angle))^2
 //    is at most 1 (c: centroids, fit space). Points on a crease have faces on both sides and join
 //    both; points across a crease have none like t_s and are left out. Regular vertices fit the
-//    quadric to their side's points; crease and corner vertices fit one plane per side.
+//    quadric to their side's points; crease and corner vertices fit one plane per side and move
+//    onto the planes' intersection line (then along it) or point (fit_kernel.hpp).
 //  - What is rebuilt: `fit` (same slots as the candidates, each vertex's kept points compacted
 //    to the front, side masks in the top bits), each FitVertex's fit_end* / flags / feature, and
 //    `features`. The GPU uploads those three again; `ring` never changes.

@@ -34,16 +34,20 @@
 //     star-shaped non-convex ring's triangles (c, u_i, u_{i+1}) positively oriented; where the
 //     kernel is empty the status says kStatusTangled).
 //  6. New position p + h (c'_x e_x + c'_y e_y + z(c') n) with c' = relaxation c: the (damped) MIC
-//     centre projected onto the quadric along the normal; the move is shortened to at most
-//     max_move h.
+//     centre projected onto the quadric along the normal. The move is shortened to at most
+//     max_move h, then halved (at most kGuardHalvings times, else undone) while it would leave
+//     more incident triangles facing against n than there are now (commit_move()).
 //  Crease vertices (anisotropic mode; FitFeature with sides = 2): the host marks which fit points
 //  belong to which side (bits above kSideShift) and gives each side's mean normal N_s. Each side
 //  gets a least-squares plane through p and its points (centroid, and the covariance's smallest
 //  eigenvector by power iteration from N_s, which also orients it). p goes to the closest point
 //  of the two planes' intersection line, then slides along the line (t = n_0 x n_1) relaxation
 //  times the way to the projection of the midpoint of its two crease neighbours (the 1-D MIC).
-//  Corner vertices (sides = 3) go to the three planes' intersection point; nearly parallel side
-//  planes (Gram determinant below kMinCornerDet) leave it fixed. Either moves at most max_move h.
+//  Corner vertices (sides = 3) go to the three planes' intersection point. The plane solve is
+//  damped (kFeatureDamping) so that noisy, nearly dependent planes cannot fling p away, and
+//  nearly parallel ones (Gram determinant below kMinCornerDet, or below kMinPivot for a crease)
+//  leave it fixed. The move is bounded and guarded as in step 6, against each incident triangle's
+//  current normal (a feature's triangles have no common normal).
 //  Fixed vertices (boundary, isolated, valence above kMaxRing, unresolvable features) stay.
 // Any non-finite intermediate leaves the vertex where it was (kStatusRejected).
 
@@ -63,13 +67,15 @@ constexpr uint kIndexMask = (1u << kSideShift) - 1u;
 constexpr uint kNoFeature = 0xffffffffu;
 
 constexpr int kPowerIterations = 16;
-constexpr float kMinPivot = 1e-5f;      // LDL^T pivot of the unit-diagonal normal matrix
-constexpr float kMinEdge = 1e-5f;       // MIC: shorter polygon edges (local units) are ignored
-constexpr float kMinDet = 1e-6f;        // MIC: near-parallel edge triples are skipped
-constexpr float kFeasibleTol = 1e-5f;   // MIC: how far a candidate may violate a half-plane
-constexpr float kMicSlack = 0.05f;      // MIC: accepted shortfall of the radius, see mic_center()
-constexpr float kMinCornerDet = 0.05f;  // corner: Gram determinant of the three side normals
-constexpr float kMinScaleRel = 1e-6f;   // h must exceed this times (1 + max |p_k|)
+constexpr float kMinPivot = 1e-5f;        // LDL^T pivot of the unit-diagonal normal matrix
+constexpr float kMinEdge = 1e-5f;         // MIC: shorter polygon edges (local units) are ignored
+constexpr float kMinDet = 1e-6f;          // MIC: near-parallel edge triples are skipped
+constexpr float kFeasibleTol = 1e-5f;     // MIC: how far a candidate may violate a half-plane
+constexpr float kMicSlack = 0.05f;        // MIC: accepted shortfall of the radius, see mic_center()
+constexpr float kMinCornerDet = 0.05f;    // corner: Gram determinant of the three side normals
+constexpr float kMinScaleRel = 1e-6f;     // h must exceed this times (1 + max |p_k|)
+constexpr float kFeatureDamping = 0.05f;  // feature: Tikhonov weight of the side-plane solve
+constexpr int kGuardHalvings = 4;         // flip guard: halve the move at most this often
 
 // FitVertex::flags.
 constexpr uint kFlagBoundary = 1u;      // on a boundary loop: fixed
@@ -91,6 +97,7 @@ constexpr uint kStatusTangled = 32u;    // the MIC has no positive radius (or th
 constexpr uint kStatusClamped = 64u;    // the move was shortened to max_move h
 constexpr uint kStatusRejected = 128u;  // something non-finite: kept in place
 constexpr uint kStatusDegenerate = 256u;  // h too small (coincident points): kept in place
+constexpr uint kStatusGuarded = 512u;     // the move was shortened (or undone) to avoid flips
 
 // One vertex's slices of the shared arrays. 32 bytes.
 struct FitVertex {
@@ -107,8 +114,9 @@ static_assert(sizeof(FitVertex) == 32, "FitVertex must match the std430 layout")
 
 // A crease or corner vertex's side planes. 64 bytes.
 struct FitFeature {
-  float normal[9];     // unit side normals N_0, N_1 (, N_2), xyz each
-  float direction[3];  // crease: unit N_0 x N_1; corner: 0
+  float normal[9];     // unit mean normals N_0, N_1 (, N_2) of the sides, xyz each: the kernel
+                       // starts its side-plane fits there and orients them by them
+  float direction[3];  // crease: unit N_0 x N_1 (used where the fitted planes are parallel)
   uint sides;          // 2 = crease, 3 = corner
   uint crease_slot0;   // crease: ring slots (0..ring_count-1) of the neighbours along the crease
   uint crease_slot1;
@@ -220,12 +228,10 @@ inline bool solve_block(const float M[36], const float b[6], int first, float be
 }
 
 // The fallback chain of step 4 for accumulated equations of `count` samples: the quadric when
-// well-conditioned (`allow_quadric`), else the plane when there are at least 6 samples, else 0.
-// Returns kStatusQuadric, kStatusPlane or kStatusTangent.
-inline uint solve_height_field(const float M[36], const float b[6], uint count, bool allow_quadric,
-                               float beta[6]) {
-  if (allow_quadric && count >= kQuadricUnknowns && solve_block(M, b, 0, beta))
-    return kStatusQuadric;
+// well-conditioned, else the plane when there are at least 6 samples, else z = 0. Returns
+// kStatusQuadric, kStatusPlane or kStatusTangent.
+inline uint solve_height_field(const float M[36], const float b[6], uint count, float beta[6]) {
+  if (count >= kQuadricUnknowns && solve_block(M, b, 0, beta)) return kStatusQuadric;
   if (count >= 2u * 3u && solve_block(M, b, 3, beta)) return kStatusPlane;
   for (int i = 0; i < 6; ++i) beta[i] = 0.0f;
   return kStatusTangent;
@@ -406,9 +412,43 @@ inline void moments_plane(const Moments& m, const float start[3], float n[3], fl
   for (int a = 0; a < 3; ++a) n[a] = v[a] / len;
 }
 
-// Finishes a move: bounds |delta| by max_move h (delta in local units), writes p + h delta to
-// out and returns the status bits it adds.
-inline uint commit_move(const float p[3], float h, float max_move, float delta[3], float out[3]) {
+// How many incident triangles (p + h delta, q_i, q_{i+1}) of an interior vertex face against
+// their reference: `ref` for all (use_ref), else each triangle's own normal with the vertex at p.
+// Local units (delta and the offsets divided by h).
+inline uint negative_triangles(const FitVertex& V, const uint* ring, const float* pos,
+                               const float p[3], float inv_h, const float delta[3],
+                               const float ref[3], bool use_ref) {
+  uint neg = 0;
+  const uint k = V.ring_count;
+  float a[3];
+  local_offset(pos, ring[V.ring_begin + k - 1u], p, inv_h, a);
+  for (uint i = 0; i < k; ++i) {
+    float b[3];
+    local_offset(pos, ring[V.ring_begin + i], p, inv_h, b);
+    float r[3], c[3];
+    if (use_ref) {
+      r[0] = ref[0];
+      r[1] = ref[1];
+      r[2] = ref[2];
+    } else {
+      cross3(a, b, r);
+    }
+    const float am[3] = {a[0] - delta[0], a[1] - delta[1], a[2] - delta[2]};
+    const float bm[3] = {b[0] - delta[0], b[1] - delta[1], b[2] - delta[2]};
+    cross3(am, bm, c);
+    if (dot3(r, r) > 0.0f && !(dot3(c, r) > 0.0f)) ++neg;
+    for (int t = 0; t < 3; ++t) a[t] = b[t];
+  }
+  return neg;
+}
+
+// Finishes a move of p by h delta (delta in local units): shortens it to max_move h, then halves
+// it (at most kGuardHalvings times, else undoes it) while it would leave more incident triangles
+// facing against their reference (see negative_triangles()) than p does now. Writes the result
+// to out and returns the status bits it adds.
+inline uint commit_move(const FitVertex& V, const uint* ring, const float* pos, const float p[3],
+                        float h, float max_move, const float ref[3], bool use_ref, float delta[3],
+                        float out[3]) {
   uint status = 0;
   const float len = std::sqrt(dot3(delta, delta));
   if (!std::isfinite(len)) return kStatusRejected;
@@ -417,6 +457,18 @@ inline uint commit_move(const float p[3], float h, float max_move, float delta[3
     for (int k = 0; k < 3; ++k) delta[k] *= f;
     status |= kStatusClamped;
   }
+  const float inv_h = 1.0f / h;
+  const float zero[3] = {0.0f, 0.0f, 0.0f};
+  const uint before = negative_triangles(V, ring, pos, p, inv_h, zero, ref, use_ref);
+  bool ok = false;
+  for (int t = 0; t <= kGuardHalvings && !ok; ++t) {
+    ok = negative_triangles(V, ring, pos, p, inv_h, delta, ref, use_ref) <= before;
+    if (!ok) {
+      for (int k = 0; k < 3; ++k) delta[k] *= 0.5f;
+      status |= kStatusGuarded;
+    }
+  }
+  if (!ok) return status;
   float q[3];
   for (int k = 0; k < 3; ++k) q[k] = p[k] + h * delta[k];
   if (!finite3(q)) return kStatusRejected;
@@ -459,9 +511,14 @@ inline uint fit_feature(const FitVertex& V, const FitFeature& F, const uint* rin
   for (uint s = 0; s < 3; ++s)
     for (uint t = 0; t < 3; ++t)
       G[s * 3 + t] = (s < sides && t < sides) ? dot3(&N[3 * s], &N[3 * t]) : (s == t ? 1.0f : 0.0f);
+  const float det0 = G[0] * (G[4] * G[8] - G[5] * G[7]) - G[1] * (G[3] * G[8] - G[5] * G[6]) +
+                     G[2] * (G[3] * G[7] - G[4] * G[6]);
+  if (!(det0 > (sides == 3u ? kMinCornerDet : kMinPivot))) return kStatusFeature | kStatusFixed;
+  // Damped: delta = N^T (N N^T + lambda I)^-1 off minimises sum_s (n_s.delta - off_s)^2 +
+  // lambda |delta|^2, which keeps noisy, nearly dependent planes from flinging p away.
+  for (uint s = 0; s < sides; ++s) G[s * 3 + s] += kFeatureDamping;
   const float det = G[0] * (G[4] * G[8] - G[5] * G[7]) - G[1] * (G[3] * G[8] - G[5] * G[6]) +
                     G[2] * (G[3] * G[7] - G[4] * G[6]);
-  if (!(det > (sides == 3u ? kMinCornerDet : kMinPivot))) return kStatusFeature | kStatusFixed;
   float alpha[3];
   for (int c = 0; c < 3; ++c) {  // Cramer: replace column c by off
     float A[9];
@@ -488,7 +545,7 @@ inline uint fit_feature(const FitVertex& V, const FitFeature& F, const uint* rin
     const float slide = relaxation * dot3(mid, t);
     for (int k = 0; k < 3; ++k) delta[k] += slide * t[k];
   }
-  return kStatusFeature | commit_move(p, h, max_move, delta, out);
+  return kStatusFeature | commit_move(V, ring, pos, p, h, max_move, origin, false, delta, out);
 }
 
 // One Jacobi update of vertex v: reads `pos` (fit space, xyz per vertex), writes its new position
@@ -594,7 +651,7 @@ inline uint fit_vertex(uint v, const FitParams& params, const FitVertex* vertice
     if (l < base) continue;
     // The last level with points decides with the fallbacks; earlier ones only take the quadric.
     if (l + 1u == kMaxLevels || ends[l] == V.fit_end2) {
-      status = solve_height_field(M, b, count, true, beta);
+      status = solve_height_field(M, b, count, beta);
       break;
     }
     if (solve_block(M, b, 0, beta)) {
@@ -635,7 +692,7 @@ inline uint fit_vertex(uint v, const FitParams& params, const FitVertex* vertice
   const float z = eval_height(beta, cx, cy);
   float delta[3];
   for (int t = 0; t < 3; ++t) delta[t] = cx * ex[t] + cy * ey[t] + z * n[t];
-  return status | commit_move(p, h, max_move, delta, out);
+  return status | commit_move(V, ring, pos, p, h, max_move, n, true, delta, out);
 }
 
 }  // namespace fusion::mesh::fitk

@@ -18,3 +18,7 @@ add_executable(bench_reconstruct reconstruct.cpp)
 target_link_libraries(bench_reconstruct PRIVATE fusion_pipeline nlohmann_json::nlohmann_json)
 target_compile_definitions(bench_reconstruct PRIVATE FUSION_BENCH_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 set_target_properties(bench_reconstruct PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
+
+add_executable(bench_fit fit.cpp)
+target_link_libraries(bench_fit PRIVATE fusion_mesh nlohmann_json::nlohmann_json)
+set_target_properties(bench_fit PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)

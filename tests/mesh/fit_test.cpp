@@ -388,7 +388,7 @@ TEST(FitQuadric, RecoversAnExactParaboloid) {
       fitk::add_sample(M, b, float(x), float(y), float(z));
       ++n;
     }
-  ASSERT_EQ(fitk::solve_height_field(M, b, n, true, beta), fitk::kStatusQuadric);
+  ASSERT_EQ(fitk::solve_height_field(M, b, n, beta), fitk::kStatusQuadric);
   for (int k = 0; k < 6; ++k) EXPECT_NEAR(beta[k], c[k], 2e-5) << "coefficient " << k;
 }
 
@@ -396,7 +396,7 @@ TEST(FitQuadric, FallsBackToAPlaneThenToNothing) {
   // Points on one line x = y: x^2, xy, y^2 are collinear columns; the plane's are too.
   float M[36] = {}, b[6] = {}, beta[6];
   for (int i = -4; i <= 4; ++i) fitk::add_sample(M, b, float(i), float(i), 0.1f * i);
-  EXPECT_EQ(fitk::solve_height_field(M, b, 9, true, beta), fitk::kStatusTangent);
+  EXPECT_EQ(fitk::solve_height_field(M, b, 9, beta), fitk::kStatusTangent);
   for (float x : beta) EXPECT_EQ(x, 0.0f);
   // A tilted plane sampled on a 3x3 grid: the quadric terms are determined too (9 >= 6 points),
   // so check the plane block alone.
@@ -412,7 +412,7 @@ TEST(FitQuadric, FallsBackToAPlaneThenToNothing) {
   // Four points in a line plus nothing else: too few for the plane (< 6): tangent.
   float Q[36] = {}, qb[6] = {};
   for (int i = 0; i < 4; ++i) fitk::add_sample(Q, qb, float(i), 1.0f, 1.0f);
-  EXPECT_EQ(fitk::solve_height_field(Q, qb, 4, true, beta), fitk::kStatusTangent);
+  EXPECT_EQ(fitk::solve_height_field(Q, qb, 4, beta), fitk::kStatusTangent);
 }
 
 // Smallest distance in the xy plane from (x, y) to the lines of a grid vertex's 1-ring edges.
@@ -452,6 +452,39 @@ TEST(FitKernel, MovesAShiftedVertexBackOntoAParaboloid) {
       w[0], w[1], w[2] - f(w[0], w[1]), r0, r1);
   EXPECT_LT(std::hypot(w[0], w[1]), 0.8 * std::hypot(0.45, 0.35));
   EXPECT_GT(r1, r0 + 0.05);
+}
+
+TEST(FitKernel, GuardShortensOrUndoesMovesThatFlipTriangles) {
+  // Vertex 0 at the origin inside a unit hexagon (vertices 1..6) in z = 0.
+  std::vector<float> pos = {0, 0, 0};
+  std::vector<std::uint32_t> ring;
+  for (int i = 0; i < 6; ++i) {
+    pos.push_back(float(std::cos(i * kPi / 3)));
+    pos.push_back(float(std::sin(i * kPi / 3)));
+    pos.push_back(0);
+    ring.push_back(i + 1);
+  }
+  fitk::FitVertex V{};
+  V.ring_begin = 0;
+  V.ring_count = 6;
+  const float p[3] = {0, 0, 0}, up[3] = {0, 0, 1};
+  for (bool use_ref : {true, false}) {
+    float delta[3] = {1.5f, 0, 0}, out[3] = {9, 9, 9};  // across the ring: halved once
+    std::uint32_t st =
+        fitk::commit_move(V, ring.data(), pos.data(), p, 1.0f, 10.0f, up, use_ref, delta, out);
+    EXPECT_EQ(st, fitk::kStatusGuarded);
+    EXPECT_FLOAT_EQ(out[0], 0.75f);
+    EXPECT_FLOAT_EQ(out[1], 0.0f);
+    float far[3] = {40, 0, 0};  // still outside after every halving: undone
+    out[0] = 9;
+    st = fitk::commit_move(V, ring.data(), pos.data(), p, 1.0f, 100.0f, up, use_ref, far, out);
+    EXPECT_EQ(st, fitk::kStatusGuarded);
+    EXPECT_FLOAT_EQ(out[0], 9.0f);        // not written: the caller's copy of p stays
+    float small[3] = {0.2f, 0.1f, 0.3f};  // inside: taken, shortened to max_move first
+    st = fitk::commit_move(V, ring.data(), pos.data(), p, 1.0f, 0.1f, up, use_ref, small, out);
+    EXPECT_EQ(st, fitk::kStatusClamped);
+    EXPECT_NEAR(std::sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2]), 0.1, 1e-6);
+  }
 }
 
 // --- host inputs ------------------------------------------------------------------------------
@@ -541,6 +574,8 @@ TEST(FitInputs, RefusesBadInputWithClearMessages) {
   Arrays flipped = sphere;
   std::swap(flipped.faces[2][0], flipped.faces[2][1]);
   throws_with([&] { build_fit_inputs(flipped, {}); }, "oriented");
+  flipped.faces.insert(flipped.faces.begin(), Triangle{4, 4, 4});  // ignored, but counted
+  throws_with([&] { build_fit_inputs(flipped, {}); }, "faces 3 and");
   Arrays repeated;
   repeated.positions = {{0, 0, 0}, {1, 0, 0}, {0, 1, 0}};
   repeated.faces = {{0, 0, 1}};

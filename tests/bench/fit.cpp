@@ -1,0 +1,112 @@
+// tests/bench/fit: throughput of the surface-fitting CPU oracle (mesh/fit.hpp) on noisy wavy
+// height fields of about 100k and 1M vertices: build_fit_inputs(), one fit_step_cpu() Jacobi step
+// (vertex updates per second) and, for the anisotropic mode, the per-iteration
+// update_fit_inputs() rebuild.
+//
+//   bench/bench_fit [--vertices N ...] [--runs R] [--threads T]
+// Prints JSON lines: median seconds per operation over R runs (default 3).
+
+#include <cmath>
+#include <cstdint>
+#include <cstdlib>
+#include <cstring>
+#include <iostream>
+#include <random>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "tests/bench/bench_util.hpp"
+
+#include "mesh/fit.hpp"
+
+using namespace fusion;
+using bench::Clock;
+using bench::median;
+using bench::ms_since;
+
+namespace {
+
+// About `vertices` vertices on a wavy height field with noise of 0.2 grid spacings.
+mesh::Arrays noisy_grid(std::size_t vertices) {
+  const auto n = static_cast<std::uint32_t>(std::sqrt(double(vertices))) + 1;
+  const float s = 1.0f / float(n);
+  std::mt19937 rng(7);
+  std::normal_distribution<float> noise(0.0f, 0.2f * s);
+  mesh::Arrays m;
+  for (std::uint32_t y = 0; y < n; ++y)
+    for (std::uint32_t x = 0; x < n; ++x) {
+      const float u = float(x) * s, v = float(y) * s;
+      m.positions.push_back({u, v, 0.05f * std::sin(20 * u) * std::cos(17 * v) + noise(rng)});
+    }
+  for (std::uint32_t y = 0; y + 1 < n; ++y)
+    for (std::uint32_t x = 0; x + 1 < n; ++x) {
+      const std::uint32_t i = y * n + x;
+      m.faces.push_back({i, i + 1, i + n + 1});
+      m.faces.push_back({i, i + n + 1, i + n});
+    }
+  return m;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::vector<std::size_t> sizes;
+  int runs = 3;
+  unsigned threads = 0;
+  for (int i = 1; i < argc; ++i) {
+    if (!std::strcmp(argv[i], "--vertices") && i + 1 < argc)
+      sizes.push_back(std::strtoull(argv[++i], nullptr, 10));
+    else if (!std::strcmp(argv[i], "--runs") && i + 1 < argc)
+      runs = std::max(1, std::atoi(argv[++i]));
+    else if (!std::strcmp(argv[i], "--threads") && i + 1 < argc)
+      threads = static_cast<unsigned>(std::atoi(argv[++i]));
+    else {
+      std::cerr << "usage: bench_fit [--vertices N ...] [--runs R] [--threads T]\n";
+      return 2;
+    }
+  }
+  if (sizes.empty()) sizes = {100000, 1000000};
+  for (std::size_t size : sizes) {
+    const mesh::Arrays m = noisy_grid(size);
+    for (mesh::FitMode mode : {mesh::FitMode::Isotropic, mesh::FitMode::Anisotropic}) {
+      mesh::FitOptions o;
+      o.mode = mode;
+      o.threads = threads;
+      std::vector<double> build_s, step_s, update_s;
+      mesh::FitStepStats stats;
+      for (int r = 0; r < runs; ++r) {
+        auto t = Clock::now();
+        mesh::FitInputs in = mesh::build_fit_inputs(m, o);
+        build_s.push_back(ms_since(t) / 1e3);
+        const std::vector<mesh::Vec3f> pos = mesh::to_fit_space(in, m.positions);
+        std::vector<mesh::Vec3f> out;
+        t = Clock::now();
+        stats = mesh::fit_step_cpu(in, pos, out);
+        step_s.push_back(ms_since(t) / 1e3);
+        if (mode == mesh::FitMode::Anisotropic) {
+          t = Clock::now();
+          mesh::update_fit_inputs(in, out);
+          update_s.push_back(ms_since(t) / 1e3);
+        }
+      }
+      const double step = median(step_s);
+      nlohmann::json j = {{"bench", "fit"},
+                          {"mode", mode == mesh::FitMode::Isotropic ? "isotropic" : "anisotropic"},
+                          {"vertices", m.positions.size()},
+                          {"threads", threads ? threads : std::thread::hardware_concurrency()},
+                          {"build_s", median(build_s)},
+                          {"step_s", step},
+                          {"vertex_updates_per_s", double(m.positions.size()) / step},
+                          {"quadric", stats.quadric},
+                          {"plane", stats.plane + stats.tangent},
+                          {"feature", stats.feature},
+                          {"tangled", stats.tangled}};
+      if (!update_s.empty()) j["update_s"] = median(update_s);
+      std::cout << j.dump() << std::endl;
+    }
+  }
+  return 0;
+}
