@@ -22,3 +22,7 @@ set_target_properties(bench_reconstruct PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PR
 add_executable(bench_enhance enhance.cpp)
 target_link_libraries(bench_enhance PRIVATE fusion_mesh nlohmann_json::nlohmann_json)
 set_target_properties(bench_enhance PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
+
+add_executable(bench_fit fit.cpp)
+target_link_libraries(bench_fit PRIVATE fusion_mesh nlohmann_json::nlohmann_json)
+set_target_properties(bench_fit PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
