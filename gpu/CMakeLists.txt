@@ -15,3 +15,7 @@ add_library(fusion_gpu_fusion STATIC
   fusion/marching_cubes_table.cpp
   fusion/tracker.cpp)
 target_link_libraries(fusion_gpu_fusion PUBLIC fusion_vk fusion_proto PRIVATE Eigen3::Eigen)
+
+# gpu/fit: per-vertex quadric surface fitting over host-built CSR neighbourhoods.
+add_library(fusion_gpu_fit STATIC fit/surface_fitter.cpp)
+target_link_libraries(fusion_gpu_fit PUBLIC fusion_vk)

@@ -5,3 +5,7 @@ add_library(fusion_mesh STATIC
 target_include_directories(fusion_mesh PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(fusion_mesh PUBLIC fusion_proto nlohmann_json::nlohmann_json
                                          OpenMeshCore Eigen3::Eigen Threads::Threads)
+
+# Surface fitting's GPU backend: mesh/fit over gpu/fit (kept apart so fusion_mesh needs no Vulkan).
+add_library(fusion_mesh_gpu STATIC fit_gpu.cpp)
+target_link_libraries(fusion_mesh_gpu PUBLIC fusion_mesh fusion_gpu_fit)

@@ -680,15 +680,7 @@ FitStepStats fit_step_cpu(const FitInputs& inputs, const std::vector<Vec3f>& in,
       const std::uint32_t st =
           fitk::fit_vertex(static_cast<std::uint32_t>(v), inputs.params, inputs.vertices.data(),
                            inputs.ring.data(), inputs.fit.data(), features, pos, out[v].data());
-      if (st & fitk::kStatusFixed) ++s.fixed;
-      if (st & fitk::kStatusQuadric) ++s.quadric;
-      if (st & fitk::kStatusPlane) ++s.plane;
-      if (st & fitk::kStatusTangent) ++s.tangent;
-      if (st & fitk::kStatusFeature) ++s.feature;
-      if (st & fitk::kStatusTangled) ++s.tangled;
-      if (st & fitk::kStatusClamped) ++s.clamped;
-      if (st & fitk::kStatusRejected) ++s.rejected;
-      if (st & fitk::kStatusDegenerate) ++s.degenerate;
+      count_status(s, st);
       s.max_move = std::max(s.max_move, std::sqrt(dist2(to_d(in[v]), to_d(out[v]))));
     }
     // Ranges of one thread index may run twice (when a thread could not start): accumulate.
@@ -708,15 +700,46 @@ FitStepStats fit_step_cpu(const FitInputs& inputs, const std::vector<Vec3f>& in,
   return total;
 }
 
+void count_status(FitStepStats& s, std::uint32_t st) {
+  if (st & fitk::kStatusFixed) ++s.fixed;
+  if (st & fitk::kStatusQuadric) ++s.quadric;
+  if (st & fitk::kStatusPlane) ++s.plane;
+  if (st & fitk::kStatusTangent) ++s.tangent;
+  if (st & fitk::kStatusFeature) ++s.feature;
+  if (st & fitk::kStatusTangled) ++s.tangled;
+  if (st & fitk::kStatusClamped) ++s.clamped;
+  if (st & fitk::kStatusRejected) ++s.rejected;
+  if (st & fitk::kStatusDegenerate) ++s.degenerate;
+}
+
+FitStepStats summarize_step(const std::vector<Vec3f>& in, const std::vector<Vec3f>& out,
+                            const std::vector<std::uint32_t>& status) {
+  if (out.size() != in.size() || status.size() != in.size())
+    throw std::invalid_argument("summarize_step: positions and statuses differ in count");
+  FitStepStats s;
+  for (std::size_t v = 0; v < in.size(); ++v) {
+    count_status(s, status[v]);
+    s.max_move = std::max(s.max_move, std::sqrt(dist2(to_d(in[v]), to_d(out[v]))));
+  }
+  return s;
+}
+
 FitReport smooth_cpu(Arrays& mesh, const FitOptions& options) {
+  return smooth(mesh, options,
+                [](const FitInputs& in, bool, const std::vector<Vec3f>& cur,
+                   std::vector<Vec3f>& next) { return fit_step_cpu(in, cur, next); });
+}
+
+FitReport smooth(Arrays& mesh, const FitOptions& options, const FitStep& step) {
   FitInputs in = build_fit_inputs(mesh, options);
   const std::vector<Vec3f> start = to_fit_space(in, mesh.positions);
   std::vector<Vec3f> cur = start, next;
   FitReport report;
   FitStepStats last;
   for (int it = 0; it < options.iterations; ++it) {
-    if (it > 0) update_fit_inputs(in, cur);
-    last = fit_step_cpu(in, cur, next);
+    const bool rebuilt = it > 0 && options.mode == FitMode::Anisotropic;
+    if (rebuilt) update_fit_inputs(in, cur);
+    last = step(in, it == 0 || rebuilt, cur, next);
     cur.swap(next);
     ++report.iterations;
     report.last_max_move = last.max_move;

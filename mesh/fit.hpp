@@ -58,6 +58,7 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <functional>
 #include <vector>
 
 #include "mesh/arrays.hpp"
@@ -152,11 +153,26 @@ struct FitStepStats {
 FitStepStats fit_step_cpu(const FitInputs& inputs, const std::vector<Vec3f>& in,
                           std::vector<Vec3f>& out);
 
+// Adds one vertex's fit_vertex() status bits to `stats` (not max_move).
+void count_status(FitStepStats& stats, std::uint32_t status);
+
+// The stats of a step computed elsewhere (the GPU): statuses counted, the largest move measured.
+FitStepStats summarize_step(const std::vector<Vec3f>& in, const std::vector<Vec3f>& out,
+                            const std::vector<std::uint32_t>& status);
+
+// One Jacobi step by some backend: `inputs_changed` says the inputs differ from the last call's
+// (the first call, and anisotropic rebuilds), so a GPU backend uploads them again.
+using FitStep = std::function<FitStepStats(const FitInputs& inputs, bool inputs_changed,
+                                           const std::vector<Vec3f>& in, std::vector<Vec3f>& out)>;
+
 // The whole loop on `mesh` in place: build, then up to options.iterations steps (rebuilding the
 // anisotropic inputs before each but the first), stopping once a step's largest move is below
 // options.tolerance. Vertices that never moved keep their exact coordinates; faces and colours
 // are untouched; normals, where the mesh has them, are recomputed (area-weighted). Throws as
 // build_fit_inputs().
+FitReport smooth(Arrays& mesh, const FitOptions& options, const FitStep& step);
+
+// smooth() with fit_step_cpu(): the oracle.
 FitReport smooth_cpu(Arrays& mesh, const FitOptions& options);
 
 }  // namespace fusion::mesh

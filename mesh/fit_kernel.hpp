@@ -54,84 +54,55 @@
 #include <cmath>
 #include <cstdint>
 
+#include "shaders/fit_interface.h"
+
 namespace fusion::mesh::fitk {
 
+// The structs, flags, status bits and thresholds are the GPU contract (shaders/fit_interface.h),
+// named here as the C++ side uses them.
 using uint = std::uint32_t;
+using FitVertex = shader::FitVertex;
+using FitFeature = shader::FitFeature;
+using FitParams = shader::FitParams;
 
-constexpr uint kMaxRing = 16;   // 1-ring neighbours the kernel handles (more: the vertex is fixed)
-constexpr uint kMaxFit = 64;    // fit points per vertex (the host truncates the last ring)
-constexpr uint kMaxLevels = 3;  // ring levels of the fit set
+constexpr uint kMaxRing = FUSION_FIT_MAX_RING;
+constexpr uint kMaxFit = FUSION_FIT_MAX_FIT;
+constexpr uint kMaxLevels = FUSION_FIT_MAX_LEVELS;
 constexpr uint kQuadricUnknowns = 6;
-constexpr uint kSideShift = 29;  // fit entry: vertex index | side mask << kSideShift
+constexpr uint kSideShift = FUSION_FIT_SIDE_SHIFT;
 constexpr uint kIndexMask = (1u << kSideShift) - 1u;
-constexpr uint kNoFeature = 0xffffffffu;
+constexpr uint kNoFeature = FUSION_FIT_NO_FEATURE;
 
-constexpr int kPowerIterations = 16;
-constexpr float kMinPivot = 1e-5f;        // LDL^T pivot of the unit-diagonal normal matrix
-constexpr float kMinEdge = 1e-5f;         // MIC: shorter polygon edges (local units) are ignored
-constexpr float kMinDet = 1e-6f;          // MIC: near-parallel edge triples are skipped
-constexpr float kFeasibleTol = 1e-5f;     // MIC: how far a candidate may violate a half-plane
-constexpr float kMicSlack = 0.05f;        // MIC: accepted shortfall of the radius, see mic_center()
-constexpr float kMinCornerDet = 0.05f;    // corner: Gram determinant of the three side normals
-constexpr float kMinScaleRel = 1e-6f;     // h must exceed this times (1 + max |p_k|)
-constexpr float kFeatureDamping = 0.05f;  // feature: Tikhonov weight of the side-plane solve
-constexpr int kGuardHalvings = 4;         // flip guard: halve the move at most this often
+constexpr int kPowerIterations = FUSION_FIT_POWER_ITERATIONS;
+constexpr float kMinPivot = FUSION_FIT_MIN_PIVOT;
+constexpr float kMinEdge = FUSION_FIT_MIN_EDGE;
+constexpr float kMinDet = FUSION_FIT_MIN_DET;
+constexpr float kFeasibleTol = FUSION_FIT_FEASIBLE_TOL;
+constexpr float kMicSlack = FUSION_FIT_MIC_SLACK;
+constexpr float kMinCornerDet = FUSION_FIT_MIN_CORNER_DET;
+constexpr float kMinScaleRel = FUSION_FIT_MIN_SCALE_REL;
+constexpr float kFeatureDamping = FUSION_FIT_FEATURE_DAMPING;
+constexpr int kGuardHalvings = FUSION_FIT_GUARD_HALVINGS;
 
-// FitVertex::flags.
-constexpr uint kFlagBoundary = 1u;      // on a boundary loop: fixed
-constexpr uint kFlagIsolated = 2u;      // no face uses it: fixed
-constexpr uint kFlagHighValence = 4u;   // more than kMaxRing neighbours: fixed
-constexpr uint kFlagFixedFeature = 8u;  // anisotropic: more than three sides: fixed
-constexpr uint kFlagCrease = 16u;       // anisotropic: two sides, moves along the crease
-constexpr uint kFlagCorner = 32u;       // anisotropic: three sides, goes to their corner
+constexpr uint kFlagBoundary = FUSION_FIT_FLAG_BOUNDARY;
+constexpr uint kFlagIsolated = FUSION_FIT_FLAG_ISOLATED;
+constexpr uint kFlagHighValence = FUSION_FIT_FLAG_HIGH_VALENCE;
+constexpr uint kFlagFixedFeature = FUSION_FIT_FLAG_FIXED_FEATURE;
+constexpr uint kFlagCrease = FUSION_FIT_FLAG_CREASE;
+constexpr uint kFlagCorner = FUSION_FIT_FLAG_CORNER;
 constexpr uint kFlagFixedMask =
     kFlagBoundary | kFlagIsolated | kFlagHighValence | kFlagFixedFeature;
 
-// fit_vertex() status bits.
-constexpr uint kStatusFixed = 1u;       // flagged fixed, not computed
-constexpr uint kStatusQuadric = 2u;     // quadric fit used
-constexpr uint kStatusPlane = 4u;       // quadric ill-conditioned: plane fit used
-constexpr uint kStatusTangent = 8u;     // plane too: tangent plane through p (slide only)
-constexpr uint kStatusFeature = 16u;    // crease or corner path
-constexpr uint kStatusTangled = 32u;    // the MIC has no positive radius (or the ring is inverted)
-constexpr uint kStatusClamped = 64u;    // the move was shortened to max_move h
-constexpr uint kStatusRejected = 128u;  // something non-finite: kept in place
-constexpr uint kStatusDegenerate = 256u;  // h too small (coincident points): kept in place
-constexpr uint kStatusGuarded = 512u;     // the move was shortened (or undone) to avoid flips
-
-// One vertex's slices of the shared arrays. 32 bytes.
-struct FitVertex {
-  uint ring_begin;  // first entry of its ordered 1-ring in `ring`
-  uint ring_count;  // neighbours (boundary: the open fan's k + 1; fixed vertices may have any)
-  uint fit_begin;   // first entry of its fit points in `fit`
-  uint fit_end0;    // one past the last 1-ring fit point (absolute index into `fit`)
-  uint fit_end1;    // ... 2-ring
-  uint fit_end2;    // ... 3-ring (the end of the set)
-  uint flags;       // kFlag*
-  uint feature;     // index into `features` for crease and corner vertices, else kNoFeature
-};
-static_assert(sizeof(FitVertex) == 32, "FitVertex must match the std430 layout");
-
-// A crease or corner vertex's side planes. 64 bytes.
-struct FitFeature {
-  float normal[9];     // unit mean normals N_0, N_1 (, N_2) of the sides, xyz each: the kernel
-                       // starts its side-plane fits there and orients them by them
-  float direction[3];  // crease: unit N_0 x N_1 (used where the fitted planes are parallel)
-  uint sides;          // 2 = crease, 3 = corner
-  uint crease_slot0;   // crease: ring slots (0..ring_count-1) of the neighbours along the crease
-  uint crease_slot1;
-  uint pad;
-};
-static_assert(sizeof(FitFeature) == 64, "FitFeature must match the std430 layout");
-
-// Uniforms (push constants on the GPU).
-struct FitParams {
-  float max_move;    // in units of the vertex's h
-  float relaxation;  // fraction of the tangential move (to the MIC centre) taken per step
-  uint vertex_count;
-  uint min_fit_points;  // base level: the first ring level with this many points, p included
-};
-static_assert(sizeof(FitParams) == 16, "FitParams must match the std430 layout");
+constexpr uint kStatusFixed = FUSION_FIT_STATUS_FIXED;
+constexpr uint kStatusQuadric = FUSION_FIT_STATUS_QUADRIC;
+constexpr uint kStatusPlane = FUSION_FIT_STATUS_PLANE;
+constexpr uint kStatusTangent = FUSION_FIT_STATUS_TANGENT;
+constexpr uint kStatusFeature = FUSION_FIT_STATUS_FEATURE;
+constexpr uint kStatusTangled = FUSION_FIT_STATUS_TANGLED;
+constexpr uint kStatusClamped = FUSION_FIT_STATUS_CLAMPED;
+constexpr uint kStatusRejected = FUSION_FIT_STATUS_REJECTED;
+constexpr uint kStatusDegenerate = FUSION_FIT_STATUS_DEGENERATE;
+constexpr uint kStatusGuarded = FUSION_FIT_STATUS_GUARDED;
 
 // --- small vector helpers ---------------------------------------------------------------------
 

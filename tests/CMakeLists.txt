@@ -22,9 +22,10 @@ target_link_libraries(synthetic_tests PRIVATE fusion_synthetic GTest::gtest_main
 gtest_discover_tests(synthetic_tests DISCOVERY_MODE PRE_TEST)
 
 add_executable(gpu_tests gpu/vk_runtime_test.cpp gpu/preprocess_test.cpp gpu/tsdf_test.cpp
-                         gpu/fusion_test.cpp gpu/icp_test.cpp gpu/pipeline_test.cpp)
+                         gpu/fusion_test.cpp gpu/icp_test.cpp gpu/pipeline_test.cpp
+                         gpu/fit_test.cpp)
 target_link_libraries(gpu_tests PRIVATE fusion_test_support fusion_reference fusion_shaders fusion_mesh
-                                        fusion_synthetic fusion_pipeline
+                                        fusion_synthetic fusion_pipeline fusion_mesh_gpu
                                         GTest::gtest_main)
 # Every GPU test runs with the Khronos validation layer and synchronization validation on.
 gtest_discover_tests(gpu_tests

@@ -24,5 +24,5 @@ target_link_libraries(bench_enhance PRIVATE fusion_mesh nlohmann_json::nlohmann_
 set_target_properties(bench_enhance PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
 
 add_executable(bench_fit fit.cpp)
-target_link_libraries(bench_fit PRIVATE fusion_mesh nlohmann_json::nlohmann_json)
+target_link_libraries(bench_fit PRIVATE fusion_mesh_gpu nlohmann_json::nlohmann_json)
 set_target_properties(bench_fit PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)

@@ -1,7 +1,9 @@
 // tests/bench/fit: throughput of the surface-fitting CPU oracle (mesh/fit.hpp) on noisy wavy
 // height fields of about 100k and 1M vertices: build_fit_inputs(), one fit_step_cpu() Jacobi step
 // (vertex updates per second) and, for the anisotropic mode, the per-iteration
-// update_fit_inputs() rebuild.
+// update_fit_inputs() rebuild; and the same step on the GPU (shaders/fit.comp through
+// gpu::SurfaceFitter: whole step with the position transfers, and the kernel's own GPU time), with
+// its ratio to the CPU step measured in the same run.
 //
 //   bench/bench_fit [--vertices N ...] [--runs R] [--threads T]
 // Prints JSON lines: median seconds per operation over R runs (default 3).
@@ -20,7 +22,9 @@
 
 #include "tests/bench/bench_util.hpp"
 
+#include "gpu/vk/context.hpp"
 #include "mesh/fit.hpp"
+#include "mesh/fit_gpu.hpp"
 
 using namespace fusion;
 using bench::Clock;
@@ -69,13 +73,15 @@ int main(int argc, char** argv) {
     }
   }
   if (sizes.empty()) sizes = {100000, 1000000};
+  auto ctx = gpu::Context::create();
+  gpu::SurfaceFitter fitter(ctx);
   for (std::size_t size : sizes) {
     const mesh::Arrays m = noisy_grid(size);
     for (mesh::FitMode mode : {mesh::FitMode::Isotropic, mesh::FitMode::Anisotropic}) {
       mesh::FitOptions o;
       o.mode = mode;
       o.threads = threads;
-      std::vector<double> build_s, step_s, update_s;
+      std::vector<double> build_s, step_s, update_s, gpu_step_s, gpu_kernel_s;
       mesh::FitStepStats stats;
       for (int r = 0; r < runs; ++r) {
         auto t = Clock::now();
@@ -86,6 +92,14 @@ int main(int argc, char** argv) {
         t = Clock::now();
         stats = mesh::fit_step_cpu(in, pos, out);
         step_s.push_back(ms_since(t) / 1e3);
+        // GPU: upload the inputs once (timed apart from the step, as a loop reuses them).
+        mesh::FitStep gpu_step = mesh::gpu_fit_step(fitter);
+        std::vector<mesh::Vec3f> gpu_out;
+        gpu_step(in, true, pos, gpu_out);
+        t = Clock::now();
+        gpu_step(in, false, pos, gpu_out);
+        gpu_step_s.push_back(ms_since(t) / 1e3);
+        gpu_kernel_s.push_back(fitter.last_ms() / 1e3);
         if (mode == mesh::FitMode::Anisotropic) {
           t = Clock::now();
           mesh::update_fit_inputs(in, out);
@@ -105,6 +119,11 @@ int main(int argc, char** argv) {
                           {"feature", stats.feature},
                           {"tangled", stats.tangled}};
       if (!update_s.empty()) j["update_s"] = median(update_s);
+      j["gpu_device"] = ctx->info().name;
+      j["gpu_step_s"] = median(gpu_step_s);
+      j["gpu_kernel_s"] = median(gpu_kernel_s);
+      j["gpu_vertex_updates_per_s"] = double(m.positions.size()) / median(gpu_step_s);
+      j["gpu_over_cpu_speed"] = step / median(gpu_step_s);
       std::cout << j.dump() << std::endl;
     }
   }

@@ -1,0 +1,136 @@
+// Surface fitting on the GPU (shaders/fit.comp via gpu::SurfaceFitter) against its CPU oracle
+// (mesh/fit_kernel.hpp) on the same host-built inputs, and the whole GPU loop on noisy surfaces.
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <stdexcept>
+#include <vector>
+
+#include "gpu/fit/surface_fitter.hpp"
+#include "mesh/fit.hpp"
+#include "mesh/fit_gpu.hpp"
+#include "mesh/metrics.hpp"
+#include "tests/mesh/shapes.hpp"
+#include "tests/support/gpu_test.hpp"
+
+namespace fusion::test {
+namespace {
+
+struct Agreement {
+  double max_diff = 0;          // fit space: mean edge lengths
+  std::size_t over = 0;         // vertices differing by more than 1e-4
+  std::size_t status_diff = 0;  // vertices whose status bits differ
+  double max_move = 0;
+};
+
+// One step from the same positions and inputs on both.
+Agreement compare_step(gpu::SurfaceFitter& fitter, const mesh::FitInputs& inputs,
+                       const std::vector<Vec3f>& in) {
+  std::vector<Vec3f> cpu, gpu_out;
+  mesh::FitStepStats cs = mesh::fit_step_cpu(inputs, in, cpu);
+  mesh::FitStepStats gs = mesh::gpu_fit_step(fitter)(inputs, true, in, gpu_out);
+  Agreement a;
+  for (std::size_t v = 0; v < in.size(); ++v) {
+    double d = std::sqrt(dist2(to_d(cpu[v]), to_d(gpu_out[v])));
+    a.max_diff = std::max(a.max_diff, d);
+    a.over += d > 1e-4;
+  }
+  a.status_diff = std::size_t(std::abs(double(cs.quadric) - double(gs.quadric)) +
+                              std::abs(double(cs.tangled) - double(gs.tangled)) +
+                              std::abs(double(cs.feature) - double(gs.feature)) +
+                              std::abs(double(cs.fixed) - double(gs.fixed)));
+  a.max_move = cs.max_move;
+  return a;
+}
+
+TEST_F(GpuTest, FitStepMatchesTheCpuOracleOnANoisySphere) {
+  Arrays m = icosphere(3, 1.0);  // 642 vertices
+  add_noise(m, mesh::vertex_normals(m), 0.3 * mean_edge(m), 7);
+  mesh::FitOptions o;
+  mesh::FitInputs inputs = mesh::build_fit_inputs(m, o);
+  std::vector<Vec3f> pos = mesh::to_fit_space(inputs, m.positions);
+  gpu::SurfaceFitter fitter(ctx);
+  // Three steps, each from the CPU's positions, so every step compares the same inputs.
+  for (int step = 0; step < 3; ++step) {
+    Agreement a = compare_step(fitter, inputs, pos);
+    EXPECT_GT(a.max_move, 0.01) << "step " << step << ": nothing moved, nothing compared";
+    EXPECT_LT(a.max_diff, 1e-4) << "step " << step;
+    std::printf("step %d: max |gpu - cpu| %.3g mean edges (largest move %.3g)\n", step, a.max_diff,
+                a.max_move);
+    EXPECT_EQ(a.status_diff, 0u) << "step " << step;
+    std::vector<Vec3f> next;
+    mesh::fit_step_cpu(inputs, pos, next);
+    pos.swap(next);
+  }
+}
+
+TEST_F(GpuTest, FitStepMatchesTheCpuOracleOnANoisyCubeAnisotropically) {
+  Cube c = cube(6);
+  add_noise(c.mesh, mesh::vertex_normals(c.mesh), 0.1 * mean_edge(c.mesh), 3);
+  mesh::FitOptions o;
+  o.mode = mesh::FitMode::Anisotropic;
+  mesh::FitInputs inputs = mesh::build_fit_inputs(c.mesh, o);
+  ASSERT_FALSE(inputs.features.empty());  // creases and corners take the feature path
+  std::vector<Vec3f> pos = mesh::to_fit_space(inputs, c.mesh.positions);
+  gpu::SurfaceFitter fitter(ctx);
+  for (int step = 0; step < 2; ++step) {
+    if (step > 0) mesh::update_fit_inputs(inputs, pos);
+    Agreement a = compare_step(fitter, inputs, pos);
+    EXPECT_LT(a.max_diff, 1e-4) << "step " << step;
+    std::printf("step %d: max |gpu - cpu| %.3g mean edges (largest move %.3g)\n", step, a.max_diff,
+                a.max_move);
+    EXPECT_EQ(a.status_diff, 0u) << "step " << step;
+    std::vector<Vec3f> next;
+    mesh::fit_step_cpu(inputs, pos, next);
+    pos.swap(next);
+  }
+}
+
+TEST_F(GpuTest, GpuSmoothingOfANoisySphereHalvesItsError) {
+  Arrays truth = icosphere(3, 1.0);
+  Arrays noisy = truth;
+  add_noise(noisy, mesh::vertex_normals(noisy), 0.3 * mean_edge(noisy), 11);
+  auto radial = [](const Arrays& m) {
+    double s = 0;
+    for (const Vec3f& p : m.positions) s += std::fabs(norm(to_d(p)) - 1.0);
+    return s / double(m.positions.size());
+  };
+  mesh::FitOptions o;
+  Arrays on_gpu = noisy, on_cpu = noisy;
+  gpu::SurfaceFitter fitter(ctx);
+  mesh::FitReport rg = mesh::smooth_gpu(on_gpu, o, fitter);
+  mesh::FitReport rc = mesh::smooth_cpu(on_cpu, o);
+  EXPECT_EQ(rg.iterations, rc.iterations);
+  EXPECT_LT(radial(on_gpu), 0.5 * radial(noisy));
+  EXPECT_NEAR(radial(on_gpu), radial(on_cpu), 0.02 * radial(noisy));
+  EXPECT_GE(mesh::angle_stats(on_gpu).min_deg, mesh::angle_stats(noisy).min_deg);
+  for (const Vec3f& p : on_gpu.positions)
+    for (float x : p) ASSERT_TRUE(std::isfinite(x));
+}
+
+TEST_F(GpuTest, SurfaceFitterRefusesMismatchedSizes) {
+  gpu::SurfaceFitter fitter(ctx);
+  std::vector<float> in(9), out(9);
+  std::vector<std::uint32_t> status(3);
+  EXPECT_THROW(fitter.step(in, out, status), std::invalid_argument);  // no inputs yet
+  Arrays m = icosphere(0, 1.0);
+  mesh::FitInputs inputs = mesh::build_fit_inputs(m, {});
+  shader::FitParams bad = inputs.params;
+  bad.vertex_count += 1;
+  EXPECT_THROW(fitter.set_inputs(bad, inputs.vertices, inputs.ring, inputs.fit, inputs.features),
+               std::invalid_argument);
+  fitter.set_inputs(inputs.params, inputs.vertices, inputs.ring, inputs.fit, inputs.features);
+  EXPECT_THROW(fitter.step(in, out, status), std::invalid_argument);  // 3 vertices, not 12
+  std::vector<float> in12(36), out12(36);
+  std::vector<std::uint32_t> status12(12);
+  for (std::size_t v = 0; v < 12; ++v)
+    for (int k = 0; k < 3; ++k) in12[3 * v + k] = m.positions[v][k];
+  fitter.step(in12, out12, status12);
+  for (float x : out12) EXPECT_TRUE(std::isfinite(x));
+}
+
+}  // namespace
+}  // namespace fusion::test
