@@ -10,7 +10,7 @@ target_link_libraries(fusion_ingest PUBLIC fusion_proto PRIVATE PNG::PNG JPEG::J
 # server/pipeline: a reconstruction job, frames -> gpu/fusion -> mesh -> files.
 add_library(fusion_pipeline STATIC pipeline/reconstruct.cpp pipeline/trajectory.cpp
                                    pipeline/enhance.cpp)
-target_link_libraries(fusion_pipeline PRIVATE Eigen3::Eigen PUBLIC fusion_gpu_fusion fusion_mesh fusion_ingest
+target_link_libraries(fusion_pipeline PRIVATE Eigen3::Eigen PUBLIC fusion_gpu_fusion fusion_mesh fusion_mesh_gpu fusion_ingest
                                              nlohmann_json::nlohmann_json)
 
 # server/cli: the `fusion` command.

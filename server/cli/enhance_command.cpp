@@ -12,12 +12,26 @@
 namespace fusion::cli {
 namespace {
 
-const char* kUsage =
-    "usage: fusion enhance INPUT -o OUTPUT [options]\n"
-    "Enhances a mesh as the thesis does: butterfly subdivision, then HSI histogram\n"
-    "equalization of the vertex colours. Formats from the extensions (PLY, OFF, OBJ, STL, GLB).\n"
+const std::string kUsage =
+    std::string(
+        "usage: fusion enhance INPUT -o OUTPUT [options]\n"
+        "Enhances a mesh as the thesis does, in its order: butterfly subdivision, quadric surface\n"
+        "fitting (per vertex, on the GPU), HSI histogram equalization of the vertex colours.\n"
+        "Formats from the extensions (PLY, OFF, OBJ, STL, GLB).\n") +
+    kEnhanceOptionsHelp +
+    "  --plots DIR          write the intensity histograms before and after as SVG\n"
+    "  --ascii              ascii PLY or STL output\n"
+    "  --json               print the statistics as JSON instead of text\n";
+
+}  // namespace
+
+const char* const kEnhanceOptionsHelp =
     "  --subdivide N        butterfly subdivision iterations (default 0; each gives 4x faces)\n"
     "  --omega W            butterfly tension in [0, 1/8] (default 0.0625; 0 = midpoints)\n"
+    "  --smooth MODE        none (default), isotropic or anisotropic (keeps sharp edges):\n"
+    "                       quadric fitting with optimum (inscribed-circle) projection\n"
+    "  --iterations N       fitting steps at most (default 10)\n"
+    "  --fit-device D       auto (default: the GPU, the CPU without a Vulkan device), gpu, cpu\n"
     "  --equalize MODE      none (default), global (the thesis), or adaptive (contrast-limited,\n"
     "                       over surface regions: for scans lit unevenly)\n"
     "  --weight count|area  histogram weight per vertex (default count, as the thesis; area\n"
@@ -25,10 +39,42 @@ const char* kUsage =
     "  --regions N          adaptive: surface regions (default 32)\n"
     "  --clip-limit C       adaptive: clip at C times the mean bin height (default 4; larger\n"
     "                       evens out strong lighting more, >= 256 does not clip)\n"
-    "  --plots DIR          write the intensity histograms before and after as SVG\n"
-    "  --strict             refuse a mesh that is not clean instead of repairing it first\n"
-    "  --ascii              ascii PLY or STL output\n"
-    "  --json               print the statistics as JSON instead of text\n";
+    "  --strict             refuse a mesh that is not clean instead of repairing it first\n";
+
+bool parse_enhance_option(const std::string& a, const std::function<std::string()>& value,
+                          pipeline::EnhanceOptions& o) {
+  if (a == "--subdivide")
+    o.subdivide = parse_int(a, value());
+  else if (a == "--omega")
+    o.omega = parse_double(a, value());
+  else if (a == "--smooth")
+    o.smooth = pipeline::parse_smooth(value());
+  else if (a == "--iterations")
+    o.smooth_iterations = parse_int(a, value());
+  else if (a == "--fit-device")
+    o.fit_backend = pipeline::parse_fit_backend(value());
+  else if (a == "--equalize")
+    o.equalize = pipeline::parse_equalize(value());
+  else if (a == "--weight") {
+    std::string w = value();
+    if (w == "count")
+      o.weight = mesh::HistogramWeight::Count;
+    else if (w == "area")
+      o.weight = mesh::HistogramWeight::Area;
+    else
+      throw std::invalid_argument("--weight must be count or area, not '" + w + "'");
+  } else if (a == "--regions")
+    o.regions = parse_int(a, value());
+  else if (a == "--clip-limit")
+    o.clip_limit = parse_double(a, value());
+  else if (a == "--strict")
+    o.strict = true;
+  else
+    return false;
+  return true;
+}
+
+namespace {
 
 void print_summary(const char* when, const nlohmann::json& s) {
   std::cout << when << ": " << s["vertices"].get<std::size_t>() << " vertices, "
@@ -72,28 +118,10 @@ int run_enhance(int argc, char** argv) {
     };
     if (a == "-o" || a == "--output")
       output = value();
-    else if (a == "--subdivide")
-      o.subdivide = parse_int(a, value());
-    else if (a == "--omega")
-      o.omega = parse_double(a, value());
-    else if (a == "--equalize")
-      o.equalize = pipeline::parse_equalize(value());
-    else if (a == "--weight") {
-      std::string w = value();
-      if (w == "count")
-        o.weight = mesh::HistogramWeight::Count;
-      else if (w == "area")
-        o.weight = mesh::HistogramWeight::Area;
-      else
-        throw std::invalid_argument("--weight must be count or area, not '" + w + "'");
-    } else if (a == "--regions")
-      o.regions = parse_int(a, value());
-    else if (a == "--clip-limit")
-      o.clip_limit = parse_double(a, value());
+    else if (parse_enhance_option(a, value, o))
+      continue;
     else if (a == "--plots")
       plots = value();
-    else if (a == "--strict")
-      o.strict = true;
     else if (a == "--ascii")
       ascii = true;
     else if (a == "--json")

@@ -10,27 +10,35 @@
 
 #include "gpu/vk/context.hpp"
 #include "server/cli/args.hpp"
+#include "server/cli/enhance_command.hpp"
 #include "server/ingest/open_dataset.hpp"
 #include "server/pipeline/reconstruct.hpp"
 
 namespace fusion::cli {
 namespace {
 
-const char* kUsage =
-    "usage: fusion reconstruct DATASET -o OUTDIR [options]\n"
-    "Fuses a TUM RGB-D or 7-Scenes folder into a coloured mesh. Writes OUTDIR/mesh.ply,\n"
-    "preview-normals.png, preview-color.png, trajectory.txt and stats.json.\n"
-    "  --poses icp|given       track with ICP (default; the first camera is the origin) or fuse\n"
-    "                          at the dataset's poses (groundtruth.txt, frame-*.pose.txt)\n"
-    "  --voxel-size M          voxel edge in metres (default 0.01)\n"
-    "  --volume-size M         side of the cubic volume in metres (default 3)\n"
-    "  --volume-origin X,Y,Z   world position of its minimum corner (default: in front of\n"
-    "                          the first camera)\n"
-    "  --truncation M          TSDF truncation in metres (default 4 voxels)\n"
-    "  --min-depth M, --max-depth M   depth range used (default 0.2, 4)\n"
-    "  --max-frames N          use the first N frames only\n"
-    "  --intrinsics FX,FY,CX,CY   override the camera (TUM default 525,525,319.5,239.5)\n"
-    "  --device NAME|INDEX     Vulkan device (as FUSION_VK_DEVICE)\n";
+const std::string kUsage =
+    std::string(
+        "usage: fusion reconstruct DATASET -o OUTDIR [options]\n"
+        "Fuses a TUM RGB-D or 7-Scenes folder into a coloured mesh. Writes OUTDIR/mesh.ply,\n"
+        "preview-normals.png, preview-color.png, trajectory.txt and stats.json.\n"
+        "  --poses icp|given       track with ICP (default; the first camera is the origin) or "
+        "fuse\n"
+        "                          at the dataset's poses (groundtruth.txt, frame-*.pose.txt)\n"
+        "  --voxel-size M          voxel edge in metres (default 0.01)\n"
+        "  --volume-size M         side of the cubic volume in metres (default 3)\n"
+        "  --volume-origin X,Y,Z   world position of its minimum corner (default: in front of\n"
+        "                          the first camera)\n"
+        "  --truncation M          TSDF truncation in metres (default 4 voxels)\n"
+        "  --min-depth M, --max-depth M   depth range used (default 0.2, 4)\n"
+        "  --max-frames N          use the first N frames only\n"
+        "  --intrinsics FX,FY,CX,CY   override the camera (TUM default 525,525,319.5,239.5)\n"
+        "  --device NAME|INDEX     Vulkan device (as FUSION_VK_DEVICE)\n"
+        "Enhancement of the mesh before it is written (as `fusion enhance`; stats.json reports "
+        "it):\n"
+        "  --enhance            the thesis's chain: --subdivide 1 --smooth isotropic --equalize\n"
+        "                       global (the options below change single stages)\n") +
+    kEnhanceOptionsHelp;
 
 // A progress bar on a terminal, a line per tenth of the frames otherwise.
 class ProgressReport {
@@ -76,6 +84,9 @@ int run_reconstruct(int argc, char** argv) {
   pipeline::ReconstructOptions options;
   ingest::DatasetOptions dataset_options;
   gpu::ContextOptions ctx_options;
+  // Enhancement flags apply over the defaults or over --enhance's chain, in any order.
+  std::vector<std::pair<std::string, std::string>> enhance_flags;
+  bool enhance_chain = false;
   for (int i = 2; i < argc; ++i) {
     std::string a = argv[i];
     if (a == "-h" || a == "--help") {
@@ -113,6 +124,14 @@ int run_reconstruct(int argc, char** argv) {
       dataset_options.intrinsics = ingest::parse_intrinsics(value());
     else if (a == "--device")
       ctx_options.device = value();
+    else if (a == "--enhance")
+      enhance_chain = true;
+    else if (std::string v; [&] {
+               pipeline::EnhanceOptions probe;  // checks the value now; applied after the loop
+               return parse_enhance_option(
+                   a, [&] { return v = value(); }, probe);
+             }())
+      enhance_flags.emplace_back(a, v);
     else if (!a.empty() && a[0] == '-')
       throw std::invalid_argument("unknown option '" + a + "'\n" + kUsage);
     else if (dataset.empty())
@@ -131,6 +150,15 @@ int run_reconstruct(int argc, char** argv) {
   else
     throw std::invalid_argument("--poses must be 'icp' or 'given', not '" + poses + "'");
 
+  pipeline::EnhanceOptions enhance =
+      enhance_chain ? pipeline::thesis_chain() : pipeline::EnhanceOptions{};
+  for (const auto& [flag, text] : enhance_flags) {
+    std::string v = text;
+    parse_enhance_option(
+        flag, [&] { return v; }, enhance);
+  }
+  pipeline::validate(enhance);  // before hours of fusion
+
   auto source = ingest::open_dataset(dataset, dataset_options);
   auto ctx = gpu::Context::create(ctx_options);
   std::cerr << "reconstruct: " << source->name() << ", " << source->size() << " frames "
@@ -138,6 +166,12 @@ int run_reconstruct(int argc, char** argv) {
             << ctx->info().name << "\n";
   ProgressReport progress;
   pipeline::ReconstructResult r = pipeline::reconstruct(ctx, *source, options, std::ref(progress));
+  if (pipeline::any_stage(enhance)) {
+    enhance.context = ctx;
+    pipeline::EnhanceResult e = pipeline::enhance(r.mesh, enhance);
+    for (const auto& line : e.log) std::cerr << "reconstruct: " << line << "\n";
+    r.stats["enhance"] = e.stats;
+  }
   pipeline::write_outputs(r, outdir);
   for (const auto& w : r.warnings) std::cerr << "warning: " << w << "\n";
   const auto& ate = r.stats["tracking"]["ate_vs_ground_truth"];

@@ -6,7 +6,9 @@
 #include <cstdio>
 #include <stdexcept>
 
+#include "gpu/vk/error.hpp"
 #include "mesh/check.hpp"
+#include "mesh/fit_gpu.hpp"
 #include "mesh/metrics.hpp"
 #include "mesh/repair.hpp"
 #include "mesh/subdivide.hpp"
@@ -52,6 +54,25 @@ std::string xml_escape(const std::string& s) {
   return out;
 }
 
+// Repairs a mesh a stage needs clean (keeping its orientation: a scan's faces look at the observed
+// free space), or refuses it with `strict`.
+void make_clean(mesh::Arrays& m, bool strict, const char* stage_name, nlohmann::json& stage,
+                std::vector<std::string>& log) {
+  mesh::CheckReport c = mesh::check(m);
+  if (c.clean()) return;
+  if (strict) {
+    std::string msg = std::string(stage_name) + " needs a clean manifold mesh (strict):";
+    for (const auto& p : c.problems()) msg += "\n  " + p;
+    throw std::invalid_argument(msg);
+  }
+  mesh::RepairReport rep;
+  mesh::RepairOptions ro;
+  ro.outward = false;
+  m = mesh::repair(m, &rep, ro);
+  stage["repair"] = mesh::to_json(rep);
+  for (const auto& line : rep.changes()) log.push_back("repair: " + line);
+}
+
 }  // namespace
 
 EnhanceOptions::Equalize parse_equalize(const std::string& name) {
@@ -61,6 +82,34 @@ EnhanceOptions::Equalize parse_equalize(const std::string& name) {
   throw std::invalid_argument("--equalize must be none, global or adaptive, not '" + name + "'");
 }
 
+EnhanceOptions::Smooth parse_smooth(const std::string& name) {
+  if (name == "none") return EnhanceOptions::Smooth::None;
+  if (name == "isotropic") return EnhanceOptions::Smooth::Isotropic;
+  if (name == "anisotropic") return EnhanceOptions::Smooth::Anisotropic;
+  throw std::invalid_argument("--smooth must be none, isotropic or anisotropic, not '" + name +
+                              "'");
+}
+
+EnhanceOptions::FitBackend parse_fit_backend(const std::string& name) {
+  if (name == "auto") return EnhanceOptions::FitBackend::Auto;
+  if (name == "gpu") return EnhanceOptions::FitBackend::Gpu;
+  if (name == "cpu") return EnhanceOptions::FitBackend::Cpu;
+  throw std::invalid_argument("--fit-device must be auto, gpu or cpu, not '" + name + "'");
+}
+
+EnhanceOptions thesis_chain() {
+  EnhanceOptions o;
+  o.subdivide = 1;
+  o.smooth = EnhanceOptions::Smooth::Isotropic;
+  o.equalize = EnhanceOptions::Equalize::Global;
+  return o;
+}
+
+bool any_stage(const EnhanceOptions& o) {
+  return o.subdivide > 0 || o.smooth != EnhanceOptions::Smooth::None ||
+         o.equalize != EnhanceOptions::Equalize::None;
+}
+
 void validate(const EnhanceOptions& o) {
   if (o.subdivide < 0 || o.subdivide > 8)
     throw std::invalid_argument("subdivide: " + std::to_string(o.subdivide) +
@@ -68,6 +117,10 @@ void validate(const EnhanceOptions& o) {
   if (!std::isfinite(o.omega) || o.omega < 0 || o.omega > 0.125)
     throw std::invalid_argument("omega: " + std::to_string(o.omega) +
                                 " is outside [0, 1/8] (1/16 is the classic butterfly)");
+  if (o.smooth != EnhanceOptions::Smooth::None &&
+      (o.smooth_iterations < 1 || o.smooth_iterations > 1000))
+    throw std::invalid_argument("iterations: " + std::to_string(o.smooth_iterations) +
+                                " is outside 1..1000");
   if (o.equalize == EnhanceOptions::Equalize::Adaptive) {
     if (o.regions < 1 || o.regions > mesh::kMaxEqualizeRegions)
       throw std::invalid_argument("regions: " + std::to_string(o.regions) + " is outside 1.." +
@@ -121,6 +174,8 @@ EnhanceResult enhance(mesh::Arrays& m, const EnhanceOptions& o) {
     throw std::invalid_argument("equalize: the mesh has no vertex colours");
   if (o.subdivide > 0 && m.faces.empty())
     throw std::invalid_argument("subdivide: a point cloud has no faces to subdivide");
+  if (o.smooth != EnhanceOptions::Smooth::None && m.faces.empty())
+    throw std::invalid_argument("smooth: a point cloud has no surface to fit");
 
   EnhanceResult r;
   r.stats["before"] = mesh_summary(m);
@@ -134,20 +189,7 @@ EnhanceResult enhance(mesh::Arrays& m, const EnhanceOptions& o) {
     auto t0 = Clock::now();
     nlohmann::json stage = {
         {"stage", "subdivide"}, {"iterations", o.subdivide}, {"omega", o.omega}};
-    mesh::CheckReport c = mesh::check(m);
-    if (!c.clean()) {
-      if (o.strict) {
-        std::string msg = "subdivide needs a clean manifold mesh (strict):";
-        for (const auto& p : c.problems()) msg += "\n  " + p;
-        throw std::invalid_argument(msg);
-      }
-      mesh::RepairReport rep;
-      mesh::RepairOptions ro;
-      ro.outward = false;  // a scan's orientation faces the observed free space: keep it
-      m = mesh::repair(m, &rep, ro);
-      stage["repair"] = mesh::to_json(rep);
-      for (const auto& line : rep.changes()) r.log.push_back("repair: " + line);
-    }
+    make_clean(m, o.strict, "subdivide", stage, r.log);
     mesh::SubdivisionOptions so;
     so.iterations = o.subdivide;
     so.omega = o.omega;
@@ -166,6 +208,56 @@ EnhanceResult enhance(mesh::Arrays& m, const EnhanceOptions& o) {
                   "%zu faces in %.0f ms",
                   o.subdivide, o.subdivide == 1 ? "" : "s", o.omega, rep.vertices_before,
                   rep.vertices_after, rep.faces_before, rep.faces_after, stage["ms"].get<double>());
+    r.log.push_back(line);
+    r.stats["stages"].push_back(stage);
+  }
+
+  if (o.smooth != EnhanceOptions::Smooth::None) {
+    auto t0 = Clock::now();
+    const bool aniso = o.smooth == EnhanceOptions::Smooth::Anisotropic;
+    nlohmann::json stage = {{"stage", "smooth"},
+                            {"mode", aniso ? "anisotropic" : "isotropic"},
+                            {"max_iterations", o.smooth_iterations}};
+    make_clean(m, o.strict, "smooth", stage, r.log);
+    mesh::FitOptions fo;
+    fo.mode = aniso ? mesh::FitMode::Anisotropic : mesh::FitMode::Isotropic;
+    fo.iterations = o.smooth_iterations;
+    std::shared_ptr<gpu::Context> ctx = o.context;
+    std::string device = "cpu";
+    if (o.fit_backend != EnhanceOptions::FitBackend::Cpu && !ctx) {
+      try {
+        ctx = gpu::Context::create();
+      } catch (const gpu::Error& e) {
+        if (o.fit_backend == EnhanceOptions::FitBackend::Gpu) throw;
+        r.log.push_back(std::string("smooth: no Vulkan device (") + e.what() +
+                        "): fitting on the CPU");
+      }
+    }
+    mesh::FitReport rep;
+    if (o.fit_backend != EnhanceOptions::FitBackend::Cpu && ctx) {
+      gpu::SurfaceFitter fitter(ctx);
+      rep = mesh::smooth_gpu(m, fo, fitter);
+      device = ctx->info().name;
+    } else {
+      rep = mesh::smooth_cpu(m, fo);
+    }
+    stage["device"] = device;
+    stage["iterations"] = rep.iterations;
+    stage["last_max_move_edges"] = rep.last_max_move;
+    stage["plane_fallbacks"] = rep.plane_fallbacks;
+    stage["tangled"] = rep.tangled;
+    stage["crease_vertices"] = rep.crease_vertices;
+    stage["corner_vertices"] = rep.corner_vertices;
+    stage["boundary_vertices"] = rep.boundary_vertices;
+    stage["fixed_vertices"] = rep.fixed_vertices;
+    stage["ms"] = ms_since(t0);
+    char line[240];
+    std::snprintf(line, sizeof line,
+                  "smooth: %s quadric fitting on %s: %d iteration%s, last largest move %.2g mean "
+                  "edges, %zu boundary and %zu crease vertices, in %.0f ms",
+                  aniso ? "anisotropic" : "isotropic", device.c_str(), rep.iterations,
+                  rep.iterations == 1 ? "" : "s", rep.last_max_move, rep.boundary_vertices,
+                  rep.crease_vertices, stage["ms"].get<double>());
     r.log.push_back(line);
     r.stats["stages"].push_back(stage);
   }

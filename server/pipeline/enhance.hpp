@@ -6,19 +6,28 @@
 
 #include <array>
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
 #include <nlohmann/json.hpp>
 
+#include "gpu/vk/context.hpp"
 #include "mesh/arrays.hpp"
 #include "mesh/equalize.hpp"
+#include "mesh/fit.hpp"
 
 namespace fusion::pipeline {
 
 struct EnhanceOptions {
   int subdivide = 0;        // butterfly iterations (each gives 4x the faces)
   double omega = 1.0 / 16;  // butterfly tension; 0 = midpoint subdivision
+  enum class Smooth { None, Isotropic, Anisotropic } smooth = Smooth::None;
+  int smooth_iterations = 10;  // Jacobi steps at most (fewer once the moves are below tolerance)
+  // Where the per-vertex fitting runs: the GPU (through `context`, or a context created for the
+  // job), the CPU oracle, or the GPU when a Vulkan device can be opened and the CPU otherwise.
+  enum class FitBackend { Auto, Gpu, Cpu } fit_backend = FitBackend::Auto;
+  std::shared_ptr<gpu::Context> context;  // optional: the job's device
   enum class Equalize { None, Global, Adaptive } equalize = Equalize::None;
   mesh::HistogramWeight weight = mesh::HistogramWeight::Count;  // of the equalization histograms
   int regions = 32;                                             // adaptive only
@@ -30,6 +39,14 @@ struct EnhanceOptions {
 
 /// Parses "none" | "global" | "adaptive"; std::invalid_argument naming the choices otherwise.
 EnhanceOptions::Equalize parse_equalize(const std::string& name);
+/// Parses "none" | "isotropic" | "anisotropic".
+EnhanceOptions::Smooth parse_smooth(const std::string& name);
+/// Parses "auto" | "gpu" | "cpu".
+EnhanceOptions::FitBackend parse_fit_backend(const std::string& name);
+/// The thesis's whole chain: one butterfly level, isotropic fitting, global equalization.
+EnhanceOptions thesis_chain();
+/// Whether the options ask for any stage at all.
+bool any_stage(const EnhanceOptions& options);
 
 /// Checks ranges (subdivision iterations, omega, regions, clip limit) before any work is done;
 /// std::invalid_argument naming the option otherwise.

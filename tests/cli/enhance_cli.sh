@@ -46,6 +46,23 @@ assert j["vertices"] == 66 and j["faces"] == 128 and j["colors"], j
 assert j["check"]["manifold"] and j["check"]["closed"], j["check"]
 PY
 
+# The whole chain in the thesis's order, fitting on the GPU (lavapipe here) and on the CPU.
+for device in gpu cpu; do
+  "$fusion" enhance "$dir/octa.off" -o "$dir/chain-$device.ply" --subdivide 2 --smooth isotropic \
+    --iterations 3 --fit-device $device --equalize global --json >"$dir/chain.json" ||
+    fail "chain on $device"
+  python3 - "$dir/chain.json" "$device" <<'PY' || fail "chain stats on $device: $(cat "$dir/chain.json")"
+import json, sys
+j = json.load(open(sys.argv[1]))
+st = j["stages"]
+assert [s["stage"] for s in st] == ["subdivide", "smooth", "equalize"], st
+sm = st[1]
+assert sm["mode"] == "isotropic" and 1 <= sm["iterations"] <= 3, sm
+assert (sm["device"] == "cpu") == (sys.argv[2] == "cpu"), sm
+assert j["after"]["vertices"] == 66 and j["after"]["manifold"], j["after"]
+PY
+done
+
 # --json: the stages and the spread of intensities after equalization.
 "$fusion" enhance "$dir/octa.off" -o "$dir/eq.off" --equalize adaptive --regions 4 \
   --clip-limit 300 --json >"$dir/stats.json" || fail "enhance --json"
@@ -93,6 +110,9 @@ expect_error "omega" "$dir/octa.off" -o "$dir/x.ply" --subdivide 1 --omega 0.5
 expect_error "--subdivide: 'two' is not an integer" "$dir/octa.off" -o "$dir/x.ply" --subdivide two
 expect_error "none, global or adaptive" "$dir/octa.off" -o "$dir/x.ply" --equalize local
 expect_error "clip limit" "$dir/octa.off" -o "$dir/x.ply" --equalize adaptive --clip-limit 1
+expect_error "none, isotropic or anisotropic" "$dir/octa.off" -o "$dir/x.ply" --smooth taubin
+expect_error "iterations" "$dir/octa.off" -o "$dir/x.ply" --smooth isotropic --iterations 0
+expect_error "auto, gpu or cpu" "$dir/octa.off" -o "$dir/x.ply" --smooth isotropic --fit-device tpu
 expect_error "unknown output extension" "$dir/octa.off" -o "$dir/x.xyz"
 expect_error "unknown option" "$dir/octa.off" -o "$dir/x.ply" --smoothe
 printf 'COFF\n6 8 0\n1 0 0\n' >"$dir/truncated.off"

@@ -56,4 +56,20 @@ PY
 "$fusion" ate "$dir/icp/trajectory.txt" "$tum/groundtruth.txt" >"$dir/ate.json" || fail "fusion ate"
 python3 -c "import json,sys; j=json.load(open(sys.argv[1])); assert j['matched'] == 6, j" "$dir/ate.json" || fail "ate output"
 "$fusion" ate "$dir/icp/trajectory.txt" "$dir/missing.txt" 2>/dev/null && fail "ate of a missing file"
+
+# --enhance: the thesis's chain on the fused mesh (here anisotropic fitting instead), in stats.json.
+"$fusion" reconstruct "$tum" -o "$dir/enh" --poses given --max-frames 2 --voxel-size 0.04 \
+  --volume-size 3 --enhance --smooth anisotropic --iterations 2 >"$dir/log.txt" 2>&1 ||
+  fail "reconstruct --enhance: $(cat "$dir/log.txt")"
+python3 - "$dir/enh/stats.json" <<'PY' || fail "--enhance stats.json"
+import json, sys
+s = json.load(open(sys.argv[1]))
+e = s["enhance"]
+assert [st["stage"] for st in e["stages"]] == ["subdivide", "smooth", "equalize"], e["stages"]
+assert e["stages"][1]["mode"] == "anisotropic", e["stages"][1]
+assert e["after"]["faces"] > 3.9 * e["before"]["faces"], (e["before"], e["after"])  # repair may drop a few
+PY
+"$fusion" reconstruct "$tum" -o "$dir/bad" --smooth sideways 2>"$dir/err.txt" && fail "bad --smooth accepted"
+grep -q "none, isotropic or anisotropic" "$dir/err.txt" || fail "--smooth message: $(cat "$dir/err.txt")"
+[[ ! -e "$dir/bad" ]] || fail "a refused reconstruction wrote output"
 echo "ok: reconstruct"

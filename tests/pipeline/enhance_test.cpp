@@ -11,6 +11,7 @@
 #include "mesh/check.hpp"
 #include "mesh/metrics.hpp"
 #include "tests/mesh/samples.hpp"
+#include "tests/mesh/shapes.hpp"
 
 namespace fusion::pipeline {
 namespace {
@@ -69,6 +70,33 @@ TEST(Enhance, SubdividesThenEqualizesAndReportsEachStage) {
   EXPECT_GT(r.stats["after"]["intensity"]["std"].get<double>(),
             3 * r.stats["before"]["intensity"]["std"].get<double>());
   EXPECT_EQ(r.log.size(), 2u);
+}
+
+TEST(Enhance, SmoothsOnTheCpuBetweenSubdivisionAndEqualization) {
+  mesh::Arrays m = test::icosphere(2, 1.0);
+  test::add_noise(m, mesh::vertex_normals(m), 0.3 * test::mean_edge(m), 5);
+  m.colors.assign(m.vertex_count(), {0.3f, 0.2f, 0.1f});
+  auto radial = [](const mesh::Arrays& a) {
+    double s = 0;
+    for (const auto& p : a.positions) s += std::fabs(std::hypot(p[0], p[1], p[2]) - 1.0);
+    return s / double(a.vertex_count());
+  };
+  const double before = radial(m);
+  EnhanceOptions o = thesis_chain();
+  o.subdivide = 0;
+  o.fit_backend = EnhanceOptions::FitBackend::Cpu;
+  EnhanceResult r = enhance(m, o);
+  ASSERT_EQ(r.stats["stages"].size(), 2u);
+  EXPECT_EQ(r.stats["stages"][0]["stage"], "smooth");
+  EXPECT_EQ(r.stats["stages"][0]["device"], "cpu");
+  EXPECT_GE(r.stats["stages"][0]["iterations"].get<int>(), 1);
+  EXPECT_LT(radial(m), 0.6 * before);
+  EXPECT_TRUE(any_stage(o));
+  EXPECT_FALSE(any_stage({}));
+  EXPECT_THROW(parse_smooth("laplacian"), std::invalid_argument);
+  EXPECT_THROW(parse_fit_backend("tpu"), std::invalid_argument);
+  o.smooth_iterations = 0;
+  EXPECT_THROW(enhance(m, o), std::invalid_argument);
 }
 
 TEST(Enhance, NothingAskedChangesNothing) {
