@@ -25,4 +25,5 @@ set_target_properties(bench_enhance PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJEC
 
 add_executable(bench_fit fit.cpp)
 target_link_libraries(bench_fit PRIVATE fusion_mesh_gpu nlohmann_json::nlohmann_json)
+target_compile_definitions(bench_fit PRIVATE FUSION_BENCH_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 set_target_properties(bench_fit PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)

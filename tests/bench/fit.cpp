@@ -4,14 +4,22 @@
 // update_fit_inputs() rebuild; and the same step on the GPU (shaders/fit.comp through
 // gpu::SurfaceFitter: whole step with the position transfers, and the kernel's own GPU time), with
 // its ratio to the CPU step measured in the same run.
+// Then quality against Open3D 0.16's filter_smooth_taubin / _laplacian / _simple (Debian's
+// /usr/bin/python3, tests/bench/fit_open3d.py) on the same noisy inputs: the Stanford bunny of
+// ../shared/data/meshes with Gaussian noise of 0.4 mean edges along the normals, and a lattice
+// cube with 0.25 mean edges: distance of the vertices to the clean surface, face-normal error
+// against it, and triangle angles.
 //
-//   bench/bench_fit [--vertices N ...] [--runs R] [--threads T]
+//   bench/bench_fit [--vertices N ...] [--runs R] [--threads T] [--no-quality] [--bunny PATH]
 // Prints JSON lines: median seconds per operation over R runs (default 3).
+
+#include <unistd.h>
 
 #include <cmath>
 #include <cstdint>
 #include <cstdlib>
 #include <cstring>
+#include <filesystem>
 #include <iostream>
 #include <random>
 #include <string>
@@ -25,6 +33,10 @@
 #include "gpu/vk/context.hpp"
 #include "mesh/fit.hpp"
 #include "mesh/fit_gpu.hpp"
+#include "mesh/io.hpp"
+#include "mesh/metrics.hpp"
+#include "mesh/repair.hpp"
+#include "tests/mesh/shapes.hpp"
 
 using namespace fusion;
 using bench::Clock;
@@ -54,12 +66,86 @@ mesh::Arrays noisy_grid(std::size_t vertices) {
   return m;
 }
 
+// What a smoothed mesh looks like against the clean one it came from.
+nlohmann::json quality(const mesh::Arrays& m, const mesh::Arrays& truth,
+                       const mesh::TriangleIndex& truth_index, double edge) {
+  mesh::DistanceStats d = mesh::distance_to_surface(m.positions, truth_index);
+  mesh::NormalError n = mesh::face_normal_error(m, truth);
+  mesh::AngleStats a = mesh::angle_stats(m);
+  return {{"distance_mean_edges", d.mean / edge}, {"distance_rms_edges", d.rms / edge},
+          {"normal_mean_deg", n.mean_deg},        {"normal_p95_deg", n.p95_deg},
+          {"min_angle_deg", a.min_deg},           {"p5_min_angle_deg", a.p5_min_deg},
+          {"mean_min_angle_deg", a.mean_min_deg}};
+}
+
+// Our fitting (GPU) and Open3D's filters on `truth` + noise; one JSON line per method.
+void compare_quality(const std::string& name, const mesh::Arrays& truth, double noise_edges,
+                     gpu::SurfaceFitter& fitter) {
+  const double edge = test::mean_edge(truth);
+  mesh::Arrays noisy = truth;
+  test::add_noise(noisy, mesh::vertex_normals(noisy), noise_edges * edge, 2024);
+  const mesh::TriangleIndex index(truth);
+  auto emit = [&](const std::string& method, const mesh::Arrays& m, double seconds,
+                  const nlohmann::json& extra) {
+    nlohmann::json j = {
+        {"bench", "fit_quality"},     {"mesh", name},     {"vertices", m.vertex_count()},
+        {"noise_edges", noise_edges}, {"method", method}, {"seconds", seconds}};
+    j.update(quality(m, truth, index, edge));
+    if (extra.is_object()) j.update(extra);
+    std::cout << j.dump() << std::endl;
+  };
+  emit("noisy_input", noisy, 0, nlohmann::json::object());
+  for (mesh::FitMode mode : {mesh::FitMode::Isotropic, mesh::FitMode::Anisotropic}) {
+    for (int iterations : {5, 10}) {
+      mesh::Arrays m = noisy;
+      mesh::FitOptions o;
+      o.mode = mode;
+      o.iterations = iterations;
+      auto t = Clock::now();
+      mesh::FitReport r = mesh::smooth_gpu(m, o, fitter);
+      const double s = ms_since(t) / 1e3;
+      emit(std::string("fusiond_") +
+               (mode == mesh::FitMode::Isotropic ? "isotropic" : "anisotropic") + "_" +
+               std::to_string(iterations),
+           m, s, {{"iterations_run", r.iterations}, {"device", fitter.context()->info().name}});
+    }
+  }
+  const std::string dir = "/tmp/fusion-bench-fit-" + std::to_string(::getpid());
+  std::filesystem::create_directories(dir);
+  mesh::write_mesh(noisy, dir + "/noisy.ply");
+  const std::string script = std::string(FUSION_BENCH_DIR) + "/fit_open3d.py";
+  const std::string out = bench::run_command("/usr/bin/python3 " + script + " " + dir +
+                                             "/noisy.ply " + dir + " 2>/dev/null");
+  nlohmann::json peer = nlohmann::json::parse(out, nullptr, false);
+  if (peer.is_discarded() || peer.contains("error")) {
+    std::cout << nlohmann::json{{"bench", "fit_quality"},
+                                {"mesh", name},
+                                {"open3d", peer.is_discarded() ? "no output" : peer["error"]}}
+                     .dump()
+              << std::endl;
+  } else {
+    for (const auto& r : peer["results"]) {
+      mesh::Arrays m = mesh::read_mesh(r["path"].get<std::string>()).mesh;
+      m.normals.clear();
+      if (m.vertex_count() != truth.vertex_count() || m.faces != truth.faces) {
+        std::cerr << "bench_fit: " << r["path"] << " changed the mesh's vertices or faces\n";
+        continue;
+      }
+      emit(r["name"], m, r["seconds"], {{"open3d_version", peer["version"]}});
+    }
+  }
+  std::filesystem::remove_all(dir);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   std::vector<std::size_t> sizes;
   int runs = 3;
   unsigned threads = 0;
+  bool with_quality = true;
+  std::string bunny =
+      std::string(FUSION_BENCH_DIR) + "/../../../shared/data/meshes/stanford-bunny.obj";
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--vertices") && i + 1 < argc)
       sizes.push_back(std::strtoull(argv[++i], nullptr, 10));
@@ -67,8 +153,13 @@ int main(int argc, char** argv) {
       runs = std::max(1, std::atoi(argv[++i]));
     else if (!std::strcmp(argv[i], "--threads") && i + 1 < argc)
       threads = static_cast<unsigned>(std::atoi(argv[++i]));
+    else if (!std::strcmp(argv[i], "--no-quality"))
+      with_quality = false;
+    else if (!std::strcmp(argv[i], "--bunny") && i + 1 < argc)
+      bunny = argv[++i];
     else {
-      std::cerr << "usage: bench_fit [--vertices N ...] [--runs R] [--threads T]\n";
+      std::cerr << "usage: bench_fit [--vertices N ...] [--runs R] [--threads T] [--no-quality] "
+                   "[--bunny PATH]\n";
       return 2;
     }
   }
@@ -125,6 +216,19 @@ int main(int argc, char** argv) {
       j["gpu_vertex_updates_per_s"] = double(m.positions.size()) / median(gpu_step_s);
       j["gpu_over_cpu_speed"] = step / median(gpu_step_s);
       std::cout << j.dump() << std::endl;
+    }
+  }
+  if (with_quality) {
+    compare_quality("cube_24", test::cube(24).mesh, 0.25, fitter);
+    if (std::filesystem::exists(bunny)) {
+      mesh::RepairOptions ro;
+      ro.outward = false;
+      compare_quality("stanford_bunny", mesh::repair(mesh::read_mesh(bunny).mesh, nullptr, ro), 0.4,
+                      fitter);
+    } else {
+      std::cout
+          << nlohmann::json{{"bench", "fit_quality"}, {"skipped", "no bunny at " + bunny}}.dump()
+          << std::endl;
     }
   }
   return 0;
