@@ -1,5 +1,7 @@
 #include "mesh/metrics.hpp"
 
+#include "mesh/parallel.hpp"
+
 #include "mesh/vec3.hpp"
 
 #include <algorithm>
@@ -99,43 +101,10 @@ void check_colors(const Arrays& m, const std::string& what) {
   }
 }
 
-// Runs fn(chunk, begin, end) over [0, n) in chunks of kChunk on up to kMaxThreads threads and
-// rethrows the exception of the lowest failing chunk, if any.
+// Runs fn(chunk, begin, end) over [0, n) in chunks of kChunk on up to kMaxThreads threads.
 template <typename Fn>
 void parallel_chunks(std::size_t n, const Fn& fn) {
-  const std::size_t chunks = (n + kChunk - 1) / kChunk;
-  if (chunks == 0) return;
-  const unsigned hw = std::max(1u, std::min(std::thread::hardware_concurrency(), kMaxThreads));
-  const std::size_t threads = std::min<std::size_t>(chunks, hw);
-
-  std::atomic<std::size_t> next{0};
-  std::mutex mutex;
-  std::exception_ptr error;
-  std::size_t error_chunk = chunks;
-  auto work = [&] {
-    for (std::size_t c; (c = next.fetch_add(1)) < chunks;) {
-      try {
-        fn(c, c * kChunk, std::min(n, (c + 1) * kChunk));
-      } catch (...) {
-        std::lock_guard<std::mutex> lock(mutex);
-        if (c < error_chunk) {
-          error_chunk = c;
-          error = std::current_exception();
-        }
-      }
-    }
-  };
-  std::vector<std::thread> pool;
-  for (std::size_t t = 1; t < threads; ++t) {
-    try {
-      pool.emplace_back(work);
-    } catch (const std::system_error&) {
-      break;  // fewer threads then
-    }
-  }
-  work();
-  for (std::thread& t : pool) t.join();
-  if (error) std::rethrow_exception(error);
+  parallel::for_chunks(n, kChunk, kMaxThreads, fn);
 }
 
 D3 closest_on_segment(const D3& p, const D3& a, const D3& b) {

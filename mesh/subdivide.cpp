@@ -1,5 +1,7 @@
 #include "mesh/subdivide.hpp"
 
+#include "mesh/parallel.hpp"
+
 #include <algorithm>
 #include <array>
 #include <atomic>
@@ -49,47 +51,11 @@ template <typename... T>
   throw std::invalid_argument(msg);
 }
 
-// Runs fn(begin, end) over [0, n) in chunks of `chunk` on up to kMaxThreads threads and rethrows
-// the exception of the lowest failing chunk, so that the error reported is the first in index
-// order whatever the number of threads.
+// Runs fn(begin, end) over [0, n) in chunks of `chunk` on up to kMaxThreads threads.
 template <typename Fn>
 void parallel_for(std::size_t n, std::size_t chunk, const Fn& fn) {
-  const std::size_t chunks = (n + chunk - 1) / chunk;
-  if (chunks == 0) return;
-  if (chunks == 1) {
-    fn(std::size_t(0), n);
-    return;
-  }
-  const unsigned hw = std::max(1u, std::min(std::thread::hardware_concurrency(), kMaxThreads));
-  const std::size_t threads = std::min<std::size_t>(chunks, hw);
-  std::atomic<std::size_t> next{0};
-  std::mutex mutex;
-  std::exception_ptr error;
-  std::size_t error_chunk = chunks;
-  auto work = [&] {
-    for (std::size_t c; (c = next.fetch_add(1)) < chunks;) {
-      try {
-        fn(c * chunk, std::min(n, (c + 1) * chunk));
-      } catch (...) {
-        std::lock_guard<std::mutex> lock(mutex);
-        if (c < error_chunk) {
-          error_chunk = c;
-          error = std::current_exception();
-        }
-      }
-    }
-  };
-  std::vector<std::thread> pool;
-  for (std::size_t t = 1; t < threads; ++t) {
-    try {
-      pool.emplace_back(work);
-    } catch (const std::system_error&) {
-      break;  // fewer threads then
-    }
-  }
-  work();
-  for (std::thread& t : pool) t.join();
-  if (error) std::rethrow_exception(error);
+  parallel::for_chunks(n, chunk, kMaxThreads,
+                       [&](std::size_t, std::size_t begin, std::size_t end) { fn(begin, end); });
 }
 
 // Half-edge h = 3f + k runs from corner k of face f to corner k + 1.

@@ -1,0 +1,59 @@
+#pragma once
+// The one parallel loop of mesh/: fixed chunks handed out to a few threads (the caller's
+// included), with the error of the lowest failing chunk rethrown, so that what is reported is the
+// first failure in index order whatever the number of threads.
+
+#include <algorithm>
+#include <atomic>
+#include <cstddef>
+#include <exception>
+#include <mutex>
+#include <system_error>
+#include <thread>
+#include <vector>
+
+namespace fusion::mesh::parallel {
+
+/// Runs fn(chunk_index, begin, end) over [0, n) in chunks of `chunk` elements on up to
+/// `max_threads` threads (fewer when the system has fewer cores or cannot start more).
+template <typename Fn>
+void for_chunks(std::size_t n, std::size_t chunk, unsigned max_threads, const Fn& fn) {
+  const std::size_t chunks = (n + chunk - 1) / chunk;
+  if (chunks == 0) return;
+  if (chunks == 1) {
+    fn(std::size_t(0), std::size_t(0), n);
+    return;
+  }
+  const unsigned hw = std::max(1u, std::min(std::thread::hardware_concurrency(), max_threads));
+  const std::size_t threads = std::min<std::size_t>(chunks, hw);
+  std::atomic<std::size_t> next{0};
+  std::mutex mutex;
+  std::exception_ptr error;
+  std::size_t error_chunk = chunks;
+  auto work = [&] {
+    for (std::size_t c; (c = next.fetch_add(1)) < chunks;) {
+      try {
+        fn(c, c * chunk, std::min(n, (c + 1) * chunk));
+      } catch (...) {
+        std::lock_guard<std::mutex> lock(mutex);
+        if (c < error_chunk) {
+          error_chunk = c;
+          error = std::current_exception();
+        }
+      }
+    }
+  };
+  std::vector<std::thread> pool;
+  for (std::size_t t = 1; t < threads; ++t) {
+    try {
+      pool.emplace_back(work);
+    } catch (const std::system_error&) {
+      break;  // fewer threads then
+    }
+  }
+  work();
+  for (std::thread& t : pool) t.join();
+  if (error) std::rethrow_exception(error);
+}
+
+}  // namespace fusion::mesh::parallel
