@@ -7,6 +7,8 @@
 
 #include <gtest/gtest.h>
 
+#include "tests/support/expect_invalid.hpp"
+
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -24,18 +26,7 @@ namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 
-template <typename Fn>
-void expect_invalid(Fn&& fn, std::vector<std::string> needles) {
-  try {
-    fn();
-    ADD_FAILURE() << "no exception; expected std::invalid_argument mentioning " << needles[0];
-  } catch (const std::invalid_argument& e) {
-    for (const std::string& needle : needles) {
-      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos)
-          << "'" << e.what() << "' lacks '" << needle << "'";
-    }
-  }
-}
+using test::expect_invalid;
 
 double intensity(const Vec3f& c) {
   return (static_cast<double>(c[0]) + c[1] + c[2]) / 3.0;

@@ -6,6 +6,8 @@
 
 #include <gtest/gtest.h>
 
+#include "tests/support/expect_invalid.hpp"
+
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -141,19 +143,7 @@ double face_distance(const Arrays& m, std::uint32_t face, const D3& p) {
                         to_d(m.positions[f[2]]));
 }
 
-// Expects fn() to throw std::invalid_argument whose message contains every one of `needles`.
-template <typename Fn>
-void expect_invalid(Fn&& fn, std::vector<std::string> needles) {
-  try {
-    fn();
-    ADD_FAILURE() << "no exception; expected std::invalid_argument mentioning " << needles[0];
-  } catch (const std::invalid_argument& e) {
-    for (const std::string& needle : needles) {
-      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos)
-          << "'" << e.what() << "' lacks '" << needle << "'";
-    }
-  }
-}
+using test::expect_invalid;
 
 // m rotated by `angle` radians about the unit axis `u` (Rodrigues).
 Arrays rotated(Arrays m, const D3& u, double angle) {
