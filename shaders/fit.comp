@@ -140,6 +140,9 @@ float eval_height(float beta[6], float x, float y) {
   return beta[0] * x * x + beta[1] * x * y + beta[2] * y * y + beta[3] * x + beta[4] * y + beta[5];
 }
 
+// The vertex's 1-ring as offsets from p in local units (divided by h), fetched once.
+vec3 rl[kMaxRing];
+
 // --- maximum inscribed circle (see mic_center() in mesh/fit_kernel.hpp) --------------------
 float ux[kMaxRing], uy[kMaxRing];
 
@@ -284,12 +287,12 @@ void moments_plane(Moments m, vec3 start, out vec3 n, out vec3 c) {
 
 // Incident triangles (p + h delta, q_i, q_{i+1}) facing against their reference: `ref` for all
 // (use_ref), else each triangle's own normal with the vertex at p. Local units.
-uint negative_triangles(FitVertex V, vec3 p, float inv_h, vec3 delta, vec3 ref, bool use_ref) {
+uint negative_triangles(FitVertex V, vec3 delta, vec3 ref, bool use_ref) {
   uint neg = 0u;
   uint k = V.ring_count;
-  vec3 a = (position(ring[V.ring_begin + k - 1u]) - p) * inv_h;
+  vec3 a = rl[k - 1u];
   for (uint i = 0u; i < k; ++i) {
-    vec3 b = (position(ring[V.ring_begin + i]) - p) * inv_h;
+    vec3 b = rl[i];
     vec3 r = use_ref ? ref : cross(a, b);
     vec3 c = cross(a - delta, b - delta);
     if (dot(r, r) > 0.0 && !(dot(c, r) > 0.0)) ++neg;
@@ -310,11 +313,10 @@ uint commit_move(FitVertex V, vec3 p, float h, float max_move, vec3 ref, bool us
     delta *= max_move / len;
     status |= FUSION_FIT_STATUS_CLAMPED;
   }
-  float inv_h = 1.0 / h;
-  uint before = negative_triangles(V, p, inv_h, vec3(0.0), ref, use_ref);
+  uint before = negative_triangles(V, vec3(0.0), ref, use_ref);
   bool ok = false;
   for (int t = 0; t <= kGuardHalvings && !ok; ++t) {
-    ok = negative_triangles(V, p, inv_h, delta, ref, use_ref) <= before;
+    ok = negative_triangles(V, delta, ref, use_ref) <= before;
     if (!ok) {
       delta *= 0.5;
       status |= FUSION_FIT_STATUS_GUARDED;
@@ -380,8 +382,8 @@ uint fit_feature(FitVertex V, FitFeature F, vec3 p, float h, inout vec3 result) 
   vec3 delta = vec3(0.0);
   for (uint s = 0u; s < sides; ++s) delta += alpha[s] * N[s];
   if (sides == 2u && F.crease_slot0 < V.ring_count && F.crease_slot1 < V.ring_count) {
-    vec3 qa = (position(ring[V.ring_begin + F.crease_slot0]) - p) * inv_h;
-    vec3 qb = (position(ring[V.ring_begin + F.crease_slot1]) - p) * inv_h;
+    vec3 qa = rl[F.crease_slot0];
+    vec3 qb = rl[F.crease_slot1];
     vec3 mid = 0.5 * (qa + qb) - delta;
     vec3 t = cross(N[0], N[1]);
     float tl = sqrt(dot(t, t));
@@ -402,11 +404,15 @@ uint fit_vertex(uint v, inout vec3 result) {
 
   // 1. Local scale.
   float h = 0.0;
-  for (uint i = 0u; i < k; ++i) h += length(position(ring[V.ring_begin + i]) - p);
+  for (uint i = 0u; i < k; ++i) {
+    rl[i] = position(ring[V.ring_begin + i]) - p;
+    h += length(rl[i]);
+  }
   h /= float(k);
   float mag = max(abs(p.x), max(abs(p.y), abs(p.z)));
   if (!finite1(h) || !(h > kMinScaleRel * (1.0 + mag))) return FUSION_FIT_STATUS_DEGENERATE;
   float inv_h = 1.0 / h;
+  for (uint i = 0u; i < k; ++i) rl[i] *= inv_h;
 
   if ((V.flags & (FUSION_FIT_FLAG_CREASE | FUSION_FIT_FLAG_CORNER)) != 0u &&
       V.feature != FUSION_FIT_NO_FEATURE)
@@ -425,9 +431,9 @@ uint fit_vertex(uint v, inout vec3 result) {
   // 3. Normal and frame.
   vec3 n0 = vec3(0.0);
   {
-    vec3 a = (position(ring[V.ring_begin + k - 1u]) - p) * inv_h;
+    vec3 a = rl[k - 1u];
     for (uint i = 0u; i < k; ++i) {
-      vec3 b = (position(ring[V.ring_begin + i]) - p) * inv_h;
+      vec3 b = rl[i];
       n0 += cross(a, b);
       a = b;
     }
@@ -483,7 +489,7 @@ uint fit_vertex(uint v, inout vec3 result) {
   }
   float signed_area = 0.0;
   for (uint i = 0u; i < k; ++i) {
-    vec3 d = (position(ring[V.ring_begin + i]) - p) * inv_h;
+    vec3 d = rl[i];
     ux[i] = dot(d, ex);
     uy[i] = dot(d, ey);
   }
