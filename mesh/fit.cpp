@@ -401,6 +401,8 @@ void validate_fit_options(const FitOptions& o) {
           "in [1, 10]", o.points_per_unknown);
   require(std::isfinite(o.relaxation) && o.relaxation > 0 && o.relaxation <= 1, "relaxation",
           "in (0, 1]", o.relaxation);
+  require((std::isfinite(o.weight_sigma) && o.weight_sigma >= 0.1) || o.weight_sigma == 0,
+          "weight_sigma", "0 or at least 0.1", o.weight_sigma);
   require(o.max_rings >= 1 && o.max_rings <= static_cast<int>(fitk::kMaxLevels), "max_rings",
           "1, 2 or 3", o.max_rings);
   require(std::isfinite(o.crease_angle_deg) && o.crease_angle_deg > 0 && o.crease_angle_deg < 180,
@@ -524,6 +526,10 @@ FitInputs build_fit_inputs(const Arrays& mesh, const FitOptions& options) {
 
   in.params.max_move = static_cast<float>(options.max_move);
   in.params.relaxation = static_cast<float>(options.relaxation);
+  in.params.weight_falloff =
+      options.weight_sigma > 0
+          ? static_cast<float>(1.0 / (2 * options.weight_sigma * options.weight_sigma))
+          : 0.0f;
   in.params.min_fit_points =
       static_cast<std::uint32_t>(options.points_per_unknown) * fitk::kQuadricUnknowns;
   in.params.vertex_count = static_cast<std::uint32_t>(nv);

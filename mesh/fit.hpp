@@ -83,6 +83,10 @@ struct FitOptions {
   // step, (0, 1]. Jacobi steps with the whole way (1) leave the alternating mode of the
   // tangential update undamped (neighbours swap sides step after step); 0.5 damps every mode.
   double relaxation = 0.5;
+  // Fit samples weigh exp(-r^2 / (2 sigma^2)), r their tangent-plane distance in units of the
+  // vertex's mean spoke h; 0 = unweighted. 0.85 measured closest to the truth on a noisy bunny
+  // and cube (tests/bench/fit); larger sigmas let the far 2-ring bend the quadric.
+  double weight_sigma = 0.85;
   // Anisotropic mode only:
   double crease_angle_deg = 45;  // dihedral angle of a crease (filtered normals), (0, 180)
   double aniso_radius = 4;       // distance scale of D(), mean edge lengths, > 0

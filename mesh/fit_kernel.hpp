@@ -23,7 +23,10 @@
 //     1-ring's faces, which does not depend on p); oriented along n0. Frame (e_x, e_y, n) by the
 //     branch-free orthonormal basis of Duff et al. (2017).
 //  4. Height field z = a x^2 + b xy + c y^2 + d x + e y + f by least squares over p and the fit
-//     points in that frame: 6x6 normal equations, columns scaled to a unit diagonal, LDL^T; a
+//     points in that frame, each weighted by exp(-(x^2 + y^2) weight_falloff) (a Gaussian of the
+//     tangent-plane distance in units of h: near points decide the local shape, far ones only
+//     steady it, which cuts the bias of a quadric over two rings of a curved surface): 6x6
+//     normal equations, columns scaled to a unit diagonal, LDL^T; a
 //     pivot below kMinPivot means ill-conditioned. Levels are added one at a time from the base
 //     level on until the solve is well-conditioned. Fallbacks: the plane z = d x + e y + f (the
 //     lower 3x3 block of the same equations, needing at least 6 points), then z = 0 (the tangent
@@ -140,11 +143,11 @@ inline void tangent_frame(const float n[3], float ex[3], float ey[3]) {
 
 // Adds the sample z = f(x, y) to the normal equations M beta = b of the basis
 // (x^2, xy, y^2, x, y, 1); only M's upper triangle (row-major 6x6) is written.
-inline void add_sample(float M[36], float b[6], float x, float y, float z) {
+inline void add_sample(float M[36], float b[6], float x, float y, float z, float w = 1.0f) {
   const float phi[6] = {x * x, x * y, y * y, x, y, 1.0f};
   for (int i = 0; i < 6; ++i) {
-    b[i] += phi[i] * z;
-    for (int j = i; j < 6; ++j) M[i * 6 + j] += phi[i] * phi[j];
+    b[i] += w * phi[i] * z;
+    for (int j = i; j < 6; ++j) M[i * 6 + j] += w * phi[i] * phi[j];
   }
 }
 
@@ -615,7 +618,8 @@ inline uint fit_vertex(uint v, const FitParams& params, const FitVertex* vertice
     for (uint j = start; j < ends[l]; ++j) {
       float d[3];
       local_offset(pos, fit[j] & kIndexMask, p, inv_h, d);
-      add_sample(M, b, dot3(d, ex), dot3(d, ey), dot3(d, n));
+      const float x = dot3(d, ex), y = dot3(d, ey);
+      add_sample(M, b, x, y, dot3(d, n), std::exp(-(x * x + y * y) * params.weight_falloff));
       ++count;
     }
     start = ends[l];

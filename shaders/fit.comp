@@ -74,11 +74,11 @@ void tangent_frame(vec3 n, out vec3 ex, out vec3 ey) {
 float M[36];
 float rhs[6];
 
-void add_sample(float x, float y, float z) {
+void add_sample(float x, float y, float z, float w) {
   float phi[6] = float[6](x * x, x * y, y * y, x, y, 1.0);
   for (int i = 0; i < 6; ++i) {
-    rhs[i] += phi[i] * z;
-    for (int j = i; j < 6; ++j) M[i * 6 + j] += phi[i] * phi[j];
+    rhs[i] += w * phi[i] * z;
+    for (int j = i; j < 6; ++j) M[i * 6 + j] += w * phi[i] * phi[j];
   }
 }
 
@@ -460,14 +460,15 @@ uint fit_vertex(uint v, inout vec3 result) {
   for (int i = 0; i < 36; ++i) M[i] = 0.0;
   for (int i = 0; i < 6; ++i) rhs[i] = 0.0;
   float beta[6] = float[6](0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-  add_sample(0.0, 0.0, 0.0);
+  add_sample(0.0, 0.0, 0.0, 1.0);
   uint count = 1u;
   uint status = 0u;
   uint start = V.fit_begin;
   for (uint l = 0u; l < kMaxLevels; ++l) {
     for (uint j = start; j < ends[l]; ++j) {
       vec3 d = (position(fit[j] & kIndexMask) - p) * inv_h;
-      add_sample(dot(d, ex), dot(d, ey), dot(d, n));
+      float x = dot(d, ex), y = dot(d, ey);
+      add_sample(x, y, dot(d, n), exp(-(x * x + y * y) * params.weight_falloff));
       ++count;
     }
     start = ends[l];

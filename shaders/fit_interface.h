@@ -76,6 +76,10 @@ struct FitParams {
   float relaxation;     // fraction of the tangential move taken per step
   uint vertex_count;
   uint min_fit_points;  // base level: the first ring level with this many points, p included
+  // Weight of a fit sample at tangent-plane distance r (local units): exp(-r^2 * this); 0 for
+  // unweighted least squares.
+  float weight_falloff;
+  uint pad0, pad1, pad2;
 };
 
 // fit.comp's push constants: the uniforms and the buffer device addresses (lo, hi words) of its
@@ -97,8 +101,8 @@ FUSION_PUSH_BLOCK(FitPush)
 #ifdef __cplusplus
 static_assert(sizeof(FitVertex) == 32, "FitVertex must match the std430 layout");
 static_assert(sizeof(FitFeature) == 64, "FitFeature must match the std430 layout");
-static_assert(sizeof(FitParams) == 16, "FitParams must match the std430 layout");
-static_assert(sizeof(FitPush) == 80, "FitPush must match the std430 layout");
+static_assert(sizeof(FitParams) == 32, "FitParams must match the std430 layout");
+static_assert(sizeof(FitPush) == 96, "FitPush must match the std430 layout");
 }  // namespace fusion::shader
 #endif
 

@@ -96,7 +96,7 @@ void compare_quality(const std::string& name, const mesh::Arrays& truth, double 
   };
   emit("noisy_input", noisy, 0, nlohmann::json::object());
   for (mesh::FitMode mode : {mesh::FitMode::Isotropic, mesh::FitMode::Anisotropic}) {
-    for (int iterations : {5, 10}) {
+    for (int iterations : {10, 20}) {
       mesh::Arrays m = noisy;
       mesh::FitOptions o;
       o.mode = mode;

@@ -530,17 +530,23 @@ TEST(FitSmooth, NoisyPlaneBecomesFlatAndItsBoundaryStays) {
   };
   const double before = rms(noisy);
   // The quadric fit is a gentle low-pass filter (it keeps every quadric, so long waves of the
-  // noise fade slowly): the default 2-ring fits take out most of it, 3-ring fits (points per
-  // unknown 4) flatten it.
-  Arrays two = noisy, three = noisy;
-  const FitReport rep = smooth_cpu(two, FitOptions{});
-  FitOptions wide;
+  // noise fade slowly): unweighted 2-ring fits take out most of it, 3-ring fits (points per
+  // unknown 4) flatten it; the default Gaussian weights (which keep curved surfaces in place)
+  // give up a little of the flattening.
+  Arrays weighted = noisy, two = noisy, three = noisy;
+  const FitReport rep = smooth_cpu(weighted, FitOptions{});
+  FitOptions plain;
+  plain.weight_sigma = 0;
+  smooth_cpu(two, plain);
+  FitOptions wide = plain;
   wide.points_per_unknown = 4;
   smooth_cpu(three, wide);
   std::printf(
-      "noisy plane: interior RMS height %.4f -> %.4f (x%.1f, 2-ring fits), %.4f (x%.1f, "
-      "3-ring fits)\n",
-      before, rms(two), before / rms(two), rms(three), before / rms(three));
+      "noisy plane: interior RMS height %.4f -> %.4f (x%.1f, weighted 2-ring fits), %.4f (x%.1f, "
+      "2-ring), %.4f (x%.1f, 3-ring)\n",
+      before, rms(weighted), before / rms(weighted), rms(two), before / rms(two), rms(three),
+      before / rms(three));
+  EXPECT_LE(rms(weighted), before / 3);
   EXPECT_LE(rms(two), before / 3.5);
   EXPECT_LE(rms(three), before / 5);
   EXPECT_EQ(rep.boundary_vertices, 156u);
@@ -773,7 +779,23 @@ TEST(FitSmooth, DegenerateMeshesNeverProduceNaN) {
       ASSERT_NO_THROW(rep = smooth_cpu(m, o)) << name;
       EXPECT_TRUE(all_finite(m)) << name;
       EXPECT_TRUE(std::isfinite(rep.last_max_move)) << name;
-      EXPECT_LE(rep.last_max_move, o.max_move * 4) << name;
+      // Every step moves each vertex at most max_move times its mean spoke h.
+      FitInputs in = build_fit_inputs(mesh, o);
+      std::vector<Vec3f> pos = to_fit_space(in, mesh.positions), next;
+      for (int step = 0; step < 3; ++step) {
+        if (step > 0) update_fit_inputs(in, pos);
+        fit_step_cpu(in, pos, next);
+        for (std::size_t v = 0; v < pos.size(); ++v) {
+          const auto& fv = in.vertices[v];
+          double h = 0;
+          for (std::uint32_t i = 0; i < fv.ring_count; ++i)
+            h += std::sqrt(dist2(to_d(pos[in.ring[fv.ring_begin + i]]), to_d(pos[v])));
+          h = fv.ring_count ? h / fv.ring_count : 0;
+          ASSERT_LE(std::sqrt(dist2(to_d(next[v]), to_d(pos[v]))), o.max_move * h * 1.001 + 1e-6)
+              << name << ", vertex " << v << ", step " << step;
+        }
+        pos.swap(next);
+      }
     }
   }
   Arrays single = tri;
