@@ -5,7 +5,16 @@ add_library(fusion_ingest STATIC
   ingest/seven_scenes.cpp
   ingest/open_dataset.cpp)
 target_include_directories(fusion_ingest PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(fusion_ingest PUBLIC fusion_proto PRIVATE PNG::PNG JPEG::JPEG)
+target_link_libraries(fusion_ingest PUBLIC fusion_proto fusion_kinect PRIVATE PNG::PNG JPEG::JPEG)
+
+# server/ingest/kinect: Kinect v1 over libusb, the .kcap capture format and its FrameSource.
+add_library(fusion_kinect STATIC
+  ingest/kinect/stream.cpp ingest/kinect/calibration.cpp ingest/kinect/decode.cpp
+  ingest/kinect/kcap.cpp ingest/kinect/metadata.cpp ingest/kinect/kcap_source.cpp
+  ingest/kinect/camera.cpp ingest/kinect/replay_transport.cpp ingest/kinect/libusb_transport.cpp)
+target_include_directories(fusion_kinect PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(fusion_kinect PUBLIC fusion_proto nlohmann_json::nlohmann_json
+                                           Threads::Threads PRIVATE PkgConfig::LIBUSB)
 
 # server/pipeline: a reconstruction job, frames -> gpu/fusion -> mesh -> files.
 add_library(fusion_pipeline STATIC pipeline/reconstruct.cpp pipeline/trajectory.cpp
@@ -15,7 +24,7 @@ target_link_libraries(fusion_pipeline PRIVATE Eigen3::Eigen PUBLIC fusion_gpu_fu
 
 # server/cli: the `fusion` command.
 add_executable(fusion cli/main.cpp cli/args.cpp cli/info.cpp cli/mesh_commands.cpp
-                      cli/reconstruct_command.cpp cli/enhance_command.cpp)
+                      cli/reconstruct_command.cpp cli/enhance_command.cpp cli/kinect_commands.cpp)
 target_link_libraries(fusion PRIVATE fusion_vk fusion_mesh fusion_pipeline
                                      nlohmann_json::nlohmann_json)
 # The binary lands at build/fusion, the path the README uses.

@@ -53,3 +53,17 @@ gtest_discover_tests(ingest_tests DISCOVERY_MODE PRE_TEST)
 add_executable(pipeline_tests pipeline/enhance_test.cpp)
 target_link_libraries(pipeline_tests PRIVATE fusion_pipeline GTest::gtest_main)
 gtest_discover_tests(pipeline_tests DISCOVERY_MODE PRE_TEST)
+
+# Kinect v1: the driver above USB, through synthesized packets and captures; the end-to-end
+# reconstruction of a synthetic capture runs on the GPU with validation like the GPU tests.
+add_library(fusion_kinect_synth STATIC support/kinect_synth.cpp)
+target_link_libraries(fusion_kinect_synth PUBLIC fusion_kinect)
+add_executable(kinect_tests ingest/kinect_test.cpp ingest/kinect_e2e_test.cpp)
+target_link_libraries(kinect_tests PRIVATE fusion_kinect_synth fusion_synthetic fusion_pipeline
+                                           fusion_test_support GTest::gtest_main)
+gtest_discover_tests(kinect_tests PROPERTIES ENVIRONMENT "FUSION_VK_VALIDATION=1"
+                     DISCOVERY_MODE PRE_TEST)
+add_executable(kinect_synth ingest/kinect_synth_main.cpp)
+target_link_libraries(kinect_synth PRIVATE fusion_kinect_synth fusion_synthetic)
+add_test(NAME cli.kinect COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/kinect_cli.sh $<TARGET_FILE:fusion>
+                                 $<TARGET_FILE:kinect_synth>)

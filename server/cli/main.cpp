@@ -7,6 +7,7 @@
 #include "gpu/vk/error.hpp"
 #include "server/cli/enhance_command.hpp"
 #include "server/cli/info.hpp"
+#include "server/cli/kinect_commands.hpp"
 #include "server/cli/mesh_commands.hpp"
 #include "server/cli/reconstruct_command.hpp"
 
@@ -18,9 +19,12 @@ void usage(std::ostream& out) {
          "  info       the Vulkan device in use and every device seen, as JSON\n"
          "  mesh-info  counts, checks and statistics of a mesh file\n"
          "  convert    convert (and optionally repair) a mesh between formats\n"
-         "  reconstruct  track and fuse a TUM or 7-Scenes dataset into a coloured mesh\n"
+         "  reconstruct  track and fuse a TUM or 7-Scenes dataset or a .kcap capture into a\n"
+         "             coloured mesh\n"
          "  ate        absolute trajectory error of an estimate against ground truth\n"
          "  enhance    butterfly subdivision and colour equalization of a mesh\n"
+         "  capture    record a live Kinect v1 over libusb into a .kcap file\n"
+         "  kinect-replay  decode a .kcap capture into a 7-Scenes-style folder\n"
          "run 'fusion <command> --help' for a command's options\n";
 }
 
@@ -39,6 +43,8 @@ int main(int argc, char** argv) {
     if (command == "reconstruct") return fusion::cli::run_reconstruct(argc, argv);
     if (command == "ate") return fusion::cli::run_ate(argc, argv);
     if (command == "enhance") return fusion::cli::run_enhance(argc, argv);
+    if (command == "capture") return fusion::cli::run_capture(argc, argv);
+    if (command == "kinect-replay") return fusion::cli::run_kinect_replay(argc, argv);
     if (command == "-h" || command == "--help" || command == "help") {
       usage(std::cout);
       return 0;

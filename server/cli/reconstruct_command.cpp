@@ -20,7 +20,8 @@ namespace {
 const std::string kUsage =
     std::string(
         "usage: fusion reconstruct DATASET -o OUTDIR [options]\n"
-        "Fuses a TUM RGB-D or 7-Scenes folder into a coloured mesh. Writes OUTDIR/mesh.ply,\n"
+        "Fuses a TUM RGB-D or 7-Scenes folder, or a Kinect capture (FILE.kcap), into a coloured\n"
+        "mesh. Writes OUTDIR/mesh.ply,\n"
         "preview-normals.png, preview-color.png, trajectory.txt and stats.json.\n"
         "  --poses icp|given       track with ICP (default; the first camera is the origin) or "
         "fuse\n"

@@ -12,6 +12,8 @@
 #include <utility>
 
 #include "server/ingest/image.hpp"
+#include "server/ingest/kinect/kcap.hpp"
+#include "server/ingest/kinect/kcap_source.hpp"
 #include "server/ingest/seven_scenes.hpp"
 #include "server/ingest/tum.hpp"
 
@@ -209,6 +211,9 @@ std::unique_ptr<FrameSource> open_dataset(const fs::path& dir, const DatasetOpti
   std::error_code ec;
   const fs::file_status status = fs::status(dir, ec);
   if (!fs::exists(status)) throw DatasetError(dir.string() + ": no such directory");
+  // A Kinect capture (.kcap) is a dataset in one file.
+  if (fs::is_regular_file(status) && (dir.extension() == ".kcap" || kinect::is_kcap_file(dir)))
+    return kinect::open_kcap(dir, options);
   if (!fs::is_directory(status)) throw DatasetError(dir.string() + ": not a directory");
 
   if (is_tum(dir)) return open_tum(dir, options);

@@ -61,8 +61,9 @@ class IndexedSource : public FrameSource {
 };
 
 /// Opens `dir` as TUM RGB-D (rgb.txt and depth.txt) or 7-Scenes / tsdf-fusion
-/// (frame-NNNNNN.depth.png files). Throws DatasetError naming the folder and what was expected
-/// when it is neither, or naming the file that is wrong.
+/// (frame-NNNNNN.depth.png files), or a Kinect capture file (.kcap, see proto/kcap.md). Throws
+/// DatasetError naming the folder and what was expected when it is neither, or naming the file
+/// that is wrong.
 std::unique_ptr<FrameSource> open_dataset(const std::filesystem::path& dir,
                                           const DatasetOptions& options = {});
 
