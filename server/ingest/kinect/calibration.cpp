@@ -196,18 +196,7 @@ void Registration::apply(std::span<const std::uint16_t> depth_mm,
   if (depth_mm.size() != n || out.size() != n)
     throw std::invalid_argument("Registration::apply: images must be 640x480");
   std::fill(out.begin(), out.end(), std::uint16_t{0});
-  for (std::size_t i = 0; i < n; ++i) {
-    const std::uint16_t mm = depth_mm[i];
-    if (mm == 0 || mm >= 10000) continue;
-    const std::int64_t sx = static_cast<std::int64_t>(table_[i][0]) + shift_[mm];
-    if (sx < 0) continue;
-    const std::int64_t nx = sx / 256, ny = table_[i][1];
-    if (nx >= kWidth) continue;
-    const std::int64_t target = ny * kWidth + nx - target_offset_;
-    if (target < 0 || target >= static_cast<std::int64_t>(n)) continue;
-    std::uint16_t& d = out[static_cast<std::size_t>(target)];
-    if (d == 0 || d > mm) d = mm;
-  }
+  for (std::size_t i = 0; i < n; ++i) place(i, depth_mm[i], out.data());
 }
 
 }  // namespace fusion::ingest::kinect

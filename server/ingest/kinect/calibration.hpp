@@ -89,6 +89,20 @@ class Registration {
   /// 640*480 entries.
   void apply(std::span<const std::uint16_t> depth_mm, std::span<std::uint16_t> out) const;
 
+  /// Moves one depth pixel (index i, mm) into `out` (640*480, zeroed before the first), keeping
+  /// the nearer depth where one is there already. apply() is this over every pixel.
+  void place(std::size_t i, std::uint16_t mm, std::uint16_t* out) const {
+    if (mm == 0 || mm >= 10000) return;
+    const std::int64_t sx = static_cast<std::int64_t>(table_[i][0]) + shift_[mm];
+    if (sx < 0) return;
+    const std::int64_t nx = sx >> 8, ny = table_[i][1];  // sx >= 0
+    if (nx >= kColumns) return;
+    const std::int64_t target = ny * kColumns + nx - target_offset_;
+    if (target < 0 || target >= kColumns * kRows) return;
+    std::uint16_t& d = out[static_cast<std::size_t>(target)];
+    if (d == 0 || d > mm) d = mm;
+  }
+
   /// The warp of depth pixel i in 1/256 pixel (x) and whole pixels (y); x = 1280*256 marks a
   /// pixel that falls outside the image.
   const std::vector<std::array<std::int32_t, 2>>& table() const { return table_; }
@@ -96,6 +110,7 @@ class Registration {
   std::int32_t shift(std::uint16_t mm) const { return shift_[mm]; }
 
  private:
+  static constexpr std::int64_t kColumns = 640, kRows = 480;
   std::vector<std::array<std::int32_t, 2>> table_;
   std::vector<std::int32_t> shift_;  // 10000 entries
   std::int64_t target_offset_ = 0;

@@ -143,18 +143,23 @@ std::vector<std::uint16_t> DepthDecoder::decode_raw(std::span<const std::uint8_t
 std::vector<std::uint16_t> DepthDecoder::decode(std::span<const std::uint8_t> packed) const {
   const std::size_t n = static_cast<std::size_t>(kWidth) * kHeight;
   check_packed(packed.size(), n);
-  std::vector<std::uint16_t> mm(n);
+  std::vector<std::uint16_t> mm(n);  // zero-initialised, as Registration::place needs
   const std::uint8_t* r = packed.data();
-  std::uint16_t* out = mm.data();
   std::uint16_t p[8];
-  for (std::size_t i = 0; i < n; i += 8, r += 11, out += 8) {
-    unpack8(r, p);
-    for (int k = 0; k < 8; ++k) out[k] = table_[p[k]];
+  if (!registration_) {
+    std::uint16_t* out = mm.data();
+    for (std::size_t i = 0; i < n; i += 8, r += 11, out += 8) {
+      unpack8(r, p);
+      for (int k = 0; k < 8; ++k) out[k] = table_[p[k]];
+    }
+  } else {
+    const Registration& reg = *registration_;
+    for (std::size_t i = 0; i < n; i += 8, r += 11) {
+      unpack8(r, p);
+      for (int k = 0; k < 8; ++k) reg.place(i + k, table_[p[k]], mm.data());
+    }
   }
-  if (!registration_) return mm;
-  std::vector<std::uint16_t> registered(n);
-  registration_->apply(mm, registered);
-  return registered;
+  return mm;
 }
 
 }  // namespace fusion::ingest::kinect
