@@ -1,6 +1,6 @@
 #pragma once
-// Where frames come from: the interface every reader (TUM, 7-Scenes, later the Kinect and kcap
-// recordings) implements, the options a dataset is opened with, and the errors it reports.
+// Where frames come from: the interface every reader (TUM, 7-Scenes, Kinect .kcap captures)
+// implements, the options a dataset is opened with, and the errors it reports.
 
 #include <cstddef>
 #include <optional>
