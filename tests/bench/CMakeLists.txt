@@ -27,3 +27,7 @@ add_executable(bench_fit fit.cpp)
 target_link_libraries(bench_fit PRIVATE fusion_mesh_gpu nlohmann_json::nlohmann_json)
 target_compile_definitions(bench_fit PRIVATE FUSION_BENCH_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 set_target_properties(bench_fit PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
+
+add_executable(bench_kinect kinect.cpp)
+target_link_libraries(bench_kinect PRIVATE fusion_kinect_synth nlohmann_json::nlohmann_json)
+set_target_properties(bench_kinect PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
