@@ -20,3 +20,15 @@ target_link_libraries(fusion PRIVATE fusion_vk fusion_mesh fusion_pipeline
                                      nlohmann_json::nlohmann_json)
 # The binary lands at build/fusion, the path the README uses.
 set_target_properties(fusion PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
+
+# server/store, server/daemon, server/http: the fusiond service (store -> jobs -> API -> sockets).
+add_library(fusion_service STATIC store/files.cpp store/store.cpp daemon/spec.cpp daemon/jobs.cpp
+                                  daemon/metrics.cpp http/api.cpp)
+target_link_libraries(fusion_service PUBLIC fusion_pipeline fusion_ingest fusion_mesh
+                                            nlohmann_json::nlohmann_json SQLite::SQLite3)
+add_library(fusion_http STATIC http/server.cpp)
+target_link_libraries(fusion_http PUBLIC fusion_service PkgConfig::HTTPLIB)
+
+add_executable(fusiond fusiond.cpp)
+target_link_libraries(fusiond PRIVATE fusion_http fusion_vk Threads::Threads)
+set_target_properties(fusiond PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

@@ -1,0 +1,233 @@
+#include "server/daemon/jobs.hpp"
+
+#include <chrono>
+#include <iostream>
+
+#include "mesh/io.hpp"
+#include "server/daemon/spec.hpp"
+#include "server/ingest/image.hpp"
+#include "server/pipeline/enhance.hpp"
+#include "server/pipeline/reconstruct.hpp"
+#include "server/pipeline/trajectory.hpp"
+
+namespace fusion::daemon {
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+double seconds_since(Clock::time_point t) {
+  return std::chrono::duration<double>(Clock::now() - t).count();
+}
+
+// The record was cancelled or deleted while its job ran.
+struct Cancelled {};
+// The daemon is stopping; the job goes back to the queue.
+struct Interrupted {};
+
+}  // namespace
+
+StoreFrameSource::StoreFrameSource(std::vector<store::FrameRecord> frames,
+                                   const proto::Intrinsics& intrinsics, float depth_scale,
+                                   std::string name)
+    : frames_(std::move(frames)),
+      k_(intrinsics),
+      depth_scale_(depth_scale),
+      name_(std::move(name)) {}
+
+bool StoreFrameSource::has_poses() const {
+  for (const auto& f : frames_)
+    if (!f.pose) return false;
+  return !frames_.empty();
+}
+
+proto::Frame StoreFrameSource::frame(std::size_t i) const {
+  const store::FrameRecord& r = frames_.at(i);
+  proto::Frame f;
+  f.intrinsics = k_;
+  f.depth_scale = depth_scale_;
+  f.timestamp = r.timestamp;
+  f.T_world_camera = r.pose;
+  ingest::Image16 depth = ingest::read_png16(r.depth_file);
+  if (depth.width != k_.width || depth.height != k_.height)
+    throw ingest::DatasetError(r.depth_file.string() + ": depth is not the scan's size");
+  f.depth = std::move(depth.pixels);
+  if (!r.color_file.empty()) {
+    ingest::Image8 color = ingest::read_color(r.color_file);
+    if (color.width != k_.width || color.height != k_.height)
+      throw ingest::DatasetError(r.color_file.string() + ": colour is not the scan's size");
+    f.color = std::move(color.pixels);
+  }
+  return f;
+}
+
+Workers::Workers(store::Store& store, std::shared_ptr<gpu::Context> context,
+                 std::string context_error, Metrics& metrics, int threads)
+    : store_(store),
+      context_(std::move(context)),
+      context_error_(std::move(context_error)),
+      metrics_(metrics),
+      threads_(threads) {}
+
+Workers::~Workers() {
+  stop();
+}
+
+void Workers::start() {
+  std::lock_guard lock(mutex_);
+  stopping_ = false;
+  interrupt_ = false;
+  for (int i = 0; i < threads_; ++i) pool_.emplace_back([this] { loop(); });
+}
+
+void Workers::stop() {
+  {
+    std::lock_guard lock(mutex_);
+    stopping_ = true;
+    interrupt_ = true;
+  }
+  wake_.notify_all();
+  for (auto& t : pool_) t.join();
+  pool_.clear();
+}
+
+void Workers::notify() {
+  wake_.notify_one();
+}
+
+void Workers::loop() {
+  for (;;) {
+    {
+      std::lock_guard lock(mutex_);
+      if (stopping_) return;
+    }
+    std::optional<store::Record> job;
+    try {
+      job = store_.claim_next();
+    } catch (const std::exception& e) {
+      std::cerr << "fusiond: cannot take a job: " << e.what() << "\n";
+    }
+    if (job) {
+      run(*job);
+      continue;
+    }
+    // Nothing queued: sleep until notified (or poll again shortly, in case a notify was missed).
+    std::unique_lock lock(mutex_);
+    if (stopping_) return;
+    wake_.wait_for(lock, std::chrono::milliseconds(500));
+  }
+}
+
+void Workers::run(const store::Record& record) {
+  ++busy_;
+  const auto t0 = Clock::now();
+  std::string outcome;
+  try {
+    if (record.kind == store::Kind::Scan)
+      run_scan(record);
+    else
+      run_mesh(record);
+    outcome = store::kDone;
+  } catch (const Cancelled&) {
+    outcome = store::kCancelled;
+  } catch (const Interrupted&) {
+    store_.requeue(record.id);
+    outcome = "interrupted";
+  } catch (const std::exception& e) {
+    try {
+      store_.fail(record.id, e.what());
+    } catch (const std::exception& e2) {
+      std::cerr << "fusiond: cannot record the failure of " << record.id << ": " << e2.what()
+                << "\n";
+    }
+    outcome = store::kFailed;
+  }
+  metrics_.job_finished(outcome);
+  std::cerr << "fusiond: " << store::kind_name(record.kind) << " " << record.id << " " << outcome
+            << " after " << seconds_since(t0) << " s (attempt " << record.attempts << ")\n";
+  --busy_;
+}
+
+void Workers::run_scan(const store::Record& record) {
+  const ScanSpec spec = parse_scan_spec(record.spec);
+  if (!context_) throw std::runtime_error("no Vulkan device for reconstruction: " + context_error_);
+  const std::string& id = record.id;
+  StoreFrameSource source(store_.frames(id), spec.intrinsics, spec.depth_scale,
+                          spec.name.empty() ? id : spec.name);
+  auto check = [&] {
+    if (interrupt_) throw Interrupted{};
+    if (!store_.still_running(id)) throw Cancelled{};
+  };
+  check();
+  store_.set_progress(id, "integrating", 0);
+  auto last = Clock::now();
+  auto progress = [&](std::size_t done, std::size_t total) {
+    check();
+    if (done == total) {
+      store_.set_progress(id, "meshing", 0.8);
+    } else if (seconds_since(last) > 0.1) {
+      store_.set_progress(id, "integrating", 0.8 * double(done) / double(total));
+      last = Clock::now();
+    }
+  };
+  auto t = Clock::now();
+  pipeline::ReconstructResult result =
+      pipeline::reconstruct(context_, source, spec.reconstruct, progress);
+  metrics_.stage("reconstruct", seconds_since(t));
+
+  const fs::path out = store_.output_dir(store::Kind::Scan, id);
+  fs::create_directories(out);
+  store::fsync_dir(out.parent_path());
+  store::write_durable(out / kRawMesh, mesh::write_mesh(result.mesh, mesh::Format::Ply));
+  nlohmann::json stats = result.stats;
+  if (pipeline::any_stage(spec.enhance)) {
+    check();
+    store_.set_progress(id, "enhancing", 0.85);
+    t = Clock::now();
+    pipeline::EnhanceOptions e = spec.enhance;
+    e.context = context_;
+    mesh::Arrays enhanced = result.mesh;
+    stats["enhance"] = pipeline::enhance(enhanced, e).stats;
+    metrics_.stage("enhance", seconds_since(t));
+    store::write_durable(out / kEnhancedMesh, mesh::write_mesh(enhanced, mesh::Format::Ply));
+  }
+  check();
+  store_.set_progress(id, "writing", 0.95);
+  t = Clock::now();
+  const fs::path tmp = out / "trajectory.txt.partial.tmp";
+  pipeline::write_trajectory(tmp, result.trajectory);
+  store::commit_durable(tmp, out / kTrajectory);
+  store::write_durable(out / kPreview, ingest::encode_png(result.preview_normals));
+  store::write_durable(out / kPreviewColor, ingest::encode_png(result.preview_color));
+  metrics_.stage("write", seconds_since(t));
+  if (!store_.complete(id, stats)) throw Cancelled{};
+}
+
+void Workers::run_mesh(const store::Record& record) {
+  const std::string& id = record.id;
+  const fs::path dir = store_.record_dir(store::Kind::Mesh, id);
+  pipeline::EnhanceOptions e =
+      parse_enhance(record.spec.value("enhance", nlohmann::json::object()), "enhance");
+  e.context = context_;
+  e.fit_backend = context_ ? pipeline::EnhanceOptions::FitBackend::Gpu
+                           : pipeline::EnhanceOptions::FitBackend::Cpu;
+  store_.set_progress(id, "reading", 0.05);
+  const std::string input = record.spec.at("input").get<std::string>();
+  mesh::ReadResult read = mesh::read_mesh(store::read_file(dir / input), std::nullopt, input);
+  if (interrupt_) throw Interrupted{};
+  store_.set_progress(id, "enhancing", 0.1);
+  auto t = Clock::now();
+  pipeline::EnhanceResult r = pipeline::enhance(read.mesh, e);
+  metrics_.stage("enhance", seconds_since(t));
+  if (!store_.still_running(id)) throw Cancelled{};
+  store_.set_progress(id, "writing", 0.95);
+  const fs::path out = store_.output_dir(store::Kind::Mesh, id);
+  fs::create_directories(out);
+  store::fsync_dir(dir);
+  store::write_durable(out / kMeshOutput, mesh::write_mesh(read.mesh, mesh::Format::Ply));
+  nlohmann::json stats = r.stats;
+  stats["warnings"] = read.warnings;
+  if (!store_.complete(id, stats)) throw Cancelled{};
+}
+
+}  // namespace fusion::daemon

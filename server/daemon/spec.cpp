@@ -1,0 +1,161 @@
+#include "server/daemon/spec.hpp"
+
+#include <cmath>
+#include <set>
+
+namespace fusion::daemon {
+namespace {
+
+using nlohmann::json;
+
+[[noreturn]] void invalid(const std::string& field, const std::string& what) {
+  throw SpecError("invalid_field", field + ": " + what);
+}
+
+void only_known(const json& object, const std::string& where, const std::set<std::string>& known) {
+  if (!object.is_object()) invalid(where.empty() ? "body" : where, "must be a JSON object");
+  for (const auto& [key, value] : object.items()) {
+    if (!known.count(key)) {
+      std::string list;
+      for (const auto& k : known) list += (list.empty() ? "" : ", ") + k;
+      std::string field = where.empty() ? key : where + "." + key;
+      throw SpecError("unknown_field", field + ": unknown field (known: " + list + ")");
+    }
+  }
+}
+
+std::string field_name(const std::string& where, const char* key) {
+  return where.empty() ? std::string(key) : where + "." + key;
+}
+
+double number(const json& object, const std::string& where, const char* key, double lo, double hi,
+              bool lo_open = false) {
+  const std::string f = field_name(where, key);
+  const json& v = object.at(key);
+  if (!v.is_number()) invalid(f, "must be a number");
+  double d = v.get<double>();
+  if (!std::isfinite(d) || d < lo || d > hi || (lo_open && d == lo)) {
+    std::string range = (lo_open ? "(" : "[") + json(lo).dump() + ", " + json(hi).dump() + "]";
+    invalid(f, json(d).dump() + " is outside " + range);
+  }
+  return d;
+}
+
+long long integer(const json& object, const std::string& where, const char* key, long long lo,
+                  long long hi) {
+  const std::string f = field_name(where, key);
+  const json& v = object.at(key);
+  if (!v.is_number_integer()) invalid(f, "must be an integer");
+  long long i = v.get<long long>();
+  if (i < lo || i > hi)
+    invalid(f, std::to_string(i) + " is outside " + std::to_string(lo) + ".." + std::to_string(hi));
+  return i;
+}
+
+std::string text(const json& object, const std::string& where, const char* key) {
+  const json& v = object.at(key);
+  if (!v.is_string()) invalid(field_name(where, key), "must be a string");
+  return v.get<std::string>();
+}
+
+}  // namespace
+
+pipeline::EnhanceOptions parse_enhance(const json& o, const std::string& where) {
+  only_known(o, where, {"subdivide", "omega", "smooth", "iterations", "equalize"});
+  pipeline::EnhanceOptions e;
+  e.fit_backend = pipeline::EnhanceOptions::FitBackend::Auto;
+  if (o.contains("subdivide"))
+    e.subdivide = static_cast<int>(integer(o, where, "subdivide", 0, kMaxSubdivide));
+  if (o.contains("omega")) e.omega = number(o, where, "omega", 0, 0.125);
+  try {
+    if (o.contains("smooth")) e.smooth = pipeline::parse_smooth(text(o, where, "smooth"));
+    if (o.contains("equalize")) e.equalize = pipeline::parse_equalize(text(o, where, "equalize"));
+  } catch (const SpecError&) {
+    throw;
+  } catch (const std::invalid_argument& err) {
+    invalid(where.empty() ? "enhance" : where, err.what());
+  }
+  if (o.contains("iterations"))
+    e.smooth_iterations = static_cast<int>(integer(o, where, "iterations", 1, 1000));
+  return e;
+}
+
+json enhance_json(const pipeline::EnhanceOptions& e) {
+  using S = pipeline::EnhanceOptions::Smooth;
+  using Q = pipeline::EnhanceOptions::Equalize;
+  return {{"subdivide", e.subdivide},
+          {"omega", e.omega},
+          {"smooth", e.smooth == S::None        ? "none"
+                     : e.smooth == S::Isotropic ? "isotropic"
+                                                : "anisotropic"},
+          {"iterations", e.smooth_iterations},
+          {"equalize", e.equalize == Q::None     ? "none"
+                       : e.equalize == Q::Global ? "global"
+                                                 : "adaptive"}};
+}
+
+ScanSpec parse_scan_spec(const json& body) {
+  only_known(body, "", {"name", "intrinsics", "depth_scale", "options"});
+  ScanSpec s;
+  if (body.contains("name")) {
+    s.name = text(body, "", "name");
+    if (s.name.size() > 200) invalid("name", "longer than 200 characters");
+  }
+  if (!body.contains("intrinsics")) invalid("intrinsics", "required");
+  const json& k = body["intrinsics"];
+  only_known(k, "intrinsics", {"width", "height", "fx", "fy", "cx", "cy"});
+  for (const char* key : {"width", "height", "fx", "fy", "cx", "cy"})
+    if (!k.contains(key)) invalid(std::string("intrinsics.") + key, "required");
+  s.intrinsics.width = static_cast<std::uint32_t>(integer(k, "intrinsics", "width", 8, 4096));
+  s.intrinsics.height = static_cast<std::uint32_t>(integer(k, "intrinsics", "height", 8, 4096));
+  s.intrinsics.fx = static_cast<float>(number(k, "intrinsics", "fx", 0, 1e5, true));
+  s.intrinsics.fy = static_cast<float>(number(k, "intrinsics", "fy", 0, 1e5, true));
+  s.intrinsics.cx = static_cast<float>(number(k, "intrinsics", "cx", -1e5, 1e5));
+  s.intrinsics.cy = static_cast<float>(number(k, "intrinsics", "cy", -1e5, 1e5));
+  if (!body.contains("depth_scale")) invalid("depth_scale", "required (raw units per metre)");
+  s.depth_scale = static_cast<float>(number(body, "", "depth_scale", 0, 1e6, true));
+
+  auto& r = s.reconstruct;
+  if (body.contains("options")) {
+    const json& o = body["options"];
+    only_known(o, "options",
+               {"voxel_size_m", "volume_size_m", "truncation_m", "min_depth_m", "max_depth_m",
+                "poses", "enhance"});
+    if (o.contains("voxel_size_m"))
+      r.voxel_size_m = static_cast<float>(number(o, "options", "voxel_size_m", 0.0005, 0.5));
+    if (o.contains("volume_size_m"))
+      r.volume_size_m = static_cast<float>(number(o, "options", "volume_size_m", 0.01, 100));
+    if (o.contains("truncation_m"))
+      r.truncation_m = static_cast<float>(number(o, "options", "truncation_m", 0, 2));
+    if (o.contains("min_depth_m"))
+      r.min_depth_m = static_cast<float>(number(o, "options", "min_depth_m", 0, 20));
+    if (o.contains("max_depth_m"))
+      r.max_depth_m = static_cast<float>(number(o, "options", "max_depth_m", 0, 20, true));
+    if (o.contains("poses")) {
+      std::string p = text(o, "options", "poses");
+      if (p == "icp")
+        r.poses = pipeline::ReconstructOptions::Poses::Icp;
+      else if (p == "given")
+        r.poses = pipeline::ReconstructOptions::Poses::Given;
+      else
+        invalid("options.poses", "'" + p + "' is not icp or given");
+    }
+    if (o.contains("enhance")) s.enhance = parse_enhance(o["enhance"], "options.enhance");
+  }
+  if (r.volume_size_m < 4 * r.voxel_size_m)
+    invalid("options.volume_size_m", "must span at least four voxels");
+  if (r.volume_size_m / r.voxel_size_m > kMaxVoxelsPerAxis)
+    invalid("options.volume_size_m", "volume_size_m / voxel_size_m exceeds " +
+                                         json(kMaxVoxelsPerAxis).dump() + " voxels per axis");
+  if (r.truncation_m > 0 && r.truncation_m < 2 * r.voxel_size_m)
+    invalid("options.truncation_m", "must be 0 (four voxels) or at least two voxels");
+  if (!(r.max_depth_m > r.min_depth_m)) invalid("options.max_depth_m", "must be above min_depth_m");
+  try {
+    pipeline::validate(s.enhance);
+  } catch (const std::invalid_argument& e) {
+    invalid("options.enhance", e.what());
+  }
+  return s;
+}
+
+}  // namespace fusion::daemon

@@ -1,0 +1,222 @@
+// fusiond: the reconstruction service. Serves the HTTP/JSON API of proto/openapi.yaml on
+// --listen, keeps scans, frames and outputs in the embedded store under --data, and runs jobs on
+// worker threads sharing one Vulkan context.
+
+#include <pthread.h>
+#include <signal.h>
+
+#include <charconv>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <string>
+#include <thread>
+
+#include "gpu/vk/context.hpp"
+#include "server/daemon/jobs.hpp"
+#include "server/daemon/metrics.hpp"
+#include "server/http/api.hpp"
+#include "server/http/server.hpp"
+#include "server/store/store.hpp"
+
+namespace {
+
+using namespace fusion;
+
+const char* kUsage =
+    "usage: fusiond [options]\n"
+    "The fusiond reconstruction service: an HTTP/JSON API (proto/openapi.yaml) for uploading\n"
+    "RGB-D scans frame by frame and downloading their meshes, with an embedded store (SQLite\n"
+    "in WAL mode plus files) that survives restarts and crashes.\n"
+    "  --listen HOST:PORT     address to serve on (default 127.0.0.1:8080; port 0 = any)\n"
+    "  --data DIR             the store: database, frames, outputs (default ./fusiond-data;\n"
+    "                         created if missing)\n"
+    "  --workers N            jobs run at once, sharing the GPU (default 1)\n"
+    "  --http-threads N       connections served at once (default 32)\n"
+    "  --max-body-mb N        largest request body in MiB; larger ones get 413 (default 256)\n"
+    "  --read-timeout S       drop a client that stalls S seconds mid-request (default 30)\n"
+    "  --write-timeout S      drop a client that does not read for S seconds (default 30)\n"
+    "  --max-attempts N       a job that the daemon died during N times is failed (default 3)\n"
+    "  --device NAME|INDEX    Vulkan device (as FUSION_VK_DEVICE)\n"
+    "  --port-file FILE       write the bound port there once listening (for --listen ...:0)\n"
+    "  --config FILE          read options from FILE first: one 'name = value' per line with\n"
+    "                         the names above without '--' (# starts a comment); flags given\n"
+    "                         on the command line win\n"
+    "  -h, --help             this text\n"
+    "SIGINT/SIGTERM stop it cleanly: running jobs go back to the queue for the next start.\n";
+
+struct Config {
+  std::string listen = "127.0.0.1:8080";
+  std::string data = "fusiond-data";
+  int workers = 1;
+  int http_threads = 32;
+  int max_body_mb = 256;
+  int read_timeout = 30;
+  int write_timeout = 30;
+  int max_attempts = 3;
+  std::string device;
+  std::string port_file;
+};
+
+int to_int(const std::string& flag, const std::string& text, int lo, int hi) {
+  int v = 0;
+  auto [p, ec] = std::from_chars(text.data(), text.data() + text.size(), v);
+  if (ec != std::errc() || p != text.data() + text.size() || v < lo || v > hi)
+    throw std::invalid_argument("--" + flag + ": '" + text + "' is not an integer in " +
+                                std::to_string(lo) + ".." + std::to_string(hi));
+  return v;
+}
+
+void apply(Config& c, const std::string& name, const std::string& value) {
+  if (name == "listen")
+    c.listen = value;
+  else if (name == "data")
+    c.data = value;
+  else if (name == "workers")
+    c.workers = to_int(name, value, 1, 64);
+  else if (name == "http-threads")
+    c.http_threads = to_int(name, value, 2, 1024);
+  else if (name == "max-body-mb")
+    c.max_body_mb = to_int(name, value, 1, 4096);
+  else if (name == "read-timeout")
+    c.read_timeout = to_int(name, value, 1, 3600);
+  else if (name == "write-timeout")
+    c.write_timeout = to_int(name, value, 1, 3600);
+  else if (name == "max-attempts")
+    c.max_attempts = to_int(name, value, 1, 100);
+  else if (name == "device")
+    c.device = value;
+  else if (name == "port-file")
+    c.port_file = value;
+  else
+    throw std::invalid_argument("unknown option '--" + name + "'\n" + kUsage);
+}
+
+std::string trim(const std::string& s) {
+  auto b = s.find_first_not_of(" \t\r");
+  auto e = s.find_last_not_of(" \t\r");
+  return b == std::string::npos ? "" : s.substr(b, e - b + 1);
+}
+
+void read_config(Config& c, const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw std::invalid_argument(path + ": cannot read the config file");
+  std::string line;
+  for (int n = 1; std::getline(in, line); ++n) {
+    line = trim(line.substr(0, line.find('#')));
+    if (line.empty()) continue;
+    auto eq = line.find('=');
+    if (eq == std::string::npos)
+      throw std::invalid_argument(path + ":" + std::to_string(n) + ": expected 'name = value'");
+    const std::string name = trim(line.substr(0, eq));
+    if (name == "config") throw std::invalid_argument(path + ": a config cannot include another");
+    apply(c, name, trim(line.substr(eq + 1)));
+  }
+}
+
+int run(int argc, char** argv) {
+  Config c;
+  std::vector<std::pair<std::string, std::string>> flags;
+  for (int i = 1; i < argc; ++i) {
+    std::string a = argv[i];
+    if (a == "-h" || a == "--help") {
+      std::cout << kUsage;
+      return 0;
+    }
+    if (a.rfind("--", 0) != 0) throw std::invalid_argument("unexpected argument '" + a + "'");
+    std::string name = a.substr(2), value;
+    if (auto eq = name.find('='); eq != std::string::npos) {
+      value = name.substr(eq + 1);
+      name = name.substr(0, eq);
+    } else {
+      if (i + 1 >= argc) throw std::invalid_argument(a + " needs a value");
+      value = argv[++i];
+    }
+    if (name == "config")
+      read_config(c, value);
+    else
+      flags.emplace_back(name, value);
+  }
+  for (const auto& [name, value] : flags) apply(c, name, value);
+
+  http::ServerOptions so;
+  const auto colon = c.listen.rfind(':');
+  if (colon == std::string::npos || colon == 0)
+    throw std::invalid_argument("--listen: '" + c.listen + "' is not HOST:PORT");
+  so.host = c.listen.substr(0, colon);
+  so.port = to_int("listen", c.listen.substr(colon + 1), 0, 65535);
+  so.threads = c.http_threads;
+  so.max_body_bytes = static_cast<std::size_t>(c.max_body_mb) << 20;
+  so.read_timeout_s = c.read_timeout;
+  so.write_timeout_s = c.write_timeout;
+
+  // Signals go to one thread that stops the server; every other thread blocks them.
+  sigset_t signals;
+  sigemptyset(&signals);
+  sigaddset(&signals, SIGINT);
+  sigaddset(&signals, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+  signal(SIGPIPE, SIG_IGN);
+
+  store::StoreOptions sto;
+  sto.max_attempts = c.max_attempts;
+  store::Store store(c.data, sto);
+  store::Recovery rec = store.recover();
+  std::cerr << "fusiond: store " << store.data_dir().string() << ": " << rec.requeued
+            << " interrupted jobs re-queued, " << rec.failed << " failed after " << c.max_attempts
+            << " attempts, " << rec.swept_files + rec.swept_dirs << " stray files removed\n";
+
+  std::shared_ptr<gpu::Context> ctx;
+  std::string ctx_error;
+  try {
+    gpu::ContextOptions co;
+    if (!c.device.empty()) co.device = c.device;
+    ctx = gpu::Context::create(co);
+    std::cerr << "fusiond: device " << ctx->info().name << " (" << ctx->info().type << ")\n";
+  } catch (const std::exception& e) {
+    ctx_error = e.what();
+    std::cerr << "fusiond: no Vulkan device, scans will fail until restarted with one: "
+              << ctx_error << "\n";
+  }
+
+  daemon::Metrics metrics;
+  daemon::Workers workers(store, ctx, ctx_error, metrics, c.workers);
+  http::Api api(store, &workers, metrics, ctx, ctx_error);
+  http::HttpServer server(api, so);
+  server.bind();
+  workers.start();
+  if (!c.port_file.empty()) {
+    std::ofstream(c.port_file + ".tmp") << server.port() << "\n";
+    std::rename((c.port_file + ".tmp").c_str(), c.port_file.c_str());
+  }
+  std::cerr << "fusiond: listening on http://" << so.host << ":" << server.port() << "\n";
+
+  std::thread watcher([&] {
+    int sig = 0;
+    sigwait(&signals, &sig);
+    std::cerr << "fusiond: " << (sig == SIGINT ? "SIGINT" : "SIGTERM") << ", stopping\n";
+    server.stop();
+  });
+  server.serve();
+  workers.stop();
+  // serve() can also end without a signal (a listen error): wake the watcher so it exits.
+  pthread_kill(watcher.native_handle(), SIGTERM);
+  watcher.join();
+  std::cerr << "fusiond: stopped\n";
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    return run(argc, argv);
+  } catch (const std::invalid_argument& e) {
+    std::cerr << "fusiond: " << e.what() << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << "fusiond: " << e.what() << "\n";
+    return 1;
+  }
+}

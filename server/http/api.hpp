@@ -1,0 +1,96 @@
+#pragma once
+// fusiond's HTTP/JSON API as plain functions from a request to a response: no sockets, so the
+// tests call them directly, and server.hpp only translates cpp-httplib's types. Every failure
+// becomes {"error": {"code": "...", "message": "..."}} with a 4xx when the client is at fault
+// (bad JSON, unknown fields, corrupt or mis-sized images, unknown ids, wrong state) and a 5xx
+// when we are. See proto/openapi.yaml for the contract.
+
+#include <map>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "gpu/vk/context.hpp"
+#include "server/daemon/jobs.hpp"
+#include "server/daemon/metrics.hpp"
+#include "server/store/store.hpp"
+
+namespace fusion::http {
+
+/// One part of a multipart/form-data body.
+struct Part {
+  std::string name, filename, content_type, content;
+};
+
+struct Request {
+  std::string method;  // "GET", "POST", ...
+  std::string path;    // percent-decoded, without the query
+  std::multimap<std::string, std::string> query;
+  std::map<std::string, std::string> headers;  // names in lower case
+  std::string body;                            // empty for multipart requests
+  bool multipart = false;
+  std::vector<Part> parts;
+
+  /// A header's value ("" when absent); `name` in lower case.
+  std::string header(const std::string& name) const;
+};
+
+struct Response {
+  int status = 200;
+  std::string content_type = "application/json";
+  std::string body;
+  std::vector<std::pair<std::string, std::string>> headers;
+};
+
+/// A failure with its HTTP status and machine-readable code.
+class ApiError : public std::runtime_error {
+ public:
+  ApiError(int status, std::string code, const std::string& message)
+      : std::runtime_error(message), status_(status), code_(std::move(code)) {}
+  int status() const { return status_; }
+  const std::string& code() const { return code_; }
+
+ private:
+  int status_;
+  std::string code_;
+};
+
+/// {"error": {"code", "message"}} with that status.
+Response error_response(int status, const std::string& code, const std::string& message);
+
+class Api {
+ public:
+  /// `workers` (may be null in tests) is woken when a job is queued; `context` is null when no
+  /// Vulkan device could be opened, `context_error` then says why (for /readyz).
+  Api(store::Store& store, daemon::Workers* workers, daemon::Metrics& metrics,
+      std::shared_ptr<gpu::Context> context, std::string context_error);
+
+  /// Routes and answers one request. Never throws: exceptions become JSON errors.
+  Response handle(const Request& request);
+
+ private:
+  Response route(const Request& request);
+  Response create_scan(const Request& r);
+  Response list(store::Kind kind, const Request& r);
+  Response add_frame(const std::string& id, const Request& r);
+  Response finish(const std::string& id);
+  Response cancel(store::Kind kind, const std::string& id);
+  Response get_mesh(store::Kind kind, const std::string& id, const Request& r);
+  Response get_trajectory(const std::string& id);
+  Response get_preview(const std::string& id, const Request& r);
+  Response remove(store::Kind kind, const std::string& id);
+  Response create_mesh_job(const Request& r);
+  Response healthz();
+  Response readyz();
+  Response metrics();
+
+  store::Store& store_;
+  daemon::Workers* workers_;
+  daemon::Metrics& metrics_;
+  std::shared_ptr<gpu::Context> context_;
+  std::string context_error_;
+};
+
+}  // namespace fusion::http

@@ -1,0 +1,659 @@
+#include "server/store/store.hpp"
+
+#include <sqlite3.h>
+
+#include <chrono>
+#include <cmath>
+#include <random>
+#include <set>
+#include <system_error>
+
+namespace fusion::store {
+namespace {
+
+namespace fs = std::filesystem;
+
+double now_s() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
+std::string random_hex(int bytes) {
+  static thread_local std::mt19937_64 rng = [] {
+    std::random_device rd;
+    std::seed_seq seq{rd(), rd(), rd(), rd(), rd(), rd(), rd(), rd()};
+    return std::mt19937_64(seq);
+  }();
+  static const char* digits = "0123456789abcdef";
+  std::string s;
+  for (int i = 0; i < bytes; ++i) {
+    auto v = static_cast<unsigned>(rng() & 0xff);
+    s += digits[v >> 4];
+    s += digits[v & 15];
+  }
+  return s;
+}
+
+const char* kSchema = R"(
+CREATE TABLE IF NOT EXISTS records(
+  seq INTEGER PRIMARY KEY AUTOINCREMENT,
+  id TEXT NOT NULL UNIQUE,
+  kind TEXT NOT NULL,
+  name TEXT NOT NULL,
+  state TEXT NOT NULL,
+  stage TEXT NOT NULL DEFAULT '',
+  progress REAL NOT NULL DEFAULT 0,
+  frames INTEGER NOT NULL DEFAULT 0,
+  spec TEXT NOT NULL,
+  stats TEXT,
+  error TEXT,
+  attempts INTEGER NOT NULL DEFAULT 0,
+  queued REAL,
+  created REAL NOT NULL,
+  updated REAL NOT NULL);
+CREATE INDEX IF NOT EXISTS records_state ON records(state, queued);
+CREATE TABLE IF NOT EXISTS frames(
+  record_id TEXT NOT NULL REFERENCES records(id) ON DELETE CASCADE,
+  idx INTEGER NOT NULL,
+  timestamp REAL NOT NULL,
+  pose TEXT,
+  depth_file TEXT NOT NULL,
+  color_file TEXT,
+  PRIMARY KEY(record_id, idx)) WITHOUT ROWID;
+)";
+
+}  // namespace
+
+// One SQLite connection and the statement helpers the store uses.
+class Store::Connection {
+ public:
+  explicit Connection(const fs::path& db_path, int busy_timeout_ms) {
+    int rc =
+        sqlite3_open_v2(db_path.c_str(), &db_,
+                        SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_NOMUTEX, nullptr);
+    if (rc != SQLITE_OK) {
+      std::string message = db_path.string() + ": cannot open the database: ";
+      message += db_ ? sqlite3_errmsg(db_) : sqlite3_errstr(rc);
+      sqlite3_close(db_);
+      db_ = nullptr;
+      throw std::runtime_error(message);
+    }
+    sqlite3_busy_timeout(db_, busy_timeout_ms);
+    // WAL: readers never block the writer; synchronous=FULL: a commit is on disk when it returns.
+    exec("PRAGMA journal_mode=WAL");
+    exec("PRAGMA synchronous=FULL");
+    exec("PRAGMA foreign_keys=ON");
+  }
+  ~Connection() { sqlite3_close(db_); }
+
+  void exec(const char* sql) {
+    char* err = nullptr;
+    if (sqlite3_exec(db_, sql, nullptr, nullptr, &err) != SQLITE_OK) {
+      std::string message = std::string("database: ") + (err ? err : "error") + " in " + sql;
+      sqlite3_free(err);
+      throw std::runtime_error(message);
+    }
+  }
+
+  // A prepared statement, finalized on destruction.
+  class Stmt {
+   public:
+    Stmt(sqlite3* db, const char* sql) : db_(db) {
+      if (sqlite3_prepare_v2(db, sql, -1, &s_, nullptr) != SQLITE_OK)
+        throw std::runtime_error(std::string("database: ") + sqlite3_errmsg(db) + " in " + sql);
+    }
+    ~Stmt() { sqlite3_finalize(s_); }
+    Stmt& bind(int i, const std::string& v) {
+      sqlite3_bind_text(s_, i, v.data(), static_cast<int>(v.size()), SQLITE_TRANSIENT);
+      return *this;
+    }
+    Stmt& bind(int i, const char* v) { return bind(i, std::string(v)); }
+    Stmt& bind(int i, double v) {
+      sqlite3_bind_double(s_, i, v);
+      return *this;
+    }
+    Stmt& bind(int i, std::int64_t v) {
+      sqlite3_bind_int64(s_, i, v);
+      return *this;
+    }
+    Stmt& bind_null(int i) {
+      sqlite3_bind_null(s_, i);
+      return *this;
+    }
+    // True while there is a row.
+    bool step() {
+      int rc = sqlite3_step(s_);
+      if (rc == SQLITE_ROW) return true;
+      if (rc == SQLITE_DONE) return false;
+      throw std::runtime_error(std::string("database: ") + sqlite3_errmsg(db_));
+    }
+    std::string text(int c) const {
+      auto p = sqlite3_column_text(s_, c);
+      return p ? std::string(reinterpret_cast<const char*>(p), sqlite3_column_bytes(s_, c)) : "";
+    }
+    bool is_null(int c) const { return sqlite3_column_type(s_, c) == SQLITE_NULL; }
+    double real(int c) const { return sqlite3_column_double(s_, c); }
+    std::int64_t integer(int c) const { return sqlite3_column_int64(s_, c); }
+
+   private:
+    sqlite3* db_;
+    sqlite3_stmt* s_ = nullptr;
+  };
+
+  Stmt prepare(const char* sql) { return Stmt(db_, sql); }
+  int changes() const { return sqlite3_changes(db_); }
+
+ private:
+  sqlite3* db_ = nullptr;
+};
+
+// A connection borrowed from the pool for one operation.
+class Lease {
+ public:
+  explicit Lease(Store& s) : store_(s), c_(s.acquire()) {}
+  ~Lease() { store_.release(std::move(c_)); }
+  Store::Connection* operator->() { return c_.get(); }
+
+ private:
+  Store& store_;
+  std::unique_ptr<Store::Connection> c_;
+};
+
+namespace {
+
+// BEGIN IMMEDIATE ... COMMIT, rolled back if not committed.
+class Transaction {
+ public:
+  explicit Transaction(Store::Connection& c) : c_(c) { c_.exec("BEGIN IMMEDIATE"); }
+  ~Transaction() {
+    if (!done_) {
+      try {
+        c_.exec("ROLLBACK");
+      } catch (...) {
+      }
+    }
+  }
+  void commit() {
+    c_.exec("COMMIT");
+    done_ = true;
+  }
+
+ private:
+  Store::Connection& c_;
+  bool done_ = false;
+};
+
+const char* kRecordColumns =
+    "id, kind, name, state, stage, progress, frames, spec, stats, error, attempts, created, "
+    "updated";
+
+Record read_record(const Store::Connection::Stmt& s) {
+  Record r;
+  r.id = s.text(0);
+  r.kind = s.text(1) == "mesh" ? Kind::Mesh : Kind::Scan;
+  r.name = s.text(2);
+  r.state = s.text(3);
+  r.stage = s.text(4);
+  r.progress = s.real(5);
+  r.frames = s.integer(6);
+  r.spec = nlohmann::json::parse(s.text(7));
+  if (!s.is_null(8)) r.stats = nlohmann::json::parse(s.text(8));
+  r.error = s.text(9);
+  r.attempts = static_cast<int>(s.integer(10));
+  r.created = s.real(11);
+  r.updated = s.real(12);
+  return r;
+}
+
+std::optional<Record> find(Store::Connection& c, const std::string& id) {
+  std::string sql = std::string("SELECT ") + kRecordColumns + " FROM records WHERE id = ?";
+  auto s = c.prepare(sql.c_str());
+  s.bind(1, id);
+  if (!s.step()) return std::nullopt;
+  return read_record(s);
+}
+
+void check_id(const std::string& id) {
+  if (!valid_id(id)) throw std::invalid_argument("'" + id + "' is not a valid id");
+}
+
+NotFound not_found(Kind kind, const std::string& id) {
+  std::string m = "no ";
+  m += kind_name(kind);
+  m += " with id " + id;
+  return NotFound(m);
+}
+
+void remove_quietly(const fs::path& p) {
+  std::error_code ec;
+  fs::remove(p, ec);
+}
+
+}  // namespace
+
+const char* kind_name(Kind kind) {
+  return kind == Kind::Mesh ? "mesh" : "scan";
+}
+
+bool valid_id(std::string_view id) {
+  if (id.size() != 32) return false;
+  for (char ch : id)
+    if (!((ch >= '0' && ch <= '9') || (ch >= 'a' && ch <= 'f'))) return false;
+  return true;
+}
+
+Store::Store(const fs::path& data_dir, const StoreOptions& options)
+    : dir_(data_dir), options_(options) {
+  std::error_code ec;
+  fs::create_directories(dir_ / "scans", ec);
+  if (!ec) fs::create_directories(dir_ / "meshes", ec);
+  if (ec)
+    throw std::runtime_error(dir_.string() + ": cannot create the data directory: " + ec.message());
+  dir_ = fs::canonical(dir_);
+  auto first = std::make_unique<Connection>(dir_ / "fusiond.db", options_.busy_timeout_ms);
+  first->exec(kSchema);
+  pool_.push_back(std::move(first));
+}
+
+Store::~Store() = default;
+
+std::unique_ptr<Store::Connection> Store::acquire() {
+  {
+    std::lock_guard lock(pool_mutex_);
+    if (!pool_.empty()) {
+      auto c = std::move(pool_.back());
+      pool_.pop_back();
+      return c;
+    }
+  }
+  return std::make_unique<Connection>(dir_ / "fusiond.db", options_.busy_timeout_ms);
+}
+
+void Store::release(std::unique_ptr<Connection> c) {
+  std::lock_guard lock(pool_mutex_);
+  if (static_cast<int>(pool_.size()) < options_.connections) pool_.push_back(std::move(c));
+}
+
+void Store::set_step_hook(StepHook hook) {
+  std::lock_guard lock(hook_mutex_);
+  hook_ = std::move(hook);
+}
+
+StepHook Store::hook() const {
+  std::lock_guard lock(hook_mutex_);
+  return hook_;
+}
+
+fs::path Store::record_dir(Kind kind, const std::string& id) const {
+  check_id(id);
+  return dir_ / (kind == Kind::Mesh ? "meshes" : "scans") / id;
+}
+
+fs::path Store::output_dir(Kind kind, const std::string& id) const {
+  return record_dir(kind, id) / "out";
+}
+
+Record Store::create_scan(const std::string& name, const nlohmann::json& spec) {
+  Record r;
+  r.id = random_hex(16);
+  r.kind = Kind::Scan;
+  r.name = name;
+  r.state = kReceiving;
+  r.spec = spec;
+  r.created = r.updated = now_s();
+  fs::path frames = record_dir(Kind::Scan, r.id) / "frames";
+  fs::create_directories(frames);
+  fsync_dir(frames.parent_path());
+  fsync_dir(frames.parent_path().parent_path());
+  Lease c(*this);
+  auto s = c->prepare(
+      "INSERT INTO records(id, kind, name, state, spec, created, updated) "
+      "VALUES(?, 'scan', ?, ?, ?, ?, ?)");
+  s.bind(1, r.id).bind(2, name).bind(3, r.state).bind(4, spec.dump()).bind(5, r.created);
+  s.bind(6, r.updated).step();
+  return r;
+}
+
+Record Store::create_mesh_job(const std::string& name, const nlohmann::json& spec,
+                              std::string_view input, const std::string& extension) {
+  Record r;
+  r.id = random_hex(16);
+  r.kind = Kind::Mesh;
+  r.name = name;
+  r.state = kQueued;
+  r.spec = spec;
+  r.spec["input"] = "input." + extension;
+  r.created = r.updated = now_s();
+  fs::path dir = record_dir(Kind::Mesh, r.id);
+  fs::create_directories(dir);
+  fsync_dir(dir.parent_path());
+  write_durable(dir / ("input." + extension), input, hook());
+  Lease c(*this);
+  auto s = c->prepare(
+      "INSERT INTO records(id, kind, name, state, spec, queued, created, updated) "
+      "VALUES(?, 'mesh', ?, ?, ?, ?, ?, ?)");
+  s.bind(1, r.id).bind(2, name).bind(3, r.state).bind(4, r.spec.dump()).bind(5, r.created);
+  s.bind(6, r.created).bind(7, r.updated).step();
+  return r;
+}
+
+Record Store::get(Kind kind, const std::string& id) {
+  check_id(id);
+  Lease c(*this);
+  auto r = find(*c.operator->(), id);
+  if (!r || r->kind != kind) throw not_found(kind, id);
+  return *r;
+}
+
+std::vector<Record> Store::list(Kind kind, const std::optional<std::string>& state, int limit,
+                                const std::optional<std::string>& after) {
+  Lease c(*this);
+  std::int64_t after_seq = 0;
+  if (after) {
+    check_id(*after);
+    auto s = c->prepare("SELECT seq FROM records WHERE id = ?");
+    s.bind(1, *after);
+    if (!s.step()) throw not_found(kind, *after);
+    after_seq = s.integer(0);
+  }
+  std::string sql = std::string("SELECT ") + kRecordColumns +
+                    " FROM records WHERE kind = ? AND seq > ? AND (? IS NULL OR state = ?) "
+                    "ORDER BY seq LIMIT ?";
+  auto s = c->prepare(sql.c_str());
+  s.bind(1, kind_name(kind)).bind(2, after_seq);
+  if (state)
+    s.bind(3, *state).bind(4, *state);
+  else
+    s.bind_null(3).bind_null(4);
+  s.bind(5, static_cast<std::int64_t>(limit));
+  std::vector<Record> out;
+  while (s.step()) out.push_back(read_record(s));
+  return out;
+}
+
+std::int64_t Store::add_frame(const std::string& id, std::string_view depth_png,
+                              std::string_view color, const std::string& color_extension,
+                              double timestamp, const std::optional<proto::Pose>& pose) {
+  check_id(id);
+  const StepHook h = hook();
+  // Cheap early refusal; the transaction below checks again.
+  {
+    Lease c(*this);
+    auto r = find(*c.operator->(), id);
+    if (!r || r->kind != Kind::Scan) throw not_found(Kind::Scan, id);
+    if (r->state != kReceiving)
+      throw Conflict("scan " + id + " is " + r->state + ", not receiving frames");
+  }
+  // Files first, under a fresh name: the row that makes them part of the scan comes last.
+  const fs::path frames_dir = record_dir(Kind::Scan, id) / "frames";
+  const std::string token = random_hex(8);
+  const fs::path depth_file = frames_dir / (token + ".depth.png");
+  fs::path color_file;
+  write_durable(depth_file, depth_png, h);
+  try {
+    if (!color.empty()) {
+      color_file = frames_dir / (token + ".color." + color_extension);
+      write_durable(color_file, color, h);
+    }
+    Lease c(*this);
+    Transaction t(*c.operator->());
+    auto r = find(*c.operator->(), id);
+    if (!r) throw not_found(Kind::Scan, id);
+    if (r->state != kReceiving)
+      throw Conflict("scan " + id + " is " + r->state + ", not receiving frames");
+    const std::int64_t index = r->frames;
+    auto ins = c->prepare(
+        "INSERT INTO frames(record_id, idx, timestamp, pose, depth_file, color_file) "
+        "VALUES(?, ?, ?, ?, ?, ?)");
+    ins.bind(1, id).bind(2, index).bind(3, timestamp);
+    if (pose)
+      ins.bind(4, nlohmann::json(*pose).dump());
+    else
+      ins.bind_null(4);
+    ins.bind(5, depth_file.filename().string());
+    if (color_file.empty())
+      ins.bind_null(6);
+    else
+      ins.bind(6, color_file.filename().string());
+    ins.step();
+    auto up = c->prepare("UPDATE records SET frames = ?, updated = ? WHERE id = ?");
+    up.bind(1, index + 1).bind(2, now_s()).bind(3, id).step();
+    if (h) h("commit");
+    t.commit();
+    if (h) h("committed");
+    return index + 1;
+  } catch (...) {
+    // Not acknowledged: the files go (a crash instead leaves them to recover()).
+    remove_quietly(depth_file);
+    if (!color_file.empty()) remove_quietly(color_file);
+    throw;
+  }
+}
+
+std::vector<FrameRecord> Store::frames(const std::string& id) {
+  check_id(id);
+  const fs::path frames_dir = record_dir(Kind::Scan, id) / "frames";
+  Lease c(*this);
+  auto s = c->prepare(
+      "SELECT idx, timestamp, pose, depth_file, color_file FROM frames WHERE record_id = ? "
+      "ORDER BY idx");
+  s.bind(1, id);
+  std::vector<FrameRecord> out;
+  while (s.step()) {
+    FrameRecord f;
+    f.index = s.integer(0);
+    f.timestamp = s.real(1);
+    if (!s.is_null(2)) f.pose = nlohmann::json::parse(s.text(2)).get<proto::Pose>();
+    f.depth_file = frames_dir / s.text(3);
+    if (!s.is_null(4)) f.color_file = frames_dir / s.text(4);
+    out.push_back(std::move(f));
+  }
+  return out;
+}
+
+Record Store::finish(const std::string& id) {
+  check_id(id);
+  Lease c(*this);
+  Transaction t(*c.operator->());
+  auto r = find(*c.operator->(), id);
+  if (!r || r->kind != Kind::Scan) throw not_found(Kind::Scan, id);
+  if (r->state != kReceiving) throw Conflict("scan " + id + " is already " + r->state);
+  if (r->frames == 0) throw Conflict("scan " + id + " has no frames to reconstruct");
+  const double now = now_s();
+  auto s = c->prepare(
+      "UPDATE records SET state = 'queued', stage = 'queued', queued = ?, updated = ? "
+      "WHERE id = ?");
+  s.bind(1, now).bind(2, now).bind(3, id).step();
+  t.commit();
+  r->state = kQueued;
+  r->stage = "queued";
+  r->updated = now;
+  return *r;
+}
+
+Record Store::cancel(Kind kind, const std::string& id) {
+  check_id(id);
+  Lease c(*this);
+  Transaction t(*c.operator->());
+  auto r = find(*c.operator->(), id);
+  if (!r || r->kind != kind) throw not_found(kind, id);
+  if (r->state == kDone || r->state == kFailed || r->state == kCancelled)
+    throw Conflict(std::string(kind_name(kind)) + " " + id + " is already " + r->state);
+  const double now = now_s();
+  auto s = c->prepare("UPDATE records SET state = 'cancelled', updated = ? WHERE id = ?");
+  s.bind(1, now).bind(2, id).step();
+  t.commit();
+  r->state = kCancelled;
+  r->updated = now;
+  return *r;
+}
+
+void Store::remove(Kind kind, const std::string& id) {
+  check_id(id);
+  {
+    Lease c(*this);
+    Transaction t(*c.operator->());
+    auto r = find(*c.operator->(), id);
+    if (!r || r->kind != kind) throw not_found(kind, id);
+    auto s = c->prepare("DELETE FROM records WHERE id = ?");
+    s.bind(1, id).step();
+    t.commit();
+  }
+  // Rows first, files after: a crash in between leaves a directory recover() sweeps.
+  std::error_code ec;
+  fs::remove_all(record_dir(kind, id), ec);
+  if (ec) throw std::runtime_error(record_dir(kind, id).string() + ": " + ec.message());
+  fsync_dir(record_dir(kind, id).parent_path());
+}
+
+std::optional<Record> Store::claim_next() {
+  Lease c(*this);
+  Transaction t(*c.operator->());
+  auto s = c->prepare("SELECT id FROM records WHERE state = 'queued' ORDER BY queued, seq LIMIT 1");
+  if (!s.step()) return std::nullopt;
+  const std::string id = s.text(0);
+  auto up = c->prepare(
+      "UPDATE records SET state = 'running', stage = 'starting', progress = 0, "
+      "attempts = attempts + 1, updated = ? WHERE id = ?");
+  up.bind(1, now_s()).bind(2, id).step();
+  auto r = find(*c.operator->(), id);
+  t.commit();
+  return r;
+}
+
+void Store::set_progress(const std::string& id, const std::string& stage, double progress) {
+  Lease c(*this);
+  auto s = c->prepare(
+      "UPDATE records SET stage = ?, progress = ?, updated = ? WHERE id = ? AND state = "
+      "'running'");
+  s.bind(1, stage).bind(2, progress).bind(3, now_s()).bind(4, id).step();
+}
+
+bool Store::complete(const std::string& id, const nlohmann::json& stats) {
+  Lease c(*this);
+  auto s = c->prepare(
+      "UPDATE records SET state = 'done', stage = 'done', progress = 1, stats = ?, "
+      "updated = ? WHERE id = ? AND state = 'running'");
+  s.bind(1, stats.dump()).bind(2, now_s()).bind(3, id).step();
+  return c->changes() == 1;
+}
+
+bool Store::fail(const std::string& id, const std::string& error) {
+  Lease c(*this);
+  auto s = c->prepare(
+      "UPDATE records SET state = 'failed', error = ?, updated = ? WHERE id = ? AND state = "
+      "'running'");
+  s.bind(1, error).bind(2, now_s()).bind(3, id).step();
+  return c->changes() == 1;
+}
+
+void Store::requeue(const std::string& id) {
+  Lease c(*this);
+  auto s = c->prepare(
+      "UPDATE records SET state = 'queued', stage = 'queued', progress = 0, "
+      "attempts = MAX(attempts - 1, 0), updated = ? WHERE id = ? AND state = 'running'");
+  s.bind(1, now_s()).bind(2, id).step();
+}
+
+bool Store::still_running(const std::string& id) {
+  Lease c(*this);
+  auto s = c->prepare("SELECT state FROM records WHERE id = ?");
+  s.bind(1, id);
+  return s.step() && s.text(0) == kRunning;
+}
+
+Recovery Store::recover() {
+  Recovery out;
+  std::set<std::string> ids;
+  std::map<std::string, std::set<std::string>> referenced;  // scan id -> frame file names
+  {
+    Lease c(*this);
+    Transaction t(*c.operator->());
+    auto s = c->prepare("SELECT id, attempts FROM records WHERE state = 'running'");
+    std::vector<std::pair<std::string, int>> running;
+    while (s.step()) running.emplace_back(s.text(0), static_cast<int>(s.integer(1)));
+    const double now = now_s();
+    for (const auto& [id, attempts] : running) {
+      if (attempts >= options_.max_attempts) {
+        auto f =
+            c->prepare("UPDATE records SET state = 'failed', error = ?, updated = ? WHERE id = ?");
+        f.bind(1, "the daemon stopped during this job " + std::to_string(attempts) +
+                      " times; not retried again");
+        f.bind(2, now).bind(3, id).step();
+        ++out.failed;
+      } else {
+        auto q = c->prepare(
+            "UPDATE records SET state = 'queued', stage = 'queued', progress = 0, queued = ?, "
+            "updated = ? WHERE id = ?");
+        q.bind(1, now).bind(2, now).bind(3, id).step();
+        ++out.requeued;
+      }
+    }
+    t.commit();
+    auto all = c->prepare("SELECT id FROM records");
+    while (all.step()) ids.insert(all.text(0));
+    auto fr = c->prepare("SELECT record_id, depth_file, color_file FROM frames");
+    while (fr.step()) {
+      referenced[fr.text(0)].insert(fr.text(1));
+      if (!fr.is_null(2)) referenced[fr.text(0)].insert(fr.text(2));
+    }
+  }
+  std::error_code ec;
+  for (const char* sub : {"scans", "meshes"}) {
+    for (const auto& entry : fs::directory_iterator(dir_ / sub, ec)) {
+      const std::string id = entry.path().filename().string();
+      if (!ids.count(id)) {
+        fs::remove_all(entry.path(), ec);
+        ++out.swept_dirs;
+        continue;
+      }
+      // Temporaries anywhere in the record; unreferenced frame files of scans.
+      for (const auto& f : fs::recursive_directory_iterator(entry.path(), ec)) {
+        if (!f.is_regular_file()) continue;
+        const fs::path& p = f.path();
+        const bool temp = p.extension() == ".tmp";
+        const bool frame =
+            p.parent_path().filename() == "frames" && !referenced[id].count(p.filename().string());
+        if (temp || frame) {
+          remove_quietly(p);
+          ++out.swept_files;
+        }
+      }
+    }
+  }
+  return out;
+}
+
+std::map<std::string, std::int64_t> Store::count_by_state(Kind kind) {
+  Lease c(*this);
+  auto s = c->prepare("SELECT state, COUNT(*) FROM records WHERE kind = ? GROUP BY state");
+  s.bind(1, kind_name(kind));
+  std::map<std::string, std::int64_t> out;
+  for (const char* st : {kReceiving, kQueued, kRunning, kDone, kFailed, kCancelled}) out[st] = 0;
+  while (s.step()) out[s.text(0)] = s.integer(1);
+  return out;
+}
+
+std::uint64_t Store::bytes_stored() const {
+  std::uint64_t total = 0;
+  std::error_code ec;
+  for (auto it = fs::recursive_directory_iterator(dir_, ec);
+       !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
+    if (it->is_regular_file(ec)) total += it->file_size(ec);
+  }
+  return total;
+}
+
+std::optional<std::string> Store::check_writable() {
+  try {
+    write_durable(dir_ / ".readyz", "ok");
+    Lease c(*this);
+    Transaction t(*c.operator->());
+    c->exec("CREATE TEMP TABLE IF NOT EXISTS readyz(x)");
+    t.commit();
+    return std::nullopt;
+  } catch (const std::exception& e) {
+    return std::string(e.what());
+  }
+}
+
+}  // namespace fusion::store
