@@ -53,3 +53,8 @@ gtest_discover_tests(ingest_tests DISCOVERY_MODE PRE_TEST)
 add_executable(pipeline_tests pipeline/enhance_test.cpp)
 target_link_libraries(pipeline_tests PRIVATE fusion_pipeline GTest::gtest_main)
 gtest_discover_tests(pipeline_tests DISCOVERY_MODE PRE_TEST)
+
+# fusiond: the store (no GPU), the API as plain functions, and the service over loopback HTTP.
+add_executable(server_tests server/store_test.cpp server/api_test.cpp)
+target_link_libraries(server_tests PRIVATE fusion_service fusion_synthetic GTest::gtest_main)
+gtest_discover_tests(server_tests DISCOVERY_MODE PRE_TEST)
