@@ -58,3 +58,12 @@ gtest_discover_tests(pipeline_tests DISCOVERY_MODE PRE_TEST)
 add_executable(server_tests server/store_test.cpp server/api_test.cpp)
 target_link_libraries(server_tests PRIVATE fusion_service fusion_synthetic GTest::gtest_main)
 gtest_discover_tests(server_tests DISCOVERY_MODE PRE_TEST)
+
+add_executable(http_tests server/http_test.cpp)
+target_link_libraries(http_tests PRIVATE fusion_http fusion_test_support fusion_synthetic
+                                         GTest::gtest_main)
+target_compile_definitions(http_tests PRIVATE FUSIOND_BINARY="$<TARGET_FILE:fusiond>")
+add_dependencies(http_tests fusiond)
+gtest_discover_tests(http_tests
+  PROPERTIES ENVIRONMENT "FUSION_VK_VALIDATION=1"
+  DISCOVERY_MODE PRE_TEST)

@@ -149,9 +149,9 @@ TEST_F(ApiTest, BadFramesGetFourHundredsAndTheScanStaysUsable) {
   expect_error(upload(id, {{"depth", "d.png", "image/png", f.depth_png},
                            {"pose", "", "", "2 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1"}}),
                400, "invalid_field");
-  expect_error(upload(id, {{"depth", "d.png", "image/png", f.depth_png},
-                           {"timestamp", "", "", "soon"}}),
-               400, "invalid_field");
+  expect_error(
+      upload(id, {{"depth", "d.png", "image/png", f.depth_png}, {"timestamp", "", "", "soon"}}),
+      400, "invalid_field");
   expect_error(call("POST", "/v1/scans/" + id + "/frames", f.depth_png, "image/png"), 415,
                "unsupported_media_type");
   // None of it was stored.

@@ -21,7 +21,9 @@ struct UploadFrame {
 };
 
 /// 160x120 at f = 131.25, the pipeline test's camera.
-inline proto::Intrinsics small_intrinsics() { return {160, 120, 131.25f, 131.25f, 79.5f, 59.5f}; }
+inline proto::Intrinsics small_intrinsics() {
+  return {160, 120, 131.25f, 131.25f, 79.5f, 59.5f};
+}
 
 /// n frames of the room corner seen from a short line of cameras (TUM depth scale 5000).
 inline std::vector<UploadFrame> synthetic_scan(int n, const proto::Intrinsics& k) {
@@ -41,13 +43,16 @@ inline std::vector<UploadFrame> synthetic_scan(int n, const proto::Intrinsics& k
 /// The POST /v1/scans body for intrinsics k: a 64^3 volume of 2.5 cm voxels (1.6 m), which
 /// holds the room corner in front of the first camera.
 inline nlohmann::json scan_request(const proto::Intrinsics& k, const nlohmann::json& extra = {}) {
-  nlohmann::json j = {
-      {"name", "room"},
-      {"intrinsics",
-       {{"width", k.width}, {"height", k.height}, {"fx", k.fx}, {"fy", k.fy}, {"cx", k.cx},
-        {"cy", k.cy}}},
-      {"depth_scale", 5000},
-      {"options", {{"voxel_size_m", 0.025}, {"volume_size_m", 1.6}}}};
+  nlohmann::json j = {{"name", "room"},
+                      {"intrinsics",
+                       {{"width", k.width},
+                        {"height", k.height},
+                        {"fx", k.fx},
+                        {"fy", k.fy},
+                        {"cx", k.cx},
+                        {"cy", k.cy}}},
+                      {"depth_scale", 5000},
+                      {"options", {{"voxel_size_m", 0.025}, {"volume_size_m", 1.6}}}};
   if (extra.is_object())
     for (const auto& [key, value] : extra.items()) j["options"][key] = value;
   return j;

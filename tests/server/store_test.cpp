@@ -20,8 +20,9 @@ namespace {
 namespace fs = std::filesystem;
 
 nlohmann::json scan_spec() {
-  return {{"intrinsics", {{"width", 8}, {"height", 8}, {"fx", 10}, {"fy", 10}, {"cx", 4}, {"cy", 4}}},
-          {"depth_scale", 1000}};
+  return {
+      {"intrinsics", {{"width", 8}, {"height", 8}, {"fx", 10}, {"fy", 10}, {"cx", 4}, {"cy", 4}}},
+      {"depth_scale", 1000}};
 }
 
 class StoreTest : public ::testing::Test {
@@ -81,8 +82,8 @@ TEST_F(StoreTest, AFrameIsCommittedOnlyAfterItsFilesAreDurable) {
   std::vector<std::string> steps;
   s.set_step_hook([&](std::string_view step) { steps.emplace_back(step); });
   s.add_frame(r.id, "depth", "color", "png", 1.0, std::nullopt);
-  const std::vector<std::string> expected = {"write", "fsync", "rename", "fsync-dir",  // depth
-                                             "write", "fsync", "rename", "fsync-dir",  // colour
+  const std::vector<std::string> expected = {"write",  "fsync",    "rename", "fsync-dir",  // depth
+                                             "write",  "fsync",    "rename", "fsync-dir",  // colour
                                              "commit", "committed"};
   EXPECT_EQ(steps, expected);
 }
@@ -104,8 +105,8 @@ TEST_F(StoreTest, CrashBetweenAnyTwoStepsLosesNothingAcknowledgedAndLeavesNoStra
   // directory and scan; "threadsafe" would re-run SetUp in the child and wipe them.
   GTEST_FLAG_SET(death_test_style, "fast");
   const std::vector<std::pair<std::string, int>> points = {
-      {"write", 1},     {"fsync", 1},     {"rename", 1}, {"fsync-dir", 1}, {"write", 2},
-      {"fsync", 2},     {"rename", 2},    {"fsync-dir", 2}, {"commit", 1}, {"committed", 1}};
+      {"write", 1}, {"fsync", 1},  {"rename", 1},    {"fsync-dir", 1}, {"write", 2},
+      {"fsync", 2}, {"rename", 2}, {"fsync-dir", 2}, {"commit", 1},    {"committed", 1}};
   std::string id;
   {
     Store s(dir);
