@@ -67,3 +67,4 @@ add_dependencies(http_tests fusiond)
 gtest_discover_tests(http_tests
   PROPERTIES ENVIRONMENT "FUSION_VK_VALIDATION=1"
   DISCOVERY_MODE PRE_TEST)
+add_test(NAME cli.fusiond COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/fusiond_cli.sh $<TARGET_FILE:fusiond>)

@@ -26,3 +26,8 @@ set_target_properties(bench_enhance PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJEC
 add_executable(bench_fit fit.cpp)
 target_link_libraries(bench_fit PRIVATE fusion_mesh_gpu nlohmann_json::nlohmann_json)
 set_target_properties(bench_fit PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
+
+add_executable(bench_ingest ingest.cpp ${PROJECT_SOURCE_DIR}/tests/ingest/test_jpeg.cpp)
+target_link_libraries(bench_ingest PRIVATE fusion_http fusion_synthetic JPEG::JPEG GTest::gtest
+                                           nlohmann_json::nlohmann_json)
+set_target_properties(bench_ingest PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)

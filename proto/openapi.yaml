@@ -1,0 +1,279 @@
+openapi: 3.0.3
+info:
+  title: fusiond
+  version: 0.1.0
+  description: |
+    RGB-D scans uploaded frame by frame, reconstructed on the GPU into coloured meshes, and
+    mesh-enhancement jobs. JSON everywhere except frame uploads (multipart), mesh bodies and
+    downloads. Every error is {"error": {"code", "message"}}: 4xx when the request is at fault,
+    5xx when the service is. Unknown JSON fields and query parameters are refused (400).
+    Ids are 32 lowercase hex digits; anything else in an id position is 400 invalid_id.
+servers:
+  - url: http://127.0.0.1:8080
+paths:
+  /v1/scans:
+    post:
+      summary: Create a scan (state receiving)
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: {$ref: '#/components/schemas/ScanRequest'}
+      responses:
+        '201': {description: Created, content: {application/json: {schema: {$ref: '#/components/schemas/Scan'}}}}
+        '400': {$ref: '#/components/responses/Error'}
+        '415': {$ref: '#/components/responses/Error'}
+    get:
+      summary: List scans in creation order
+      parameters:
+        - {name: state, in: query, schema: {$ref: '#/components/schemas/State'}}
+        - {name: limit, in: query, schema: {type: integer, minimum: 1, maximum: 1000, default: 100}}
+        - {name: after, in: query, description: id of the last scan of the previous page, schema: {type: string}}
+      responses:
+        '200':
+          description: A page; `next` is the `after` of the next page, null on the last
+          content:
+            application/json:
+              schema:
+                type: object
+                properties:
+                  scans: {type: array, items: {$ref: '#/components/schemas/Scan'}}
+                  next: {type: string, nullable: true}
+        '400': {$ref: '#/components/responses/Error'}
+  /v1/scans/{id}:
+    parameters: [{$ref: '#/components/parameters/Id'}]
+    get:
+      summary: A scan's state, progress and (when done) statistics
+      responses:
+        '200': {description: The scan, content: {application/json: {schema: {$ref: '#/components/schemas/Scan'}}}}
+        '400': {$ref: '#/components/responses/Error'}
+        '404': {$ref: '#/components/responses/Error'}
+    delete:
+      summary: Delete a scan with its frames and outputs (a running job stops)
+      responses:
+        '204': {description: Deleted}
+        '404': {$ref: '#/components/responses/Error'}
+  /v1/scans/{id}/frames:
+    parameters: [{$ref: '#/components/parameters/Id'}]
+    post:
+      summary: Upload one frame (acknowledged only once durable on disk)
+      requestBody:
+        required: true
+        content:
+          multipart/form-data:
+            schema:
+              type: object
+              required: [depth]
+              properties:
+                depth: {type: string, format: binary, description: 16-bit greyscale PNG of the scan's width x height}
+                color: {type: string, format: binary, description: PNG or JPEG registered to depth, same size}
+                timestamp: {type: number, description: seconds (default the time of receipt)}
+                pose: {type: string, description: 16 numbers row-major camera-to-world (blank/comma separated or a JSON array); required when options.poses is given}
+      responses:
+        '202':
+          description: Stored
+          content:
+            application/json:
+              schema: {type: object, properties: {id: {type: string}, frames: {type: integer}}}
+        '400': {description: 'invalid_image, wrong_size, invalid_field, unknown_field', content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
+        '404': {$ref: '#/components/responses/Error'}
+        '409': {description: The scan no longer receives frames, content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
+        '413': {description: Body over the server's limit, content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
+        '415': {$ref: '#/components/responses/Error'}
+  /v1/scans/{id}/finish:
+    parameters: [{$ref: '#/components/parameters/Id'}]
+    post:
+      summary: Stop receiving and queue the reconstruction job
+      responses:
+        '202': {description: Queued, content: {application/json: {schema: {$ref: '#/components/schemas/Scan'}}}}
+        '404': {$ref: '#/components/responses/Error'}
+        '409': {description: Not receiving, or no frames, content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
+  /v1/scans/{id}/cancel:
+    parameters: [{$ref: '#/components/parameters/Id'}]
+    post:
+      summary: Cancel a receiving, queued or running scan
+      responses:
+        '200': {description: Cancelled, content: {application/json: {schema: {$ref: '#/components/schemas/Scan'}}}}
+        '409': {$ref: '#/components/responses/Error'}
+  /v1/scans/{id}/mesh:
+    parameters:
+      - {$ref: '#/components/parameters/Id'}
+      - {$ref: '#/components/parameters/Format'}
+      - {name: variant, in: query, description: 'default: enhanced when the scan asked for enhancement, else raw', schema: {type: string, enum: [raw, enhanced]}}
+    get:
+      summary: The mesh of a done scan
+      responses:
+        '200': {description: The mesh, content: {model/ply: {}, model/obj: {}, model/off: {}, model/stl: {}, model/gltf-binary: {}}}
+        '404': {description: No such scan, or no enhanced variant, content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
+        '409': {description: Not done (code not_done), content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
+  /v1/scans/{id}/trajectory:
+    parameters: [{$ref: '#/components/parameters/Id'}]
+    get:
+      summary: The poses frames were fused at, TUM format (t tx ty tz qx qy qz qw)
+      responses:
+        '200': {description: Trajectory, content: {text/plain: {}}}
+        '409': {$ref: '#/components/responses/Error'}
+  /v1/scans/{id}/preview.png:
+    parameters:
+      - {$ref: '#/components/parameters/Id'}
+      - {name: kind, in: query, schema: {type: string, enum: [normals, color], default: normals}}
+    get:
+      summary: The model raycast from the last camera
+      responses:
+        '200': {description: PNG, content: {image/png: {}}}
+        '409': {$ref: '#/components/responses/Error'}
+  /v1/meshes:
+    post:
+      summary: Queue an enhancement job on an uploaded mesh
+      parameters:
+        - {name: subdivide, in: query, schema: {type: integer, minimum: 0, maximum: 3}}
+        - {name: omega, in: query, schema: {type: number, minimum: 0, maximum: 0.125}}
+        - {name: smooth, in: query, schema: {type: string, enum: [none, isotropic, anisotropic]}}
+        - {name: iterations, in: query, schema: {type: integer, minimum: 1, maximum: 1000}}
+        - {name: equalize, in: query, schema: {type: string, enum: [none, global, adaptive]}}
+        - {name: name, in: query, schema: {type: string}}
+      requestBody:
+        required: true
+        description: PLY, OFF, OBJ or STL, told by Content-Type (model/ply, model/obj, model/off, model/stl) or by content
+        content: {application/octet-stream: {}}
+      responses:
+        '201': {description: Queued, content: {application/json: {schema: {$ref: '#/components/schemas/MeshJob'}}}}
+        '400': {description: 'invalid_mesh, invalid_parameter, invalid_field, unknown_parameter', content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
+        '413': {$ref: '#/components/responses/Error'}
+        '415': {$ref: '#/components/responses/Error'}
+    get:
+      summary: List mesh jobs (same parameters as GET /v1/scans); the array is `meshes`
+      responses:
+        '200': {description: A page}
+  /v1/meshes/{id}:
+    parameters: [{$ref: '#/components/parameters/Id'}]
+    get:
+      summary: A mesh job
+      responses:
+        '200': {description: The job, content: {application/json: {schema: {$ref: '#/components/schemas/MeshJob'}}}}
+        '404': {$ref: '#/components/responses/Error'}
+    delete:
+      summary: Delete a mesh job and its files
+      responses:
+        '204': {description: Deleted}
+        '404': {$ref: '#/components/responses/Error'}
+  /v1/meshes/{id}/mesh:
+    parameters: [{$ref: '#/components/parameters/Id'}, {$ref: '#/components/parameters/Format'}]
+    get:
+      summary: The enhanced mesh of a done job
+      responses:
+        '200': {description: The mesh}
+        '409': {$ref: '#/components/responses/Error'}
+  /v1/meshes/{id}/cancel:
+    parameters: [{$ref: '#/components/parameters/Id'}]
+    post:
+      summary: Cancel a queued or running mesh job
+      responses:
+        '200': {description: Cancelled}
+        '409': {$ref: '#/components/responses/Error'}
+  /healthz:
+    get:
+      summary: The process is alive
+      responses: {'200': {description: '{"status": "ok"}'}}
+  /readyz:
+    get:
+      summary: A Vulkan context is up and the store takes writes
+      responses:
+        '200': {description: '{"status": "ready", "device"}'}
+        '503': {$ref: '#/components/responses/Error'}
+  /metrics:
+    get:
+      summary: Prometheus text format
+      description: |
+        fusiond_jobs{kind,state}, fusiond_frames_ingested_total, fusiond_frame_bytes_ingested_total,
+        fusiond_bytes_stored, fusiond_stage_seconds{stage} (summary), fusiond_jobs_finished_total{state},
+        fusiond_http_requests_total{method,code}, fusiond_workers_busy, fusiond_device_info{name,type,driver}.
+      responses: {'200': {description: Metrics, content: {text/plain: {}}}}
+components:
+  parameters:
+    Id: {name: id, in: path, required: true, schema: {type: string, pattern: '^[0-9a-f]{32}$'}}
+    Format: {name: format, in: query, schema: {type: string, enum: [ply, obj, off, stl, glb], default: ply}}
+  responses:
+    Error:
+      description: An error
+      content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}
+  schemas:
+    Error:
+      type: object
+      required: [error]
+      properties:
+        error:
+          type: object
+          required: [code, message]
+          properties:
+            code: {type: string, example: wrong_size}
+            message: {type: string, example: 'depth: 320x240, the scan is 640x480'}
+    State: {type: string, enum: [receiving, queued, running, done, failed, cancelled]}
+    Enhance:
+      type: object
+      additionalProperties: false
+      properties:
+        subdivide: {type: integer, minimum: 0, maximum: 3, default: 0}
+        omega: {type: number, minimum: 0, maximum: 0.125, default: 0.0625}
+        smooth: {type: string, enum: [none, isotropic, anisotropic], default: none}
+        iterations: {type: integer, minimum: 1, maximum: 1000, default: 10}
+        equalize: {type: string, enum: [none, global, adaptive], default: none}
+    ScanRequest:
+      type: object
+      additionalProperties: false
+      required: [intrinsics, depth_scale]
+      properties:
+        name: {type: string, maxLength: 200}
+        intrinsics:
+          type: object
+          additionalProperties: false
+          required: [width, height, fx, fy, cx, cy]
+          properties:
+            width: {type: integer, minimum: 8, maximum: 4096}
+            height: {type: integer, minimum: 8, maximum: 4096}
+            fx: {type: number, exclusiveMinimum: 0}
+            fy: {type: number, exclusiveMinimum: 0}
+            cx: {type: number}
+            cy: {type: number}
+        depth_scale: {type: number, exclusiveMinimum: 0, description: raw depth units per metre (TUM 5000, Kinect mm 1000)}
+        options:
+          type: object
+          additionalProperties: false
+          properties:
+            voxel_size_m: {type: number, minimum: 0.0005, maximum: 0.5, default: 0.01}
+            volume_size_m: {type: number, default: 3, description: cube side; at most 512 voxels per axis}
+            truncation_m: {type: number, default: 0, description: 0 = four voxels}
+            min_depth_m: {type: number, default: 0.2}
+            max_depth_m: {type: number, default: 4}
+            poses: {type: string, enum: [icp, given], default: icp}
+            enhance: {$ref: '#/components/schemas/Enhance'}
+    Scan:
+      type: object
+      properties:
+        id: {type: string}
+        name: {type: string}
+        state: {$ref: '#/components/schemas/State'}
+        progress: {type: number, minimum: 0, maximum: 1}
+        stage: {type: string, description: 'queued, starting, integrating, meshing, enhancing, writing, done'}
+        frames: {type: integer}
+        attempts: {type: integer, description: times a worker started the job (a crash retries it, at most --max-attempts)}
+        error: {type: string}
+        stats: {type: object, description: the reconstruction statistics (stats.json of fusion reconstruct)}
+        intrinsics: {type: object}
+        depth_scale: {type: number}
+        options: {type: object}
+        created: {type: string, format: date-time}
+        updated: {type: string, format: date-time}
+    MeshJob:
+      type: object
+      properties:
+        id: {type: string}
+        name: {type: string}
+        state: {$ref: '#/components/schemas/State'}
+        progress: {type: number}
+        stage: {type: string}
+        enhance: {$ref: '#/components/schemas/Enhance'}
+        error: {type: string}
+        stats: {type: object}
+        created: {type: string, format: date-time}
+        updated: {type: string, format: date-time}
