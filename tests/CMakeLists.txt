@@ -67,3 +67,18 @@ add_executable(kinect_synth ingest/kinect_synth_main.cpp)
 target_link_libraries(kinect_synth PRIVATE fusion_kinect_synth fusion_synthetic)
 add_test(NAME cli.kinect COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/kinect_cli.sh $<TARGET_FILE:fusion>
                                  $<TARGET_FILE:kinect_synth>)
+
+# fusiond: the store (no GPU), the API as plain functions, and the service over loopback HTTP.
+add_executable(server_tests server/store_test.cpp server/api_test.cpp)
+target_link_libraries(server_tests PRIVATE fusion_service fusion_synthetic GTest::gtest_main)
+gtest_discover_tests(server_tests DISCOVERY_MODE PRE_TEST)
+
+add_executable(http_tests server/http_test.cpp)
+target_link_libraries(http_tests PRIVATE fusion_http fusion_test_support fusion_synthetic
+                                         GTest::gtest_main)
+target_compile_definitions(http_tests PRIVATE FUSIOND_BINARY="$<TARGET_FILE:fusiond>")
+add_dependencies(http_tests fusiond)
+gtest_discover_tests(http_tests
+  PROPERTIES ENVIRONMENT "FUSION_VK_VALIDATION=1"
+  DISCOVERY_MODE PRE_TEST)
+add_test(NAME cli.fusiond COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/fusiond_cli.sh $<TARGET_FILE:fusiond>)

@@ -31,3 +31,8 @@ set_target_properties(bench_fit PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BI
 add_executable(bench_kinect kinect.cpp)
 target_link_libraries(bench_kinect PRIVATE fusion_kinect_synth nlohmann_json::nlohmann_json)
 set_target_properties(bench_kinect PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
+
+add_executable(bench_ingest ingest.cpp ${PROJECT_SOURCE_DIR}/tests/ingest/test_jpeg.cpp)
+target_link_libraries(bench_ingest PRIVATE fusion_http fusion_synthetic JPEG::JPEG GTest::gtest
+                                           nlohmann_json::nlohmann_json)
+set_target_properties(bench_ingest PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
