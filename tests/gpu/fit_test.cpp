@@ -46,25 +46,31 @@ Agreement compare_step(gpu::SurfaceFitter& fitter, const mesh::FitInputs& inputs
   return a;
 }
 
-TEST_F(GpuTest, FitStepMatchesTheCpuOracleOnANoisySphere) {
-  Arrays m = icosphere(3, 1.0);  // 642 vertices
-  add_noise(m, mesh::vertex_normals(m), 0.3 * mean_edge(m), 7);
-  mesh::FitOptions o;
+// `steps` Jacobi steps, each compared on the same inputs and then taken from the CPU's result
+// (rebuilding the anisotropic inputs between steps as the loop does).
+void expect_steps_agree(gpu::SurfaceFitter& fitter, const Arrays& m, const mesh::FitOptions& o,
+                        int steps) {
   mesh::FitInputs inputs = mesh::build_fit_inputs(m, o);
   std::vector<Vec3f> pos = mesh::to_fit_space(inputs, m.positions);
-  gpu::SurfaceFitter fitter(ctx);
-  // Three steps, each from the CPU's positions, so every step compares the same inputs.
-  for (int step = 0; step < 3; ++step) {
+  for (int step = 0; step < steps; ++step) {
+    if (step > 0) mesh::update_fit_inputs(inputs, pos);
     Agreement a = compare_step(fitter, inputs, pos);
     EXPECT_GT(a.max_move, 0.01) << "step " << step << ": nothing moved, nothing compared";
     EXPECT_LT(a.max_diff, 1e-4) << "step " << step;
+    EXPECT_EQ(a.status_diff, 0u) << "step " << step;
     std::printf("step %d: max |gpu - cpu| %.3g mean edges (largest move %.3g)\n", step, a.max_diff,
                 a.max_move);
-    EXPECT_EQ(a.status_diff, 0u) << "step " << step;
     std::vector<Vec3f> next;
     mesh::fit_step_cpu(inputs, pos, next);
     pos.swap(next);
   }
+}
+
+TEST_F(GpuTest, FitStepMatchesTheCpuOracleOnANoisySphere) {
+  Arrays m = icosphere(3, 1.0);  // 642 vertices
+  add_noise(m, mesh::vertex_normals(m), 0.3 * mean_edge(m), 7);
+  gpu::SurfaceFitter fitter(ctx);
+  expect_steps_agree(fitter, m, {}, 3);
 }
 
 TEST_F(GpuTest, FitStepMatchesTheCpuOracleOnANoisyCubeAnisotropically) {
@@ -72,21 +78,9 @@ TEST_F(GpuTest, FitStepMatchesTheCpuOracleOnANoisyCubeAnisotropically) {
   add_noise(c.mesh, mesh::vertex_normals(c.mesh), 0.1 * mean_edge(c.mesh), 3);
   mesh::FitOptions o;
   o.mode = mesh::FitMode::Anisotropic;
-  mesh::FitInputs inputs = mesh::build_fit_inputs(c.mesh, o);
-  ASSERT_FALSE(inputs.features.empty());  // creases and corners take the feature path
-  std::vector<Vec3f> pos = mesh::to_fit_space(inputs, c.mesh.positions);
+  ASSERT_FALSE(mesh::build_fit_inputs(c.mesh, o).features.empty());  // the feature path is used
   gpu::SurfaceFitter fitter(ctx);
-  for (int step = 0; step < 2; ++step) {
-    if (step > 0) mesh::update_fit_inputs(inputs, pos);
-    Agreement a = compare_step(fitter, inputs, pos);
-    EXPECT_LT(a.max_diff, 1e-4) << "step " << step;
-    std::printf("step %d: max |gpu - cpu| %.3g mean edges (largest move %.3g)\n", step, a.max_diff,
-                a.max_move);
-    EXPECT_EQ(a.status_diff, 0u) << "step " << step;
-    std::vector<Vec3f> next;
-    mesh::fit_step_cpu(inputs, pos, next);
-    pos.swap(next);
-  }
+  expect_steps_agree(fitter, c.mesh, o, 2);
 }
 
 TEST_F(GpuTest, GpuSmoothingOfANoisySphereHalvesItsError) {
