@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstring>
 #include <stdexcept>
+#include <string>
 
 #include "shaders/interface.h"
 
@@ -123,6 +124,13 @@ TrackResult Tracker::track(const DepthPreprocessor& current, Volume& volume,
   if (finest < 0) throw std::invalid_argument("tracker: no ICP iterations configured");
   if (current.levels() <= 2 && options_.iterations[2] > 0)
     throw std::invalid_argument("tracker: the preprocessor has fewer than 3 pyramid levels");
+  // The partial-sum buffers are sized for this tracker's image: a larger frame would overrun them.
+  const proto::Intrinsics& fk = current.level(0).intrinsics;
+  if (fk.width != intrinsics_.width || fk.height != intrinsics_.height)
+    throw std::invalid_argument("tracker: the frame is " + std::to_string(fk.width) + "x" +
+                                std::to_string(fk.height) + ", the tracker was made for " +
+                                std::to_string(intrinsics_.width) + "x" +
+                                std::to_string(intrinsics_.height));
 
   // Inliers and valid current pixels of the last step, for the inlier fraction.
   std::size_t inliers = 0, valid = 0;

@@ -115,6 +115,18 @@ int run_capture(int argc, char** argv) {
     }
     (ep == kinect::kEndpointDepth ? depth : color).push(packet, host_ns);
   };
+  // Whatever ends this function (a failed start, a protocol error while stopping, an unplug),
+  // both streams stop, and so their callbacks end, before the writer, the parsers and the mutex
+  // the handler uses are destroyed (declared after them, this is destroyed first).
+  struct StopStreams {
+    kinect::Transport& transport;
+    ~StopStreams() {
+      for (std::uint8_t ep : {kinect::kEndpointDepth, kinect::kEndpointVideo}) try {
+          transport.stop_stream(ep);
+        } catch (...) {
+        }
+    }
+  } stop_streams{*transport};
 
   std::signal(SIGINT, on_sigint);
   camera.start_depth(handler);
@@ -146,9 +158,22 @@ int run_capture(int argc, char** argv) {
   std::signal(SIGINT, SIG_DFL);
   const bool device_ok = transport->error().empty();
   if (device_ok) {
-    if (video) camera.stop_video();
-    camera.stop_depth();
+    // Best effort each: a failed register write must not leave the other stream running.
+    try {
+      if (video) camera.stop_video();
+    } catch (const std::exception& e) {
+      std::cerr << "warning: " << e.what() << "\n";
+    }
+    try {
+      camera.stop_depth();
+    } catch (const std::exception& e) {
+      std::cerr << "warning: " << e.what() << "\n";
+    }
   }
+  // After an error the device's streams may still be running: stop them (their last callback
+  // has returned when this does) before the file is closed and the counters are read.
+  for (std::uint8_t ep : {kinect::kEndpointDepth, kinect::kEndpointVideo})
+    transport->stop_stream(ep);
   writer.close();
   nlohmann::json summary = {{"file", out},
                             {"records", writer.records()},

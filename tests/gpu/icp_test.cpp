@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <string>
+
 #include <cmath>
 
 #include "gpu/fusion/preprocess.hpp"
@@ -69,6 +71,20 @@ TEST_F(GpuTest, IcpRecoversKnownMotionInTheRoom) {
     EXPECT_LT(da, 0.2) << "noise " << noise;
     EXPECT_GT(r.conditioning, 1e-3);
     EXPECT_GT(r.inlier_fraction, 0.5);
+  }
+}
+
+TEST_F(GpuTest, TrackerRefusesAFrameOfAnotherSize) {
+  Rig rig(ctx, test::room(), false);
+  proto::Intrinsics big = kK;
+  big.width *= 2, big.height *= 2, big.fx *= 2, big.fy *= 2, big.cx *= 2, big.cy *= 2;
+  DepthPreprocessor other(ctx, big);
+  try {
+    rig.tracker.track(other, rig.vol, test::room_camera(), test::room_camera());
+    ADD_FAILURE() << "a frame of another size was tracked";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("the tracker was made for"), std::string::npos)
+        << e.what();
   }
 }
 

@@ -225,8 +225,8 @@ TEST_F(GpuTest, IntegratedSphereTsdfIsWithinHalfAVoxelNearTheSurface) {
 }
 
 TEST_F(GpuTest, IntegrationMarksExactlyTheBricksOfTheSurfaceBand) {
-  // 72 voxels: the last brick along each axis is partial.
-  auto cfg = cube_config(72, 0.01f, {-0.36f, -0.36f, 0.45f});
+  // 70 voxels: the last brick along each axis is partial (6 of 8).
+  auto cfg = cube_config(70, 0.01f, {-0.35f, -0.35f, 0.45f});
   TsdfVolume vol(ctx, cfg);
   Integrated f;
   f.k = kQvga;
@@ -235,11 +235,11 @@ TEST_F(GpuTest, IntegrationMarksExactlyTheBricksOfTheSurfaceBand) {
   pre.run(f.raw, 50000.0f);
   vol.integrate(pre.raw_depth_m(), {}, f.k, kIdentity);
   auto voxels = vol.download();
-  const std::uint32_t nb = (72 + FUSION_BRICK - 1) / FUSION_BRICK;
+  const std::uint32_t nb = (70 + FUSION_BRICK - 1) / FUSION_BRICK;
   std::vector<std::uint32_t> expected(nb * nb * nb, 0);
-  for (std::uint32_t z = 0, i = 0; z < 72; ++z)
-    for (std::uint32_t y = 0; y < 72; ++y)
-      for (std::uint32_t x = 0; x < 72; ++x, ++i)
+  for (std::uint32_t z = 0, i = 0; z < 70; ++z)
+    for (std::uint32_t y = 0; y < 70; ++y)
+      for (std::uint32_t x = 0; x < 70; ++x, ++i)
         if (voxels[i].weight > 0 && voxels[i].tsdf < 1.0f)
           expected[((z / FUSION_BRICK) * nb + y / FUSION_BRICK) * nb + x / FUSION_BRICK] = 1;
   auto bricks = vol.download_bricks();

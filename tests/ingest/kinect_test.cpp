@@ -347,6 +347,18 @@ TEST(KinectDepth, CalibrationRepliesChangeTheTableAndBadOnesAreRefused) {
   }
   bad.zero_plane = zero_plane_reply(7.5f, -1.0f, 0.1f);
   EXPECT_THROW(parse_calibration(bad), std::invalid_argument);
+  // Positive but unphysical values would overflow the registration's fixed-point tables.
+  for (auto [emitter, zpd, zpps] : {std::array<float, 3>{7.5f, 120.0f, 1e-4f},
+                                    std::array<float, 3>{7.5f, 1e4f, 0.01f},
+                                    std::array<float, 3>{900.0f, 120.0f, 0.1f}}) {
+    bad.zero_plane = zero_plane_reply(emitter, zpd, zpps);
+    try {
+      parse_calibration(bad);
+      ADD_FAILURE() << "accepted " << emitter << ", " << zpd << ", " << zpps;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find("implausible"), std::string::npos) << e.what();
+    }
+  }
   CalibrationReplies short_reg;
   short_reg.registration = Bytes(20);
   EXPECT_THROW(parse_calibration(short_reg), std::invalid_argument);

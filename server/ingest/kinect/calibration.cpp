@@ -1,5 +1,6 @@
 #include "server/ingest/kinect/calibration.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <stdexcept>
@@ -48,10 +49,19 @@ Calibration parse_calibration(const CalibrationReplies& r) {
     c.zero_plane.reference_distance = f32le(p + 8);
     c.zero_plane.reference_pixel_size_mm = f32le(p + 12);
     // f32le(p + 4) is dcmos_rcmos_dist, which libfreenect replaces by 2.4 (kept at default).
-    for (float v : {c.zero_plane.dcmos_emitter_dist_cm, c.zero_plane.reference_distance,
-                    c.zero_plane.reference_pixel_size_mm}) {
-      if (!std::isfinite(v) || !(v > 0) || v > 1e4f)
-        fail("zero-plane (0x04)", "holds an implausible value " + std::to_string(v));
+    // Physical ranges (a Kinect reads about 7.5 cm, 120 mm and 0.104 mm): values outside them
+    // would overflow the fixed-point tables built from them.
+    struct Range {
+      const char* name;
+      float v, lo, hi;
+    };
+    for (const Range& f :
+         {Range{"emitter distance (cm)", c.zero_plane.dcmos_emitter_dist_cm, 0.5f, 50.0f},
+          Range{"reference distance (mm)", c.zero_plane.reference_distance, 10.0f, 1000.0f},
+          Range{"reference pixel size (mm)", c.zero_plane.reference_pixel_size_mm, 0.01f, 1.0f}}) {
+      if (!std::isfinite(f.v) || !(f.v >= f.lo) || !(f.v <= f.hi))
+        fail("zero-plane (0x04)",
+             std::string("holds an implausible ") + f.name + " " + std::to_string(f.v));
     }
   }
   if (r.const_shift.empty()) {
@@ -183,7 +193,8 @@ Registration::Registration(const Calibration& c) {
   shift_.assign(10000, 0);
   for (int mm = 1; mm < 10000; ++mm) {
     const double cur = mm * pixel_size;
-    shift_[mm] = static_cast<std::int32_t>((px_between * (cur - ref_px) / cur + 0.375) * 256);
+    const double shift = (px_between * (cur - ref_px) / cur + 0.375) * 256;
+    shift_[mm] = static_cast<std::int32_t>(std::clamp(shift, -1e9, 1e9));
   }
   // libfreenect offsets the target by DEPTH_Y_RES * start_lines (sic: rows of 480, not 640);
   // kept so that registered images match libfreenect's.

@@ -115,36 +115,43 @@ KcapReader::KcapReader(const std::filesystem::path& path) : path_(path) {
   file_size_ = std::filesystem::file_size(path, ec);
   file_ = std::fopen(path.c_str(), "rb");
   if (!file_) throw KcapError(name + ": cannot open: " + std::strerror(errno));
-  std::uint8_t header[kKcapHeaderBytes];
-  const std::size_t got = std::fread(header, 1, sizeof header, file_);
-  if (got < 4 || std::memcmp(header, "KCAP", 4) != 0)
-    throw KcapError(name + ": not a Kinect capture (does not start with \"KCAP\")");
-  if (got < sizeof header) throw KcapError(name + ": truncated header");
-  const std::uint32_t version = u32le(header + 4), json_bytes = u32le(header + 8);
-  if (version != kKcapVersion)
-    throw KcapError(name + ": version " + std::to_string(version) +
-                    " is not supported (this reader knows version 1)");
-  if (json_bytes > kKcapMaxJsonBytes)
-    throw KcapError(name + ": metadata length " + std::to_string(json_bytes) +
-                    " exceeds the 1 MiB limit");
-  if (sizeof header + json_bytes > file_size_)
-    throw KcapError(name + ": truncated metadata (" + std::to_string(json_bytes) +
-                    " bytes announced, " + std::to_string(file_size_ - sizeof header) +
-                    " in the file)");
-  std::string json(json_bytes, '\0');
-  if (std::fread(json.data(), 1, json_bytes, file_) != json_bytes)
-    throw KcapError(name + ": read error in the metadata");
-  if (json_bytes == 0) {
-    metadata_ = nlohmann::json::object();
-  } else {
-    try {
-      metadata_ = nlohmann::json::parse(json);
-    } catch (const nlohmann::json::exception& e) {
-      throw KcapError(name + ": metadata is not valid JSON: " + e.what());
+  // The destructor does not run for a constructor that throws: close the file on the way out.
+  try {
+    std::uint8_t header[kKcapHeaderBytes];
+    const std::size_t got = std::fread(header, 1, sizeof header, file_);
+    if (got < 4 || std::memcmp(header, "KCAP", 4) != 0)
+      throw KcapError(name + ": not a Kinect capture (does not start with \"KCAP\")");
+    if (got < sizeof header) throw KcapError(name + ": truncated header");
+    const std::uint32_t version = u32le(header + 4), json_bytes = u32le(header + 8);
+    if (version != kKcapVersion)
+      throw KcapError(name + ": version " + std::to_string(version) +
+                      " is not supported (this reader knows version 1)");
+    if (json_bytes > kKcapMaxJsonBytes)
+      throw KcapError(name + ": metadata length " + std::to_string(json_bytes) +
+                      " exceeds the 1 MiB limit");
+    if (sizeof header + json_bytes > file_size_)
+      throw KcapError(name + ": truncated metadata (" + std::to_string(json_bytes) +
+                      " bytes announced, " + std::to_string(file_size_ - sizeof header) +
+                      " in the file)");
+    std::string json(json_bytes, '\0');
+    if (std::fread(json.data(), 1, json_bytes, file_) != json_bytes)
+      throw KcapError(name + ": read error in the metadata");
+    if (json_bytes == 0) {
+      metadata_ = nlohmann::json::object();
+    } else {
+      try {
+        metadata_ = nlohmann::json::parse(json);
+      } catch (const nlohmann::json::exception& e) {
+        throw KcapError(name + ": metadata is not valid JSON: " + e.what());
+      }
+      if (!metadata_.is_object()) throw KcapError(name + ": metadata is not a JSON object");
     }
-    if (!metadata_.is_object()) throw KcapError(name + ": metadata is not a JSON object");
+    offset_ = sizeof header + json_bytes;
+  } catch (...) {
+    std::fclose(file_);
+    file_ = nullptr;
+    throw;
   }
-  offset_ = sizeof header + json_bytes;
 }
 
 KcapReader::~KcapReader() {

@@ -110,6 +110,13 @@ KcapSource::KcapSource(const std::filesystem::path& path, const DatasetOptions& 
 std::vector<std::uint8_t> KcapSource::read_frame(const Span& span, const StreamFormat& format,
                                                  std::uint8_t endpoint) const {
   const std::string file = path_.string();
+  // A frame's records, interleaved with the other stream's, span a few hundred KiB; a crafted
+  // file must not make one frame allocate the whole file.
+  constexpr std::uint64_t kMaxFrameSpan = 64ull << 20;
+  if (span.end - span.begin > kMaxFrameSpan)
+    throw KcapError(file + ": the frame at byte " + std::to_string(span.begin) + " spans " +
+                    std::to_string(span.end - span.begin) +
+                    " bytes of records (corrupt capture: over 64 MiB)");
   std::vector<std::uint8_t> bytes(span.end - span.begin);
   std::FILE* f = std::fopen(path_.c_str(), "rb");
   if (!f) throw KcapError(file + ": cannot open: " + std::strerror(errno));
