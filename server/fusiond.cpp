@@ -10,8 +10,10 @@
 #include <fstream>
 #include <iostream>
 #include <map>
+#include <memory>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "gpu/vk/context.hpp"
 #include "server/daemon/jobs.hpp"
@@ -57,6 +59,12 @@ struct Config {
   int max_attempts = 3;
   std::string device;
   std::string port_file;
+  std::string token_file;
+  std::vector<std::string> cors_origins;
+  int max_streams = 4;
+  int max_frame_mb = 32;
+  int stream_batch_frames = 32;
+  int stream_batch_ms = 200;
 };
 
 int to_int(const std::string& flag, const std::string& text, int lo, int hi) {
@@ -89,6 +97,18 @@ void apply(Config& c, const std::string& name, const std::string& value) {
     c.device = value;
   else if (name == "port-file")
     c.port_file = value;
+  else if (name == "token-file")
+    c.token_file = value;
+  else if (name == "cors-origin")
+    c.cors_origins.push_back(value);
+  else if (name == "max-streams")
+    c.max_streams = to_int(name, value, 1, 1024);
+  else if (name == "max-frame-mb")
+    c.max_frame_mb = to_int(name, value, 1, 1024);
+  else if (name == "stream-batch-frames")
+    c.stream_batch_frames = to_int(name, value, 1, 10000);
+  else if (name == "stream-batch-ms")
+    c.stream_batch_ms = to_int(name, value, 0, 60000);
   else
     throw std::invalid_argument("unknown option '--" + name + "'\n" + kUsage);
 }
@@ -150,6 +170,26 @@ int run(int argc, char** argv) {
   so.max_body_bytes = static_cast<std::size_t>(c.max_body_mb) << 20;
   so.read_timeout_s = c.read_timeout;
   so.write_timeout_s = c.write_timeout;
+  if (c.max_streams >= c.http_threads)
+    throw std::invalid_argument(
+        "--max-streams " + std::to_string(c.max_streams) +
+        " leaves no HTTP thread for polling: keep it below --http-threads " +
+        std::to_string(c.http_threads));
+  so.max_streams = c.max_streams;
+  so.stream.max_frame_bytes = static_cast<std::size_t>(c.max_frame_mb) << 20;
+  so.stream.batch_frames = static_cast<std::size_t>(c.stream_batch_frames);
+  so.stream.batch_ms = c.stream_batch_ms;
+  so.cors_origins = c.cors_origins;
+  if (!c.token_file.empty()) {
+    auto tokens = std::make_shared<http::Tokens>(http::Tokens::load(c.token_file));
+    std::cerr << "fusiond: " << tokens->size() << " tokens from " << c.token_file << "\n";
+    so.tokens = std::move(tokens);
+  } else if (!http::is_loopback(so.host)) {
+    std::cerr << "fusiond: WARNING: listening on " << so.host
+              << " WITHOUT AUTHENTICATION: anyone who can reach this address can upload, read\n"
+                 "fusiond: WARNING: and delete every scan. Give --token-file FILE, or listen on\n"
+                 "fusiond: WARNING: 127.0.0.1 (the default) behind a proxy that authenticates.\n";
+  }
 
   // Signals go to one thread that stops the server; every other thread blocks them.
   sigset_t signals;

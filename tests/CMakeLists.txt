@@ -81,4 +81,10 @@ add_dependencies(http_tests fusiond)
 gtest_discover_tests(http_tests
   PROPERTIES ENVIRONMENT "FUSION_VK_VALIDATION=1"
   DISCOVERY_MODE PRE_TEST)
+add_executable(stream_tests server/stream_test.cpp)
+target_link_libraries(stream_tests PRIVATE fusion_http fusion_test_support fusion_synthetic
+                                           GTest::gtest_main)
+gtest_discover_tests(stream_tests
+  PROPERTIES ENVIRONMENT "FUSION_VK_VALIDATION=1"
+  DISCOVERY_MODE PRE_TEST)
 add_test(NAME cli.fusiond COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/fusiond_cli.sh $<TARGET_FILE:fusiond>)

@@ -48,10 +48,21 @@ proto::Frame StoreFrameSource::frame(std::size_t i) const {
   f.depth_scale = depth_scale_;
   f.timestamp = r.timestamp;
   f.T_world_camera = r.pose;
-  ingest::Image16 depth = ingest::read_png16(r.depth_file);
-  if (depth.width != k_.width || depth.height != k_.height)
-    throw ingest::DatasetError(r.depth_file.string() + ": depth is not the scan's size");
-  f.depth = std::move(depth.pixels);
+  if (r.depth_file.extension() == ".raw") {
+    // Raw uint16 little-endian, as the stream route stores it (proto/frame-stream.md).
+    const std::string bytes = store::read_file(r.depth_file);
+    if (bytes.size() != std::size_t{k_.width} * k_.height * 2)
+      throw ingest::DatasetError(r.depth_file.string() + ": depth is not the scan's size");
+    f.depth.resize(bytes.size() / 2);
+    const auto* b = reinterpret_cast<const unsigned char*>(bytes.data());
+    for (std::size_t i = 0; i < f.depth.size(); ++i)
+      f.depth[i] = static_cast<std::uint16_t>(b[2 * i] | (b[2 * i + 1] << 8));
+  } else {
+    ingest::Image16 depth = ingest::read_png16(r.depth_file);
+    if (depth.width != k_.width || depth.height != k_.height)
+      throw ingest::DatasetError(r.depth_file.string() + ": depth is not the scan's size");
+    f.depth = std::move(depth.pixels);
+  }
   if (!r.color_file.empty()) {
     ingest::Image8 color = ingest::read_color(r.color_file);
     if (color.width != k_.width || color.height != k_.height)

@@ -104,7 +104,7 @@ double parse_number(const std::string& field, const std::string& text) {
 }
 
 // Sixteen numbers, row-major camera-to-world, as a JSON array or separated by commas/blanks.
-proto::Pose parse_pose(const std::string& text) {
+proto::Pose parse_pose_text(const std::string& text) {
   std::vector<double> values;
   std::string t = text;
   if (!t.empty() && t.front() == '[') {
@@ -230,6 +230,10 @@ void check_id(const std::string& id) {
 
 }  // namespace
 
+proto::Pose parse_pose(const std::string& text) {
+  return parse_pose_text(text);
+}
+
 std::string Request::header(const std::string& name) const {
   auto it = headers.find(name);
   return it == headers.end() ? "" : it->second;
@@ -312,6 +316,8 @@ Response Api::route(const Request& r) {
       if (kind == store::Kind::Scan) {
         if (leaf == "frames") return m == "POST" ? add_frame(id, r) : allow("POST");
         if (leaf == "finish") return m == "POST" ? finish(id) : allow("POST");
+        if (leaf == "stream" && m == "POST")  // a non-empty body goes to stream.hpp instead
+          bad_request("bad_stream", "the frame stream is empty (see proto/frame-stream.md)");
         if (leaf == "trajectory") return m == "GET" ? get_trajectory(id) : allow("GET");
         if (leaf == "preview.png") return m == "GET" ? get_preview(id, r) : allow("GET");
       }
@@ -402,7 +408,7 @@ Response Api::add_frame(const std::string& id, const Request& r) {
       std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
   if (timestamp) t = parse_number("timestamp", timestamp->content);
   std::optional<proto::Pose> T;
-  if (pose) T = parse_pose(pose->content);
+  if (pose) T = parse_pose_text(pose->content);
   if (!T && spec.reconstruct.poses == pipeline::ReconstructOptions::Poses::Given)
     bad_request("invalid_field", "pose: required, the scan was created with poses \"given\"");
   const std::int64_t n =

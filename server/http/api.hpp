@@ -60,6 +60,10 @@ class ApiError : public std::runtime_error {
 /// {"error": {"code", "message"}} with that status.
 Response error_response(int status, const std::string& code, const std::string& message);
 
+/// A checked pose: 16 numbers, row-major camera-to-world (a JSON array or blank/comma
+/// separated), a rigid transform; ApiError 400 naming what is wrong otherwise.
+proto::Pose parse_pose(const std::string& text);
+
 class Api {
  public:
   /// `workers` (may be null in tests) is woken when a job is queued; `context` is null when no
@@ -69,6 +73,10 @@ class Api {
 
   /// Routes and answers one request. Never throws: exceptions become JSON errors.
   Response handle(const Request& request);
+
+  /// What the stream route (stream.hpp), which bypasses handle(), works on.
+  store::Store& store() { return store_; }
+  daemon::Metrics& counters() { return metrics_; }
 
  private:
   Response route(const Request& request);

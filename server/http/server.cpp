@@ -37,7 +37,102 @@ void send(const Response& from, httplib::Response& to) {
     to.body.clear();
 }
 
+// Errors of the stream route before its body is read, as Api::handle maps them.
+Response stream_error(const std::exception_ptr& ep) {
+  try {
+    std::rethrow_exception(ep);
+  } catch (const ApiError& e) {
+    return error_response(e.status(), e.code(), e.what());
+  } catch (const daemon::SpecError& e) {
+    return error_response(400, e.code(), e.what());
+  } catch (const store::NotFound& e) {
+    return error_response(404, "not_found", e.what());
+  } catch (const store::Conflict& e) {
+    return error_response(409, "conflict", e.what());
+  } catch (const std::exception& e) {
+    return error_response(500, "internal", e.what());
+  }
+}
+
+// A refused stream's body is read and dropped up to this much, so that the client, still
+// sending, gets the answer rather than a reset connection; past it the connection is closed.
+constexpr std::size_t kDrainBytes = 64u << 20;
+
 }  // namespace
+
+std::optional<Response> HttpServer::preflight(const Request& r) const {
+  if (r.method != "OPTIONS" || options_.cors_origins.empty()) return std::nullopt;
+  if (r.header("access-control-request-method").empty()) return std::nullopt;
+  Response out;
+  out.status = 204;
+  out.content_type.clear();
+  if (!allowed_origin(r.header("origin"))) return out;  // no CORS headers: the browser refuses
+  out.headers.emplace_back("Access-Control-Allow-Methods", "GET, POST, DELETE, OPTIONS");
+  out.headers.emplace_back("Access-Control-Allow-Headers", "Authorization, Content-Type");
+  out.headers.emplace_back("Access-Control-Max-Age", "600");
+  return out;
+}
+
+bool HttpServer::allowed_origin(const std::string& origin) const {
+  if (origin.empty()) return false;
+  for (const auto& o : options_.cors_origins)
+    if (o == "*" || o == origin) return true;
+  return false;
+}
+
+void HttpServer::add_cors(const Request& r, Response& out) const {
+  const std::string origin = r.header("origin");
+  if (!allowed_origin(origin)) return;
+  out.headers.emplace_back("Access-Control-Allow-Origin", origin);
+  out.headers.emplace_back("Vary", "Origin");
+  out.headers.emplace_back("Access-Control-Expose-Headers", "Content-Disposition, Retry-After");
+}
+
+Response HttpServer::stream(const httplib::Request& req, const httplib::ContentReader& reader) {
+  const Request r = translate(req);
+  std::size_t dropped = 0;
+  auto drain = [&] {
+    reader([&](const char*, std::size_t n) {
+      dropped += n;
+      return dropped <= kDrainBytes;
+    });
+  };
+  Response out;
+  const std::string type = r.header("content-type").substr(0, r.header("content-type").find(';'));
+  if (auto denied = authorize(options_.tokens.get(), r.method, r.path, r.header("authorization"))) {
+    out = std::move(*denied);
+    drain();
+  } else if (type != kStreamMediaType && type != "application/octet-stream") {
+    out = error_response(415, "unsupported_media_type",
+                         std::string("a frame stream is ") + kStreamMediaType +
+                             " (or application/octet-stream), not '" + type + "'");
+    drain();
+  } else if (streams_.fetch_add(1) >= options_.max_streams) {
+    --streams_;
+    out = error_response(503, "too_many_streams",
+                         "this server reads at most " + std::to_string(options_.max_streams) +
+                             " frame streams at once; retry later");
+    out.headers.emplace_back("Retry-After", "1");
+    drain();
+  } else {
+    try {
+      StreamUpload up(api_, req.matches[1].str(), options_.stream);
+      const bool complete = reader([&](const char* data, std::size_t n) {
+        if (up.feed(data, n)) return true;
+        dropped += n;
+        return dropped <= kDrainBytes;
+      });
+      out = up.finish(complete);
+    } catch (...) {
+      out = stream_error(std::current_exception());
+      drain();
+    }
+    --streams_;
+  }
+  api_.counters().request(r.method, out.status);
+  add_cors(r, out);
+  return out;
+}
 
 HttpServer::HttpServer(Api& api, const ServerOptions& options)
     : api_(api), options_(options), server_(std::make_unique<httplib::Server>()) {
@@ -50,8 +145,25 @@ HttpServer::HttpServer(Api& api, const ServerOptions& options)
   s.set_keep_alive_timeout(options_.keep_alive_timeout_s);
   s.set_keep_alive_max_count(options_.keep_alive_max_requests);
   auto handler = [this](const httplib::Request& req, httplib::Response& res) {
-    send(api_.handle(translate(req)), res);
+    const Request r = translate(req);
+    Response out;
+    if (auto pre = preflight(r)) {
+      out = std::move(*pre);
+    } else if (auto denied =
+                   authorize(options_.tokens.get(), r.method, r.path, r.header("authorization"))) {
+      out = std::move(*denied);
+      api_.counters().request(r.method, out.status);
+    } else {
+      out = api_.handle(r);
+    }
+    add_cors(r, out);
+    send(out, res);
   };
+  // The frame stream is read as it arrives (content-reader handlers are matched before the
+  // handlers above, which get the body whole).
+  s.Post(R"(/v1/scans/([^/]+)/stream)",
+         [this](const httplib::Request& req, httplib::Response& res,
+                const httplib::ContentReader& reader) { send(stream(req, reader), res); });
   s.Get(".*", handler);
   s.Delete(".*", handler);
   s.Post(".*", handler);

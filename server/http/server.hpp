@@ -2,17 +2,25 @@
 // The socket side of the API: a cpp-httplib server that turns each request into an
 // http::Request, calls Api::handle and sends the Response. cpp-httplib's defaults (unlimited
 // payloads, 5 s read timeouts, 8 pool threads) are replaced by the options below; long work runs
-// on the job workers, never on these threads.
+// on the job workers, never on these threads. Here too: bearer-token checks (auth.hpp), CORS,
+// and the frame-stream route, read piecewise through cpp-httplib's content reader (stream.hpp).
 
+#include <atomic>
 #include <cstddef>
 #include <memory>
+#include <optional>
 #include <string>
+#include <vector>
 
 #include "server/http/api.hpp"
+#include "server/http/auth.hpp"
+#include "server/http/stream.hpp"
 
 namespace httplib {
 class Server;
-}
+struct Request;
+class ContentReader;
+}  // namespace httplib
 
 namespace fusion::http {
 
@@ -27,6 +35,14 @@ struct ServerOptions {
   int write_timeout_s = 30;
   int keep_alive_timeout_s = 5;
   int keep_alive_max_requests = 1000;
+  /// POST /v1/scans/{id}/stream bodies read at once; each holds an HTTP thread for its whole
+  /// length, so keep it well below `threads`. More get 503 too_many_streams (Retry-After: 1).
+  int max_streams = 4;
+  StreamLimits stream;
+  /// Bearer tokens (auth.hpp); null: no authentication.
+  std::shared_ptr<const Tokens> tokens;
+  /// Origins answered with CORS headers (and whose OPTIONS preflights are answered); "*" is any.
+  std::vector<std::string> cors_origins;
 };
 
 class HttpServer {
@@ -44,10 +60,16 @@ class HttpServer {
   void stop();
 
  private:
+  Response stream(const httplib::Request& req, const httplib::ContentReader& reader);
+  std::optional<Response> preflight(const Request& r) const;
+  bool allowed_origin(const std::string& origin) const;
+  void add_cors(const Request& r, Response& out) const;
+
   Api& api_;
   ServerOptions options_;
   std::unique_ptr<httplib::Server> server_;
   int port_ = 0;
+  std::atomic<int> streams_{0};
 };
 
 }  // namespace fusion::http

@@ -1,9 +1,13 @@
 #include "server/store/store.hpp"
 
+#include <fcntl.h>
 #include <sqlite3.h>
+#include <unistd.h>
 
+#include <cerrno>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <random>
 #include <set>
 #include <system_error>
@@ -118,6 +122,11 @@ class Store::Connection {
     Stmt& bind_null(int i) {
       sqlite3_bind_null(s_, i);
       return *this;
+    }
+    // Ready to run again with new bindings.
+    void reset() {
+      sqlite3_reset(s_);
+      sqlite3_clear_bindings(s_);
     }
     // True while there is a row.
     bool step() {
@@ -425,6 +434,108 @@ std::int64_t Store::add_frame(const std::string& id, std::string_view depth_png,
     // Not acknowledged: the files go (a crash instead leaves them to recover()).
     remove_quietly(depth_file);
     if (!color_file.empty()) remove_quietly(color_file);
+    throw;
+  }
+}
+
+std::int64_t Store::add_frames(const std::string& id, const std::vector<FrameInput>& frames) {
+  check_id(id);
+  if (frames.empty()) {
+    Lease c(*this);
+    auto r = find(*c.operator->(), id);
+    if (!r || r->kind != Kind::Scan) throw not_found(Kind::Scan, id);
+    return r->frames;
+  }
+  const StepHook h = hook();
+  const fs::path frames_dir = record_dir(Kind::Scan, id) / "frames";
+  std::vector<fs::path> written;
+  std::vector<std::pair<std::string, std::string>> names;  // depth, colour ("" when none)
+  auto write_plain = [&](const fs::path& path, std::string_view bytes) {
+    // No temporary: the name is fresh and no row refers to it until the commit below.
+    int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
+    if (fd < 0) throw std::runtime_error(path.string() + ": create: " + std::strerror(errno));
+    written.push_back(path);
+    std::size_t done = 0;
+    while (done < bytes.size()) {
+      ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
+      if (n < 0 && errno == EINTR) continue;
+      if (n <= 0) {
+        const int err = n < 0 ? errno : EIO;
+        ::close(fd);
+        throw std::runtime_error(path.string() + ": write: " + std::strerror(err));
+      }
+      done += static_cast<std::size_t>(n);
+    }
+    if (::close(fd) != 0)
+      throw std::runtime_error(path.string() + ": close: " + std::strerror(errno));
+  };
+  try {
+    {
+      Lease c(*this);
+      auto r = find(*c.operator->(), id);
+      if (!r || r->kind != Kind::Scan) throw not_found(Kind::Scan, id);
+      if (r->state != kReceiving)
+        throw Conflict("scan " + id + " is " + r->state + ", not receiving frames");
+    }
+    if (h) h("write");
+    for (const FrameInput& f : frames) {
+      if (f.depth_extension != "png" && f.depth_extension != "raw")
+        throw std::invalid_argument("depth extension '" + f.depth_extension +
+                                    "' is not png or raw");
+      const std::string token = random_hex(8);
+      std::string depth_name = token + ".depth." + f.depth_extension, color_name;
+      write_plain(frames_dir / depth_name, f.depth);
+      if (!f.color.empty()) {
+        color_name = token + ".color." + f.color_extension;
+        write_plain(frames_dir / color_name, f.color);
+      }
+      names.emplace_back(std::move(depth_name), std::move(color_name));
+    }
+    // One flush for the whole batch: data and inodes of every file, then the directory entries.
+    if (h) h("fsync");
+    {
+      int fd = ::open(frames_dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+      if (fd < 0) throw std::runtime_error(frames_dir.string() + ": open: " + std::strerror(errno));
+      const int rc = ::syncfs(fd);
+      const int err = errno;
+      ::close(fd);
+      if (rc != 0)
+        throw std::runtime_error(frames_dir.string() + ": syncfs: " + std::strerror(err));
+    }
+    if (h) h("fsync-dir");
+    fsync_dir(frames_dir);
+    Lease c(*this);
+    Transaction t(*c.operator->());
+    auto r = find(*c.operator->(), id);
+    if (!r) throw not_found(Kind::Scan, id);
+    if (r->state != kReceiving)
+      throw Conflict("scan " + id + " is " + r->state + ", not receiving frames");
+    std::int64_t index = r->frames;
+    auto ins = c->prepare(
+        "INSERT INTO frames(record_id, idx, timestamp, pose, depth_file, color_file) "
+        "VALUES(?, ?, ?, ?, ?, ?)");
+    for (std::size_t i = 0; i < frames.size(); ++i, ++index) {
+      ins.reset();
+      ins.bind(1, id).bind(2, index).bind(3, frames[i].timestamp);
+      if (frames[i].pose)
+        ins.bind(4, nlohmann::json(*frames[i].pose).dump());
+      else
+        ins.bind_null(4);
+      ins.bind(5, names[i].first);
+      if (names[i].second.empty())
+        ins.bind_null(6);
+      else
+        ins.bind(6, names[i].second);
+      ins.step();
+    }
+    auto up = c->prepare("UPDATE records SET frames = ?, updated = ? WHERE id = ?");
+    up.bind(1, index).bind(2, now_s()).bind(3, id).step();
+    if (h) h("commit");
+    t.commit();
+    if (h) h("committed");
+    return index;
+  } catch (...) {
+    for (const auto& p : written) remove_quietly(p);
     throw;
   }
 }

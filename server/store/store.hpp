@@ -132,6 +132,22 @@ class Store {
   std::int64_t add_frame(const std::string& id, std::string_view depth_png, std::string_view color,
                          const std::string& color_extension, double timestamp,
                          const std::optional<proto::Pose>& pose);
+  /// One frame for add_frames: the bytes as they will be stored.
+  struct FrameInput {
+    std::string depth;                    // a 16-bit PNG, or raw uint16 little-endian
+    std::string depth_extension = "png";  // "png" or "raw" (FrameRecord::depth_file ends so)
+    std::string color;                    // PNG or JPEG bytes, or empty
+    std::string color_extension;          // "png" or "jpg" when colour is given
+    double timestamp = 0;
+    std::optional<proto::Pose> pose;
+  };
+  /// Group commit of several frames of a receiving scan (the stream route): every file is
+  /// written under a fresh name, then made durable with one syncfs(2) of the data directory's
+  /// filesystem and one directory fsync, then all rows go in one BEGIN IMMEDIATE transaction.
+  /// Returns the scan's frame count. NotFound, or Conflict when the scan is no longer receiving
+  /// (the files are removed again). Files of a batch interrupted by a crash have no row and are
+  /// swept by recover().
+  std::int64_t add_frames(const std::string& id, const std::vector<FrameInput>& frames);
   /// The acknowledged frames of a scan, in order.
   std::vector<FrameRecord> frames(const std::string& id);
 

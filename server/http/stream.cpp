@@ -1,0 +1,300 @@
+#include "server/http/stream.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <cstring>
+
+#include "server/ingest/image.hpp"
+
+namespace fusion::http {
+namespace {
+
+using nlohmann::json;
+
+std::uint32_t le32(const std::string& b) {
+  const auto* p = reinterpret_cast<const unsigned char*>(b.data());
+  return static_cast<std::uint32_t>(p[0]) | (static_cast<std::uint32_t>(p[1]) << 8) |
+         (static_cast<std::uint32_t>(p[2]) << 16) | (static_cast<std::uint32_t>(p[3]) << 24);
+}
+
+[[noreturn]] void bad_stream(const std::string& message) {
+  throw ApiError(400, "bad_stream", message);
+}
+
+std::string size_text(std::uint32_t w, std::uint32_t h) {
+  std::string s = std::to_string(w);
+  s += 'x';
+  s += std::to_string(h);
+  return s;
+}
+
+}  // namespace
+
+void FrameStreamParser::feed(const char* data, std::size_t n, std::vector<Frame>& out) {
+  while (n > 0) {
+    if (state_ == State::End) bad_stream("data after the end marker (a zero header length)");
+    const std::size_t take = std::min(n, need_ - buf_.size());
+    buf_.append(data, take);
+    data += take;
+    n -= take;
+    if (state_ != State::Magic) partial_ += take;
+    if (buf_.size() < need_) continue;
+    // A field is complete.
+    switch (state_) {
+      case State::Magic: {
+        if (std::memcmp(buf_.data(), kStreamMagic, 4) != 0)
+          bad_stream("the body does not start with the frame-stream magic \"FSTR\"");
+        const auto* p = reinterpret_cast<const unsigned char*>(buf_.data());
+        const unsigned version = p[4] | (p[5] << 8);
+        if (version != kStreamVersion)
+          bad_stream("frame-stream version " + std::to_string(version) +
+                     " is not supported (this server reads version 1)");
+        state_ = State::HeaderLength;
+        need_ = 4;
+        break;
+      }
+      case State::HeaderLength: {
+        const std::uint32_t len = le32(buf_);
+        if (len == 0) {
+          state_ = State::End;
+          partial_ = 0;
+          need_ = 1;
+          break;
+        }
+        if (len > kMaxFrameHeaderBytes)
+          bad_stream("frame header of " + std::to_string(len) + " bytes (at most " +
+                     std::to_string(kMaxFrameHeaderBytes) + ")");
+        state_ = State::Header;
+        need_ = len;
+        break;
+      }
+      case State::Header:
+        frame_.header = std::move(buf_);
+        state_ = State::DepthLength;
+        need_ = 4;
+        break;
+      case State::DepthLength: {
+        const std::uint32_t len = le32(buf_);
+        if (len == 0) bad_stream("a frame with an empty depth payload");
+        if (len > max_frame_bytes_)
+          throw ApiError(413, "frame_too_large",
+                         "depth payload of " + std::to_string(len) + " bytes (a frame is at most " +
+                             std::to_string(max_frame_bytes_) + ")");
+        state_ = State::Depth;
+        need_ = len;
+        break;
+      }
+      case State::Depth:
+        frame_.depth = std::move(buf_);
+        state_ = State::ColorLength;
+        need_ = 4;
+        break;
+      case State::ColorLength: {
+        const std::uint32_t len = le32(buf_);
+        if (len > max_frame_bytes_ - frame_.depth.size())
+          throw ApiError(
+              413, "frame_too_large",
+              "depth and colour payloads of " + std::to_string(frame_.depth.size() + len) +
+                  " bytes (a frame is at most " + std::to_string(max_frame_bytes_) + ")");
+        if (len == 0) {
+          out.push_back(std::move(frame_));
+          frame_ = {};
+          partial_ = 0;
+          state_ = State::HeaderLength;
+          need_ = 4;
+        } else {
+          state_ = State::Color;
+          need_ = len;
+        }
+        break;
+      }
+      case State::Color:
+        frame_.color = std::move(buf_);
+        out.push_back(std::move(frame_));
+        frame_ = {};
+        partial_ = 0;
+        state_ = State::HeaderLength;
+        need_ = 4;
+        break;
+      case State::End:
+        break;
+    }
+    buf_.clear();
+  }
+}
+
+StreamUpload::StreamUpload(Api& api, const std::string& scan_id, const StreamLimits& limits)
+    : api_(api), id_(scan_id), limits_(limits), parser_(limits.max_frame_bytes) {
+  if (!store::valid_id(id_))
+    throw ApiError(400, "invalid_id", "'" + id_ + "' is not an id (32 lowercase hex digits)");
+  store::Record rec = api_.store().get(store::Kind::Scan, id_);
+  if (rec.state != store::kReceiving)
+    throw store::Conflict("scan " + id_ + " is " + rec.state + ", not receiving frames");
+  spec_ = daemon::parse_scan_spec(rec.spec);
+  total_ = rec.frames;
+}
+
+// Checks one parsed frame against the scan and queues it for the next batch.
+void StreamUpload::accept(FrameStreamParser::Frame& f) {
+  const std::string where = "frame " + std::to_string(stored_ + pending_.size());
+  json h = json::parse(f.header, nullptr, false);
+  if (h.is_discarded() || !h.is_object())
+    throw ApiError(400, "bad_frame_header", where + ": the header is not a JSON object");
+  store::Store::FrameInput in;
+  in.timestamp =
+      std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+  std::string depth_enc, color_enc = "none";
+  for (const auto& [key, value] : h.items()) {
+    if (key == "timestamp") {
+      if (!value.is_number() || !std::isfinite(value.get<double>()))
+        throw ApiError(400, "bad_frame_header", where + ": timestamp is not a finite number");
+      in.timestamp = value.get<double>();
+    } else if (key == "pose") {
+      if (!value.is_null()) in.pose = parse_pose(value.dump());
+    } else if (key == "depth") {
+      if (!value.is_string() || (value != "raw" && value != "png"))
+        throw ApiError(400, "bad_frame_header", where + ": depth must be \"raw\" or \"png\"");
+      depth_enc = value.get<std::string>();
+    } else if (key == "color") {
+      if (!value.is_string() || (value != "png" && value != "jpeg" && value != "none"))
+        throw ApiError(400, "bad_frame_header",
+                       where + ": color must be \"png\", \"jpeg\" or \"none\"");
+      color_enc = value.get<std::string>();
+    } else {
+      throw ApiError(
+          400, "bad_frame_header",
+          where + ": unknown header field '" + key + "' (known: timestamp, pose, depth, color)");
+    }
+  }
+  if (depth_enc.empty())
+    throw ApiError(400, "bad_frame_header", where + ": depth (\"raw\" or \"png\") is required");
+  if (!in.pose && spec_.reconstruct.poses == pipeline::ReconstructOptions::Poses::Given)
+    throw ApiError(400, "bad_frame_header",
+                   where + ": pose is required, the scan was created with poses \"given\"");
+  const auto& k = spec_.intrinsics;
+  if (depth_enc == "raw") {
+    const std::size_t want = std::size_t{k.width} * k.height * 2;
+    if (f.depth.size() != want)
+      throw ApiError(400, "wrong_size",
+                     where + ": raw depth of " + std::to_string(f.depth.size()) +
+                         " bytes, the scan's " + size_text(k.width, k.height) + " needs " +
+                         std::to_string(want));
+    in.depth_extension = "raw";
+  } else {
+    ingest::Image16 d = ingest::read_png16(f.depth, where + " depth");
+    if (d.width != k.width || d.height != k.height)
+      throw ApiError(400, "wrong_size",
+                     where + ": depth is " + size_text(d.width, d.height) + ", the scan is " +
+                         size_text(k.width, k.height));
+    in.depth_extension = "png";
+  }
+  if (color_enc == "none") {
+    if (!f.color.empty())
+      throw ApiError(400, "bad_frame_header",
+                     where + ": color is \"none\" but a colour payload was sent");
+  } else {
+    if (f.color.empty())
+      throw ApiError(400, "bad_frame_header",
+                     where + ": color is \"" + color_enc + "\" but the colour payload is empty");
+    const bool is_png = f.color.rfind("\x89PNG", 0) == 0;
+    if (is_png != (color_enc == "png"))
+      throw ApiError(400, "invalid_image",
+                     where + ": the colour payload is not a " + color_enc + " image");
+    ingest::Image8 c = ingest::read_color(f.color, where + " color");
+    if (c.width != k.width || c.height != k.height)
+      throw ApiError(400, "wrong_size",
+                     where + ": colour is " + size_text(c.width, c.height) +
+                         ", the depth images are " + size_text(k.width, k.height));
+    in.color_extension = is_png ? "png" : "jpg";
+  }
+  api_.counters().frame(f.depth.size() + f.color.size());
+  in.depth = std::move(f.depth);
+  in.color = std::move(f.color);
+  if (pending_.empty()) pending_since_ = std::chrono::steady_clock::now();
+  pending_.push_back(std::move(in));
+}
+
+void StreamUpload::flush() {
+  if (pending_.empty()) return;
+  total_ = api_.store().add_frames(id_, pending_);
+  stored_ += static_cast<std::int64_t>(pending_.size());
+  pending_.clear();
+}
+
+bool StreamUpload::feed(const char* data, std::size_t n) {
+  if (failed_) return false;
+  try {
+    parsed_.clear();
+    try {
+      parser_.feed(data, n, parsed_);
+    } catch (...) {
+      // Frames completed before the bad bytes are whole: keep them.
+      for (auto& f : parsed_) accept(f);
+      throw;
+    }
+    for (auto& f : parsed_) accept(f);
+    parsed_.clear();
+    const auto waited = std::chrono::steady_clock::now() - pending_since_;
+    if (pending_.size() >= limits_.batch_frames ||
+        (!pending_.empty() && waited >= std::chrono::milliseconds(limits_.batch_ms)))
+      flush();
+    return true;
+  } catch (const ApiError& e) {
+    error_ = error_response(e.status(), e.code(), e.what());
+  } catch (const ingest::ImageError& e) {
+    error_ = error_response(400, "invalid_image", e.what());
+  } catch (const store::Conflict& e) {
+    error_ = error_response(409, "conflict", e.what());
+  } catch (const store::NotFound& e) {
+    error_ = error_response(404, "not_found", e.what());
+  } catch (const std::exception& e) {
+    error_ = error_response(500, "internal", e.what());
+  }
+  failed_ = true;
+  parsed_.clear();
+  // Whatever was whole and valid before the error is kept (as on a disconnect).
+  try {
+    flush();
+  } catch (const std::exception& e) {
+    pending_.clear();
+    error_ = error_response(500, "internal", e.what());
+  }
+  return false;
+}
+
+Response StreamUpload::with_counts(Response r) const {
+  json j = json::parse(r.body, nullptr, false);
+  if (j.is_object()) {
+    j["frames_received"] = stored_;
+    j["frames"] = total_;
+    r.body = j.dump();
+    r.body += '\n';
+  }
+  return r;
+}
+
+Response StreamUpload::finish(bool body_complete) {
+  if (failed_) return with_counts(error_);
+  try {
+    flush();
+  } catch (const store::Conflict& e) {
+    return with_counts(error_response(409, "conflict", e.what()));
+  } catch (const std::exception& e) {
+    return with_counts(error_response(500, "internal", e.what()));
+  }
+  if (parser_.ended()) {
+    Response r;
+    r.status = 200;
+    r.body = json{{"id", id_}, {"frames_received", stored_}, {"frames", total_}}.dump();
+    r.body += '\n';
+    return r;
+  }
+  std::string m = body_complete ? "the body ended without the end marker"
+                                : "the connection broke before the end marker";
+  if (parser_.partial_bytes() > 0)
+    m += "; the last frame was incomplete (" + std::to_string(parser_.partial_bytes()) +
+         " bytes) and was dropped";
+  return with_counts(error_response(400, "truncated_stream", m));
+}
+
+}  // namespace fusion::http

@@ -1,0 +1,104 @@
+#pragma once
+// POST /v1/scans/{id}/stream: many frames in one (chunked) request body in the framed binary
+// format of proto/frame-stream.md. The body is consumed piecewise as it arrives (never buffered
+// whole): FrameStreamParser cuts it into frames, StreamUpload checks each against the scan and
+// group-commits them to the store, one durable batch per `batch_frames` frames or `batch_ms`
+// milliseconds. Socket-free, so the tests drive it directly; server.cpp feeds it from
+// cpp-httplib's content reader.
+
+#include <chrono>
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "server/daemon/spec.hpp"
+#include "server/http/api.hpp"
+
+namespace fusion::http {
+
+/// The stream's 8-byte preamble: magic "FSTR", then version 1 as uint16 little-endian, then two
+/// reserved zero bytes.
+inline constexpr char kStreamMagic[4] = {'F', 'S', 'T', 'R'};
+inline constexpr std::uint16_t kStreamVersion = 1;
+/// The largest per-frame JSON header.
+inline constexpr std::size_t kMaxFrameHeaderBytes = 64 * 1024;
+/// The media type of a stream body (application/octet-stream is accepted too).
+inline constexpr const char* kStreamMediaType = "application/vnd.fusiond.frame-stream";
+
+struct StreamLimits {
+  std::size_t max_frame_bytes = 32u << 20;  // depth + colour payloads of one frame; more: 413
+  std::size_t batch_frames = 32;            // commit after this many frames ...
+  int batch_ms = 200;                       // ... or once the oldest pending one waited this long
+};
+
+/// Incremental parser of the frame-stream format: bytes in, whole frames out.
+class FrameStreamParser {
+ public:
+  struct Frame {
+    std::string header;  // the JSON text
+    std::string depth, color;
+  };
+
+  explicit FrameStreamParser(std::size_t max_frame_bytes) : max_frame_bytes_(max_frame_bytes) {}
+
+  /// Consumes `n` bytes, appending each frame completed by them to `out`. Throws ApiError:
+  /// 400 bad_stream (wrong magic or version, an empty or oversized header, data after the end
+  /// marker), 413 frame_too_large (payloads over max_frame_bytes, refused from their lengths,
+  /// before they are read).
+  void feed(const char* data, std::size_t n, std::vector<Frame>& out);
+  /// Whether the end marker (a zero header length) has been read.
+  bool ended() const { return state_ == State::End; }
+  /// Bytes of a frame begun but not finished (0 at a frame boundary).
+  std::size_t partial_bytes() const { return partial_; }
+
+ private:
+  enum class State { Magic, HeaderLength, Header, DepthLength, Depth, ColorLength, Color, End };
+  State state_ = State::Magic;
+  std::size_t max_frame_bytes_;
+  std::string buf_;          // the bytes of the current field read so far
+  std::size_t need_ = 8;     // the current field's length
+  std::size_t partial_ = 0;  // bytes of the current frame
+  Frame frame_;
+};
+
+/// One stream upload into a receiving scan.
+class StreamUpload {
+ public:
+  /// Throws store::NotFound / store::Conflict (not a receiving scan) before any byte is read.
+  StreamUpload(Api& api, const std::string& scan_id, const StreamLimits& limits);
+
+  /// Consumes body bytes; false once an error stopped the upload (the rest of the body is then
+  /// to be ignored, and finish() answers with the error).
+  bool feed(const char* data, std::size_t n);
+  /// The body is over: `body_complete` false when the connection broke or timed out. Commits
+  /// the frames received whole so far and answers: 200 with the counts when the end marker was
+  /// read, the error of feed() when it failed, 400 truncated_stream otherwise. Every answer
+  /// (errors too) carries "frames_received" (stored by this request) and "frames" (the scan's
+  /// total).
+  Response finish(bool body_complete);
+
+  /// Frames stored by this request so far.
+  std::int64_t frames_received() const { return stored_; }
+
+ private:
+  void accept(FrameStreamParser::Frame& f);
+  void flush();
+  Response with_counts(Response r) const;
+
+  Api& api_;
+  std::string id_;
+  StreamLimits limits_;
+  daemon::ScanSpec spec_;
+  FrameStreamParser parser_;
+  std::vector<FrameStreamParser::Frame> parsed_;
+  std::vector<store::Store::FrameInput> pending_;
+  std::chrono::steady_clock::time_point pending_since_;
+  std::int64_t stored_ = 0, total_ = 0;
+  bool failed_ = false;
+  Response error_;
+};
+
+}  // namespace fusion::http

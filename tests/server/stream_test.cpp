@@ -1,0 +1,422 @@
+// The frame-stream route and the token/CORS rules over real loopback HTTP: a whole stream of a
+// synthetic scan (raw and PNG depth) reconstructed to a mesh, with its commits grouped; a stream
+// cut mid-frame (only whole frames kept, the count in GET); garbage and oversize frames; the
+// concurrent-stream cap while polling still works; tokens (401/403) and CORS preflights.
+
+#include <gtest/gtest.h>
+#include <httplib.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <filesystem>
+#include <mutex>
+#include <set>
+#include <thread>
+
+#include "server/http/server.hpp"
+#include "server/http/stream_writer.hpp"
+#include "tests/server/scan_support.hpp"
+#include "tests/support/gpu_test.hpp"
+
+namespace fusion::http {
+namespace {
+
+namespace fs = std::filesystem;
+namespace sw = stream_writer;
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+const char* kType = "application/vnd.fusiond.frame-stream";
+const std::string kWrite = "write-token-0123456789";
+const std::string kRead = "read-token-0123456789ab";
+
+// The stream bytes of frames [0, n): even frames raw depth, odd frames PNG depth, PNG colour.
+std::string frames_bytes(const std::vector<test::UploadFrame>& frames, std::size_t n) {
+  std::string out;
+  for (std::size_t i = 0; i < n; ++i) {
+    const auto& f = frames[i];
+    if (i % 2 == 0) {
+      const auto depth = ingest::read_png16(f.depth_png, "test");
+      out += sw::frame("raw", sw::raw_depth(depth.pixels), "png", f.color_png, f.timestamp, f.pose);
+    } else {
+      out += sw::frame("png", f.depth_png, "png", f.color_png, f.timestamp, f.pose);
+    }
+  }
+  return out;
+}
+
+// POSTs `body` chunked, in pieces of `piece` bytes.
+httplib::Result post_chunked(httplib::Client& c, const std::string& id, const std::string& body,
+                             std::size_t piece = 7000) {
+  return c.Post(("/v1/scans/" + id + "/stream").c_str(),
+                [&body, piece](std::size_t offset, httplib::DataSink& sink) {
+                  if (offset >= body.size()) {
+                    sink.done();
+                    return true;
+                  }
+                  sink.write(body.data() + offset, std::min(piece, body.size() - offset));
+                  return true;
+                },
+                kType);
+}
+
+json body_of(const httplib::Result& r) {
+  EXPECT_TRUE(r) << httplib::to_string(r.error());
+  if (!r) return {};
+  json j = json::parse(r->body, nullptr, false);
+  EXPECT_FALSE(j.is_discarded()) << r->body;
+  return j;
+}
+
+class StreamTest : public test::GpuTest {
+ protected:
+  void SetUp() override {
+    GpuTest::SetUp();
+    dir = fs::temp_directory_path() /
+          ("fusiond-stream-" + std::to_string(::getpid()) + "-" +
+           ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(dir);
+    store = std::make_unique<store::Store>(dir);
+    workers = std::make_unique<daemon::Workers>(*store, ctx, "", metrics, 1);
+    api = std::make_unique<Api>(*store, workers.get(), metrics, ctx, "");
+    k = test::small_intrinsics();
+    options.port = 0;
+    options.threads = 8;
+    options.max_streams = 2;
+    options.stream.max_frame_bytes = 1u << 20;
+    options.stream.batch_frames = 4;
+    options.stream.batch_ms = 60000;
+  }
+  void start() {
+    server = std::make_unique<HttpServer>(*api, options);
+    server->bind();
+    workers->start();
+    serving = std::thread([this] { server->serve(); });
+    client = std::make_unique<httplib::Client>("127.0.0.1", server->port());
+    client->set_read_timeout(60, 0);
+    if (options.tokens) client->set_bearer_token_auth(kWrite.c_str());
+  }
+  void TearDown() override {
+    if (server) {
+      server->stop();
+      serving.join();
+    }
+    workers->stop();
+    client.reset();
+    server.reset();
+    api.reset();
+    workers.reset();
+    store.reset();
+    fs::remove_all(dir);
+    GpuTest::TearDown();
+  }
+  std::string create_scan(const json& extra = {{"poses", "given"}}) {
+    auto r = client->Post("/v1/scans", test::scan_request(k, extra).dump(), "application/json");
+    EXPECT_TRUE(r);
+    EXPECT_EQ(r->status, 201) << r->body;
+    return json::parse(r->body)["id"];
+  }
+  std::int64_t frame_count(const std::string& id) {
+    auto r = client->Get(("/v1/scans/" + id).c_str());
+    return r && r->status == 200 ? json::parse(r->body)["frames"].get<std::int64_t>() : -1;
+  }
+
+  fs::path dir;
+  daemon::Metrics metrics;
+  std::unique_ptr<store::Store> store;
+  std::unique_ptr<daemon::Workers> workers;
+  std::unique_ptr<Api> api;
+  ServerOptions options;
+  std::unique_ptr<HttpServer> server;
+  std::thread serving;
+  std::unique_ptr<httplib::Client> client;
+  proto::Intrinsics k;
+};
+
+TEST_F(StreamTest, WholeStreamIsStoredInGroupCommitsAndReconstructed) {
+  start();
+  const auto frames = test::synthetic_scan(6, k);
+  const std::string id = create_scan();
+  std::mutex m;
+  std::vector<std::string> steps;
+  store->set_step_hook([&](std::string_view s) {
+    std::lock_guard lock(m);
+    steps.emplace_back(s);
+  });
+  const json j =
+      body_of(post_chunked(*client, id, sw::preamble() + frames_bytes(frames, 6) + sw::end()));
+  EXPECT_EQ(j["frames_received"], 6) << j.dump();
+  EXPECT_EQ(j["frames"], 6) << j.dump();
+  store->set_step_hook({});
+  // Batches of 4: two commits for six frames, each after its files were flushed.
+  const std::vector<std::string> batch = {"write", "fsync", "fsync-dir", "commit", "committed"};
+  std::vector<std::string> want = batch;
+  want.insert(want.end(), batch.begin(), batch.end());
+  EXPECT_EQ(steps, want);
+
+  auto stored = store->frames(id);
+  ASSERT_EQ(stored.size(), 6u);
+  for (std::size_t i = 0; i < stored.size(); ++i) {
+    EXPECT_EQ(stored[i].depth_file.extension(), i % 2 ? ".png" : ".raw") << i;
+    EXPECT_NEAR(stored[i].timestamp, frames[i].timestamp, 1e-9);
+    ASSERT_TRUE(stored[i].pose);
+    for (int e = 0; e < 16; ++e) EXPECT_NEAR((*stored[i].pose)[e], frames[i].pose[e], 1e-12);
+  }
+  // The raw frame reads back bit-exactly as the depth it came from.
+  daemon::StoreFrameSource source(stored, k, 5000, "room");
+  const auto depth0 = ingest::read_png16(frames[0].depth_png, "f0");
+  EXPECT_EQ(source.frame(0).depth, depth0.pixels);
+
+  auto fin = client->Post(("/v1/scans/" + id + "/finish").c_str());
+  ASSERT_TRUE(fin);
+  ASSERT_EQ(fin->status, 202) << fin->body;
+  json done;
+  for (auto t0 = Clock::now(); Clock::now() - t0 < std::chrono::seconds(120);) {
+    done = json::parse(client->Get(("/v1/scans/" + id).c_str())->body);
+    if (done["state"] == "done" || done["state"] == "failed") break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  ASSERT_EQ(done["state"], "done") << done.dump();
+  auto mesh = client->Get(("/v1/scans/" + id + "/mesh").c_str());
+  ASSERT_TRUE(mesh);
+  EXPECT_EQ(mesh->status, 200);
+  EXPECT_GT(mesh->body.size(), 1000u);
+}
+
+TEST_F(StreamTest, CutMidFrameKeepsOnlyWholeFramesAndGetSaysHowMany) {
+  start();
+  const auto frames = test::synthetic_scan(4, k);
+  const std::string id = create_scan();
+  const std::string whole = sw::preamble() + frames_bytes(frames, 3);
+  const std::string fourth = frames_bytes(std::vector{frames[3]}, 1);
+  const std::string body = whole + fourth.substr(0, fourth.size() / 2);
+  // The client goes away mid-frame: the provider cancels after sending the bytes above.
+  auto r = client->Post(("/v1/scans/" + id + "/stream").c_str(),
+                        [&](std::size_t offset, httplib::DataSink& sink) {
+                          if (offset >= body.size()) {
+                            std::this_thread::sleep_for(std::chrono::milliseconds(100));
+                            return false;
+                          }
+                          sink.write(body.data() + offset, body.size() - offset);
+                          return true;
+                        },
+                        kType);
+  EXPECT_FALSE(r);
+  std::int64_t n = -1;
+  for (auto t0 = Clock::now(); Clock::now() - t0 < std::chrono::seconds(10);) {
+    if ((n = frame_count(id)) == 3) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  EXPECT_EQ(n, 3);
+  std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  EXPECT_EQ(frame_count(id), 3);
+  EXPECT_EQ(store->frames(id).size(), 3u);
+  // No file of the dropped frame is left behind.
+  std::size_t files = 0;
+  for (const auto& e : fs::directory_iterator(dir / "scans" / id / "frames"))
+    files += e.is_regular_file();
+  EXPECT_EQ(files, 6u);
+
+  // A body that simply ends without the end marker (connection intact): 400, counts in it.
+  auto t = client->Post(("/v1/scans/" + id + "/stream").c_str(), body, kType);
+  json j = body_of(t);
+  EXPECT_EQ(t->status, 400);
+  EXPECT_EQ(j["error"]["code"], "truncated_stream") << j.dump();
+  EXPECT_EQ(j["frames_received"], 3);
+  EXPECT_EQ(j["frames"], 6);
+}
+
+TEST_F(StreamTest, GarbageAndOversizeFramesAre4xxAndKeepTheWholeFramesBefore) {
+  start();
+  const auto frames = test::synthetic_scan(2, k);
+  const std::string id = create_scan();
+  {
+    auto r = post_chunked(*client, id, "GARBAGE, NOT A FRAME STREAM AT ALL");
+    json j = body_of(r);
+    EXPECT_EQ(r->status, 400);
+    EXPECT_EQ(j["error"]["code"], "bad_stream");
+    EXPECT_EQ(j["frames"], 0);
+  }
+  {
+    // One good frame, then a header that is not JSON.
+    std::string bad;
+    sw::put_u32(bad, 9);
+    bad += "{not json";
+    sw::put_u32(bad, 4);
+    bad += "abcd";
+    sw::put_u32(bad, 0);
+    auto r = post_chunked(*client, id, sw::preamble() + frames_bytes(frames, 1) + bad + sw::end());
+    json j = body_of(r);
+    EXPECT_EQ(r->status, 400);
+    EXPECT_EQ(j["error"]["code"], "bad_frame_header") << j.dump();
+    EXPECT_EQ(j["frames_received"], 1);
+    EXPECT_EQ(frame_count(id), 1);
+  }
+  {
+    // Raw depth of the wrong size, and an unknown header field.
+    auto r = post_chunked(
+        *client, id,
+        sw::preamble() + sw::frame("raw", "abcd", "none", "", 1, frames[0].pose) + sw::end());
+    EXPECT_EQ(body_of(r)["error"]["code"], "wrong_size");
+    std::string h = R"({"depth":"png","colour":"png"})", body = sw::preamble();
+    sw::put_u32(body, static_cast<std::uint32_t>(h.size()));
+    body += h;
+    sw::put_u32(body, 4);
+    body += "abcd";
+    sw::put_u32(body, 0);
+    r = post_chunked(*client, id, body + sw::end());
+    json j = body_of(r);
+    EXPECT_EQ(r->status, 400);
+    EXPECT_NE(j["error"]["message"].get<std::string>().find("colour"), std::string::npos);
+  }
+  {
+    // A depth payload announced at 2 MiB (the limit is 1 MiB): refused from its length.
+    std::string body = sw::preamble(), h = R"({"depth":"raw"})";
+    sw::put_u32(body, static_cast<std::uint32_t>(h.size()));
+    body += h;
+    sw::put_u32(body, 2u << 20);
+    body += std::string(1000, 'x');
+    auto r = post_chunked(*client, id, body);
+    json j = body_of(r);
+    EXPECT_EQ(r->status, 413);
+    EXPECT_EQ(j["error"]["code"], "frame_too_large");
+  }
+  EXPECT_EQ(frame_count(id), 1);
+  // Streams need a receiving scan.
+  auto r = post_chunked(*client, "0123456789abcdef0123456789abcdef", sw::preamble() + sw::end());
+  EXPECT_EQ(r->status, 404);
+  auto fin = client->Post(("/v1/scans/" + id + "/finish").c_str());
+  r = post_chunked(*client, id, sw::preamble() + frames_bytes(frames, 1) + sw::end());
+  EXPECT_EQ(r->status, 409) << r->body;
+  EXPECT_EQ(client->Post(("/v1/scans/" + id + "/cancel").c_str())->status, 200);
+}
+
+TEST_F(StreamTest, StreamsBeyondTheCapGet503WhilePollingGoesOn) {
+  options.max_streams = 1;
+  options.stream.batch_frames = 1;
+  start();
+  const auto frames = test::synthetic_scan(2, k);
+  const std::string id = create_scan();
+  const std::string first = sw::preamble() + frames_bytes(frames, 1);
+  std::atomic<bool> release{false};
+  std::thread holder([&] {
+    httplib::Client c("127.0.0.1", server->port());
+    c.set_read_timeout(30, 0);
+    auto r = c.Post(("/v1/scans/" + id + "/stream").c_str(),
+                    [&](std::size_t offset, httplib::DataSink& sink) {
+                      if (offset == 0) {
+                        sink.write(first.data(), first.size());
+                        return true;
+                      }
+                      while (!release) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+                      const std::string end = sw::end();
+                      sink.write(end.data(), end.size());
+                      sink.done();
+                      return true;
+                    },
+                    kType);
+    EXPECT_TRUE(r);
+    if (r) {
+      EXPECT_EQ(r->status, 200) << r->body;
+    }
+  });
+  // Once the first frame is committed the stream surely holds its slot.
+  for (auto t0 = Clock::now(); Clock::now() - t0 < std::chrono::seconds(10);) {
+    if (frame_count(id) == 1) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  ASSERT_EQ(frame_count(id), 1);
+  auto r = post_chunked(*client, id, sw::preamble() + frames_bytes(frames, 1) + sw::end());
+  json j = body_of(r);
+  EXPECT_EQ(r->status, 503);
+  EXPECT_EQ(j["error"]["code"], "too_many_streams");
+  EXPECT_EQ(r->get_header_value("Retry-After"), "1");
+  // Polls are answered meanwhile, quickly.
+  for (int i = 0; i < 20; ++i) {
+    const auto t = Clock::now();
+    EXPECT_EQ(frame_count(id), 1);
+    EXPECT_LT(std::chrono::duration<double>(Clock::now() - t).count(), 1.0);
+  }
+  release = true;
+  holder.join();
+  // The slot is free again.
+  r = post_chunked(*client, id, sw::preamble() + frames_bytes(frames, 1) + sw::end());
+  EXPECT_EQ(r->status, 200) << r->body;
+  EXPECT_EQ(frame_count(id), 2);
+}
+
+TEST_F(StreamTest, TokensGateReadsAndWritesAndCorsAnswersPreflights) {
+  options.tokens = std::make_shared<Tokens>(
+      Tokens::parse("# fusiond tokens\nwrite " + kWrite + "\nread " + kRead + "\n", "tokens"));
+  options.cors_origins = {"http://dash.example"};
+  start();
+  httplib::Client anon("127.0.0.1", server->port()), reader("127.0.0.1", server->port()),
+      wrong("127.0.0.1", server->port());
+  reader.set_bearer_token_auth(kRead.c_str());
+  wrong.set_bearer_token_auth("not-a-known-token-at-all");
+  auto expect_error = [](const httplib::Result& r, int status, const std::string& code) {
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, status) << r->body;
+    EXPECT_EQ(json::parse(r->body)["error"]["code"], code);
+  };
+  EXPECT_EQ(anon.Get("/healthz")->status, 200);
+  auto r = anon.Get("/v1/scans");
+  expect_error(r, 401, "unauthorized");
+  EXPECT_NE(r->get_header_value("WWW-Authenticate").find("Bearer"), std::string::npos);
+  expect_error(wrong.Get("/v1/scans"), 401, "invalid_token");
+  expect_error(anon.Get("/metrics"), 401, "unauthorized");
+  EXPECT_EQ(reader.Get("/v1/scans")->status, 200);
+  const std::string body = test::scan_request(k).dump();
+  expect_error(anon.Post("/v1/scans", body, "application/json"), 401, "unauthorized");
+  expect_error(reader.Post("/v1/scans", body, "application/json"), 403, "forbidden");
+  const std::string id = create_scan();  // the write token
+  EXPECT_EQ(reader.Get(("/v1/scans/" + id).c_str())->status, 200);
+  expect_error(
+      reader.Post(("/v1/scans/" + id + "/stream").c_str(), sw::preamble() + sw::end(), kType), 403,
+      "forbidden");
+  expect_error(
+      anon.Post(("/v1/scans/" + id + "/stream").c_str(), sw::preamble() + sw::end(), kType), 401,
+      "unauthorized");
+  expect_error(reader.Delete(("/v1/scans/" + id).c_str()), 403, "forbidden");
+  expect_error(reader.Post(("/v1/scans/" + id + "/finish").c_str()), 403, "forbidden");
+  EXPECT_EQ(frame_count(id), 0);
+  auto s = client->Post(("/v1/scans/" + id + "/stream").c_str(), sw::preamble() + sw::end(), kType);
+  EXPECT_EQ(s->status, 200) << s->body;
+  EXPECT_EQ(client->Delete(("/v1/scans/" + id).c_str())->status, 204);
+
+  // CORS: a preflight from the allowed origin, and none for another.
+  httplib::Headers pre = {{"Origin", "http://dash.example"},
+                          {"Access-Control-Request-Method", "POST"},
+                          {"Access-Control-Request-Headers", "authorization"}};
+  auto o = anon.Options("/v1/scans", pre);
+  ASSERT_TRUE(o);
+  EXPECT_EQ(o->status, 204);
+  EXPECT_EQ(o->get_header_value("Access-Control-Allow-Origin"), "http://dash.example");
+  EXPECT_NE(o->get_header_value("Access-Control-Allow-Headers").find("Authorization"),
+            std::string::npos);
+  auto g = reader.Get("/v1/scans", {{"Origin", "http://dash.example"}});
+  EXPECT_EQ(g->get_header_value("Access-Control-Allow-Origin"), "http://dash.example");
+  g = reader.Get("/v1/scans", {{"Origin", "http://evil.example"}});
+  EXPECT_FALSE(g->has_header("Access-Control-Allow-Origin"));
+}
+
+TEST(Tokens, FilesAreCheckedLineByLine) {
+  const Tokens t = Tokens::parse("write " + kWrite + "\r\n\n  # comment\nread " + kRead, "f");
+  EXPECT_EQ(t.size(), 2u);
+  EXPECT_EQ(t.find(kWrite), Access::Write);
+  EXPECT_EQ(t.find(kRead), Access::Read);
+  EXPECT_FALSE(t.find("write"));
+  EXPECT_THROW(Tokens::parse("admin " + kWrite, "f"), std::invalid_argument);
+  EXPECT_THROW(Tokens::parse("write short", "f"), std::invalid_argument);
+  EXPECT_THROW(Tokens::parse("write " + kWrite + " extra", "f"), std::invalid_argument);
+  EXPECT_THROW(Tokens::parse("# nothing\n", "f"), std::invalid_argument);
+  EXPECT_THROW(Tokens::parse("write " + kWrite + "\nread " + kWrite, "f"), std::invalid_argument);
+  EXPECT_THROW(Tokens::load("/nonexistent/tokens"), std::invalid_argument);
+  EXPECT_TRUE(is_loopback("127.0.0.1"));
+  EXPECT_TRUE(is_loopback("localhost"));
+  EXPECT_FALSE(is_loopback("0.0.0.0"));
+}
+
+}  // namespace
+}  // namespace fusion::http
