@@ -24,9 +24,10 @@ target_link_libraries(fusion_pipeline PRIVATE Eigen3::Eigen PUBLIC fusion_gpu_fu
 
 # server/cli: the `fusion` command.
 add_executable(fusion cli/main.cpp cli/args.cpp cli/info.cpp cli/mesh_commands.cpp
-                      cli/reconstruct_command.cpp cli/enhance_command.cpp cli/kinect_commands.cpp)
+                      cli/reconstruct_command.cpp cli/enhance_command.cpp cli/kinect_commands.cpp
+                      cli/upload_command.cpp)
 target_link_libraries(fusion PRIVATE fusion_vk fusion_mesh fusion_pipeline
-                                     nlohmann_json::nlohmann_json)
+                                     nlohmann_json::nlohmann_json PkgConfig::HTTPLIB)
 # The binary lands at build/fusion, the path the README uses.
 set_target_properties(fusion PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
 

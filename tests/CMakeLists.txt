@@ -84,6 +84,8 @@ gtest_discover_tests(http_tests
 add_executable(stream_tests server/stream_test.cpp)
 target_link_libraries(stream_tests PRIVATE fusion_http fusion_test_support fusion_synthetic
                                            GTest::gtest_main)
+target_compile_definitions(stream_tests PRIVATE FUSION_BINARY="$<TARGET_FILE:fusion>")
+add_dependencies(stream_tests fusion)
 gtest_discover_tests(stream_tests
   PROPERTIES ENVIRONMENT "FUSION_VK_VALIDATION=1"
   DISCOVERY_MODE PRE_TEST)

@@ -10,6 +10,7 @@
 #include "server/cli/kinect_commands.hpp"
 #include "server/cli/mesh_commands.hpp"
 #include "server/cli/reconstruct_command.hpp"
+#include "server/cli/upload_command.hpp"
 
 namespace {
 
@@ -25,6 +26,7 @@ void usage(std::ostream& out) {
          "  enhance    butterfly subdivision and colour equalization of a mesh\n"
          "  capture    record a live Kinect v1 over libusb into a .kcap file\n"
          "  kinect-replay  decode a .kcap capture into a 7-Scenes-style folder\n"
+         "  upload     stream a dataset or capture to fusiond, download the mesh\n"
          "run 'fusion <command> --help' for a command's options\n";
 }
 
@@ -45,6 +47,7 @@ int main(int argc, char** argv) {
     if (command == "enhance") return fusion::cli::run_enhance(argc, argv);
     if (command == "capture") return fusion::cli::run_capture(argc, argv);
     if (command == "kinect-replay") return fusion::cli::run_kinect_replay(argc, argv);
+    if (command == "upload") return fusion::cli::run_upload(argc, argv);
     if (command == "-h" || command == "--help" || command == "help") {
       usage(std::cout);
       return 0;

@@ -5,11 +5,16 @@
 
 #include <gtest/gtest.h>
 #include <httplib.h>
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <atomic>
 #include <chrono>
 #include <filesystem>
+#include <fstream>
 #include <mutex>
 #include <set>
 #include <thread>
@@ -399,6 +404,84 @@ TEST_F(StreamTest, TokensGateReadsAndWritesAndCorsAnswersPreflights) {
   EXPECT_EQ(g->get_header_value("Access-Control-Allow-Origin"), "http://dash.example");
   g = reader.Get("/v1/scans", {{"Origin", "http://evil.example"}});
   EXPECT_FALSE(g->has_header("Access-Control-Allow-Origin"));
+}
+
+// A TUM-style folder of the synthetic frames (rgb.txt, depth.txt, PNGs; no ground truth).
+void write_tum(const fs::path& d, const std::vector<test::UploadFrame>& frames) {
+  fs::create_directories(d / "rgb");
+  fs::create_directories(d / "depth");
+  std::ofstream rgb(d / "rgb.txt"), depth(d / "depth.txt");
+  rgb << "# color images\n# file: 'synthetic'\n# timestamp filename\n";
+  depth << "# depth maps\n# file: 'synthetic'\n# timestamp filename\n";
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    char t[32];
+    std::snprintf(t, sizeof t, "%.6f", 1000 + 0.1 * static_cast<double>(i));
+    std::ofstream(d / "rgb" / (std::string(t) + ".png"), std::ios::binary) << frames[i].color_png;
+    std::ofstream(d / "depth" / (std::string(t) + ".png"), std::ios::binary) << frames[i].depth_png;
+    rgb << t << " rgb/" << t << ".png\n";
+    depth << t << " depth/" << t << ".png\n";
+  }
+}
+
+std::string slurp(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+
+TEST_F(StreamTest, FusionUploadStreamsATumFolderAndDownloadsTheEnhancedMesh) {
+  start();
+  const fs::path tum = dir.string() + "-tum";
+  fs::remove_all(tum);
+  write_tum(tum, test::synthetic_scan(5, k));
+  const fs::path out = tum / "room.ply";
+  const std::string base = std::string(FUSION_BINARY) + " upload " + tum.string() +
+                           " --intrinsics 131.25,131.25,79.5,59.5 --voxel-size 0.025" +
+                           " --volume-size 1.6 --timeout 120";
+  const std::string cmd = base + " --server http://127.0.0.1:" + std::to_string(server->port()) +
+                          " -o " + out.string() + " >" + (tum / "stdout").string() + " 2>" +
+                          (tum / "stderr").string();
+  const int rc = std::system(cmd.c_str());
+  const std::string err = slurp(tum / "stderr");
+  ASSERT_EQ(rc, 0) << err;
+  const json summary = json::parse(slurp(tum / "stdout"));
+  EXPECT_EQ(summary["frames"], 5);
+  const std::string id = summary["id"];
+  EXPECT_EQ(store->frames(id).size(), 5u);
+  // The enhanced mesh, as the server has it.
+  auto mesh = client->Get(("/v1/scans/" + id + "/mesh?variant=enhanced").c_str());
+  ASSERT_TRUE(mesh);
+  EXPECT_EQ(slurp(out), mesh->body);
+  EXPECT_GT(mesh->body.size(), 1000u);
+  // Not a terminal: a line per 10% of the upload and of the job.
+  auto count = [&](const std::string& s) {
+    std::size_t n = 0;
+    for (auto p = err.find(s); p != std::string::npos; p = err.find(s, p + 1)) ++n;
+    return n;
+  };
+  EXPECT_EQ(count("\nupload: "), 10u) << err;
+  EXPECT_NE(err.find("upload: 100% 5/5 frames"), std::string::npos) << err;
+  EXPECT_NE(err.find("reconstruct: 100%"), std::string::npos) << err;
+
+  // A server that is not there: a clear failure, exit status 1.
+  // A port nobody listens on: bound (never listened) and closed again.
+  int port = 0;
+  {
+    const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    socklen_t len = sizeof a;
+    ASSERT_EQ(::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
+    ASSERT_EQ(::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len), 0);
+    port = ntohs(a.sin_port);
+    ::close(fd);
+  }
+  const std::string gone = base + " --server http://127.0.0.1:" + std::to_string(port) + " -o " +
+                           out.string() + " 2>" + (tum / "stderr2").string();
+  const int rc2 = std::system(gone.c_str());
+  EXPECT_TRUE(WIFEXITED(rc2) && WEXITSTATUS(rc2) == 1) << rc2;
+  EXPECT_NE(slurp(tum / "stderr2").find("went away"), std::string::npos) << slurp(tum / "stderr2");
+  fs::remove_all(tum);
 }
 
 TEST(Tokens, FilesAreCheckedLineByLine) {
