@@ -3,7 +3,8 @@
 // device) behind its real HTTP server on loopback; clients are cpp-httplib.
 //   1. multipart uploads of one 640x480 frame (16-bit depth PNG + colour as JPEG or PNG),
 //      repeated, by 1 and by 4 concurrent clients, no job running: frames/s and latency;
-//   2. GET /v1/scans/{id} polls while a scan job of those frames runs: p50/p99 latency.
+//   2. frame streams (POST /v1/scans/{id}/stream) of raw and of PNG depth: frames/s;
+//   3. GET /v1/scans/{id} polls while a scan job of those frames runs: p50/p99 latency.
 // Prints one JSON object per line.
 
 #include <httplib.h>
@@ -19,6 +20,7 @@
 
 #include "bench_util.hpp"
 #include "server/http/server.hpp"
+#include "server/http/stream_writer.hpp"
 #include "tests/ingest/test_jpeg.hpp"
 #include "tests/server/scan_support.hpp"
 
@@ -118,6 +120,48 @@ int main(int argc, char** argv) {
                        .dump()
                 << std::endl;
     }
+  }
+
+  // Frame streams (proto/frame-stream.md): one chunked request of frames_per_run frames, raw or
+  // PNG depth, JPEG colour, group-committed by the server (default batches of 32 / 200 ms).
+  const std::string raw = http::stream_writer::raw_depth(f.depth);
+  for (const auto& [depth_name, depth_bytes] : {std::pair{"raw", raw}, std::pair{"png", depth}}) {
+    const std::string id = new_scan();
+    const std::string one =
+        http::stream_writer::frame(depth_name, depth_bytes, "jpeg", jpg, 0, std::nullopt);
+    httplib::Client cl("127.0.0.1", server.port());
+    cl.set_read_timeout(600, 0);
+    int sent = 0;
+    const auto t0 = bench::Clock::now();
+    auto r = cl.Post(("/v1/scans/" + id + "/stream").c_str(),
+                     [&](std::size_t offset, httplib::DataSink& sink) {
+                       if (offset == 0) {
+                         const std::string p = http::stream_writer::preamble();
+                         sink.write(p.data(), p.size());
+                       }
+                       if (sent < frames_per_run) {
+                         ++sent;
+                         return sink.write(one.data(), one.size());
+                       }
+                       const std::string e = http::stream_writer::end();
+                       sink.write(e.data(), e.size());
+                       sink.done();
+                       return true;
+                     },
+                     http::kStreamMediaType);
+    const double s = bench::ms_since(t0) / 1000;
+    const bool ok = r && r->status == 200;
+    std::cout << json{{"name", "ingest_stream"},
+                      {"size", "640x480 depth " + std::string(depth_name) + " + color jpeg"},
+                      {"bytes_per_frame", one.size()},
+                      {"frames", frames_per_run},
+                      {"stored", ok ? json::parse(r->body)["frames_received"] : json(0)},
+                      {"status", r ? r->status : 0},
+                      {"frames_per_s", frames_per_run / s},
+                      {"mb_per_s", frames_per_run * one.size() / s / 1e6},
+                      {"device", ctx->info().name}}
+                     .dump()
+              << std::endl;
   }
 
   // Status polls while the first scan (frames_per_run identical frames) is reconstructed.
