@@ -10,6 +10,12 @@ info:
     Ids are 32 lowercase hex digits; anything else in an id position is 400 invalid_id.
 servers:
   - url: http://127.0.0.1:8080
+# With --token-file, /v1/* and /metrics need a bearer token: a read token for GET, a write token
+# for everything else (401 unauthorized / invalid_token, 403 forbidden); /healthz, /readyz and
+# OPTIONS preflights stay open. Without a token file no security applies.
+security:
+  - bearer: []
+  - {}
 paths:
   /v1/scans:
     post:
@@ -80,6 +86,34 @@ paths:
         '409': {description: The scan no longer receives frames, content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
         '413': {description: Body over the server's limit, content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
         '415': {$ref: '#/components/responses/Error'}
+  /v1/scans/{id}/stream:
+    parameters: [{$ref: '#/components/parameters/Id'}]
+    post:
+      summary: Upload many frames in one (chunked) request, in the format of proto/frame-stream.md
+      description: |
+        Read as it arrives and group-committed (files durable, then one transaction per batch).
+        Frames received whole before an error or a broken connection are kept, a partial frame
+        is dropped; every answer carries frames_received (this request) and frames (the scan's
+        total), and GET /v1/scans/{id} says how many the scan holds after a break.
+      requestBody:
+        required: true
+        content:
+          application/vnd.fusiond.frame-stream: {schema: {type: string, format: binary}}
+          application/octet-stream: {schema: {type: string, format: binary}}
+      responses:
+        '200':
+          description: The end marker was read and every frame stored
+          content:
+            application/json:
+              schema: {type: object, properties: {id: {type: string}, frames_received: {type: integer}, frames: {type: integer}}}
+        '400': {description: 'bad_stream, bad_frame_header, truncated_stream, invalid_image, wrong_size (with frames_received, frames)', content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
+        '401': {$ref: '#/components/responses/Error'}
+        '403': {$ref: '#/components/responses/Error'}
+        '404': {$ref: '#/components/responses/Error'}
+        '409': {description: The scan no longer receives frames, content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
+        '413': {description: A frame over --max-frame-mb (code frame_too_large), content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
+        '415': {$ref: '#/components/responses/Error'}
+        '503': {description: 'More than --max-streams streams at once (code too_many_streams, Retry-After: 1)', content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
   /v1/scans/{id}/finish:
     parameters: [{$ref: '#/components/parameters/Id'}]
     post:
@@ -173,10 +207,12 @@ paths:
         '409': {$ref: '#/components/responses/Error'}
   /healthz:
     get:
+      security: []
       summary: The process is alive
       responses: {'200': {description: '{"status": "ok"}'}}
   /readyz:
     get:
+      security: []
       summary: A Vulkan context is up and the store takes writes
       responses:
         '200': {description: '{"status": "ready", "device"}'}
@@ -190,6 +226,8 @@ paths:
         fusiond_http_requests_total{method,code}, fusiond_workers_busy, fusiond_device_info{name,type,driver}.
       responses: {'200': {description: Metrics, content: {text/plain: {}}}}
 components:
+  securitySchemes:
+    bearer: {type: http, scheme: bearer, description: 'a line of fusiond --token-file: "write TOKEN" or "read TOKEN"'}
   parameters:
     Id: {name: id, in: path, required: true, schema: {type: string, pattern: '^[0-9a-f]{32}$'}}
     Format: {name: format, in: query, schema: {type: string, enum: [ply, obj, off, stl, glb], default: ply}}

@@ -304,7 +304,6 @@ int upload(int argc, char** argv) {
   }
   json summary = {
       {"id", id}, {"frames", stored}, {"output", output.string()}, {"bytes", m->body.size()}};
-  if (status.contains("stats")) summary["stats"] = status["stats"];
   std::cout << summary.dump() << "\n";
   return 0;
 }
