@@ -50,8 +50,12 @@ std::optional<Access> Tokens::find(const std::string& token) const {
 std::optional<Response> authorize(const Tokens* tokens, const std::string& method,
                                   const std::string& path, const std::string& authorization) {
   if (!tokens) return std::nullopt;
-  if (path == "/healthz" || path == "/readyz" || method == "OPTIONS") return std::nullopt;
-  if (path.rfind("/v1/", 0) != 0 && path != "/v1" && path != "/metrics") return std::nullopt;
+  if (method == "OPTIONS") return std::nullopt;
+  // By the first segment, as the router sees it ("//v1/scans" is routed as /v1/scans).
+  const auto begin = path.find_first_not_of('/');
+  const std::string first =
+      begin == std::string::npos ? "" : path.substr(begin, path.find('/', begin) - begin);
+  if (first != "v1" && first != "metrics") return std::nullopt;
   auto unauthorized = [](const std::string& code, const std::string& message) {
     Response r = error_response(401, code, message);
     r.headers.emplace_back("WWW-Authenticate", "Bearer realm=\"fusiond\"");

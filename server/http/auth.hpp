@@ -1,6 +1,6 @@
 #pragma once
 // Bearer tokens for fusiond (--token-file) and the rules that use them:
-//   * /healthz and /readyz, CORS preflights (OPTIONS) and paths outside /v1/ and /metrics (the
+//   * /healthz and /readyz, CORS preflights (OPTIONS) and paths outside /v1 and /metrics (the
 //     dashboard's static files, which hold no data) are open;
 //   * GET and HEAD need a read or a write token; every other method (create, upload, stream,
 //     finish, cancel, delete) needs a write token;

@@ -3,9 +3,9 @@
 // cut mid-frame (only whole frames kept, the count in GET); garbage and oversize frames; the
 // concurrent-stream cap while polling still works; tokens (401/403) and CORS preflights.
 
+#include <arpa/inet.h>
 #include <gtest/gtest.h>
 #include <httplib.h>
-#include <arpa/inet.h>
 #include <netinet/in.h>
 #include <sys/socket.h>
 #include <sys/wait.h>
@@ -371,6 +371,8 @@ TEST_F(StreamTest, TokensGateReadsAndWritesAndCorsAnswersPreflights) {
   EXPECT_NE(r->get_header_value("WWW-Authenticate").find("Bearer"), std::string::npos);
   expect_error(wrong.Get("/v1/scans"), 401, "invalid_token");
   expect_error(anon.Get("/metrics"), 401, "unauthorized");
+  expect_error(anon.Get("//v1/scans"), 401, "unauthorized");  // routed as /v1/scans
+  EXPECT_EQ(anon.Get("/readyz")->status, 200);
   EXPECT_EQ(reader.Get("/v1/scans")->status, 200);
   const std::string body = test::scan_request(k).dump();
   expect_error(anon.Post("/v1/scans", body, "application/json"), 401, "unauthorized");
