@@ -1,6 +1,6 @@
 // The embedded store: frame numbering under concurrent writers, the durable-write order, fake
 // crashes between its steps (in a forked child that _exits), recovery of interrupted jobs with a
-// bounded attempt counter, and DELETE freeing files.
+// bounded attempt counter, DELETE freeing files, and group commits (add_frames) across crashes.
 
 #include <gtest/gtest.h>
 #include <unistd.h>
@@ -214,6 +214,67 @@ TEST_F(StoreTest, ListingPagesInCreationOrderAndFiltersByState) {
   ASSERT_EQ(queued.size(), 1u);
   EXPECT_EQ(queued[0].id, ids[3]);
   EXPECT_TRUE(s.list(Kind::Mesh, std::nullopt, 10, std::nullopt).empty());
+}
+
+}  // namespace
+}  // namespace fusion::store
+
+namespace fusion::store {
+namespace {
+
+// A batch of three frames (add_frames, the stream route's group commit), crashing at `step`.
+void crash_batch_at(const fs::path& dir, const std::string& id, const std::string& step) {
+  Store s(dir);
+  s.set_step_hook([&](std::string_view name) {
+    if (name == step) ::_exit(42);
+  });
+  std::vector<Store::FrameInput> batch(3);
+  for (int i = 0; i < 3; ++i) {
+    batch[i].depth = "raw-" + std::to_string(i);
+    batch[i].depth_extension = "raw";
+    batch[i].color = i == 1 ? "" : "color-" + std::to_string(i);
+    batch[i].color_extension = "png";
+    batch[i].timestamp = 10 + i;
+  }
+  s.add_frames(id, batch);
+  ::_exit(0);
+}
+
+TEST_F(StoreTest, GroupCommitIsAllOrNothingAcrossCrashesAndRefusedOnceFinished) {
+  GTEST_FLAG_SET(death_test_style, "fast");
+  std::string id;
+  {
+    Store s(dir);
+    id = s.create_scan("batch", scan_spec()).id;
+    s.add_frame(id, "first", "", "", 1.0, std::nullopt);
+  }
+  std::int64_t expected = 1;
+  for (const std::string step : {"write", "fsync", "fsync-dir", "commit", "committed"}) {
+    SCOPED_TRACE(step);
+    EXPECT_EXIT(crash_batch_at(dir, id, step), ::testing::ExitedWithCode(42), "");
+    if (step == "committed") expected += 3;
+    Store s(dir);
+    s.recover();
+    auto frames = s.frames(id);
+    ASSERT_EQ(std::int64_t(frames.size()), expected);
+    EXPECT_EQ(frame_files(s, id), expected == 1 ? 1u : 6u);  // 1 + (3 depth + 2 colour)
+    if (expected == 4) {
+      for (int i = 0; i < 3; ++i) {
+        EXPECT_EQ(frames[1 + i].index, 1 + i);
+        EXPECT_EQ(frames[1 + i].depth_file.extension(), ".raw");
+        EXPECT_EQ(read_file(frames[1 + i].depth_file), "raw-" + std::to_string(i));
+        EXPECT_EQ(frames[1 + i].color_file.empty(), i == 1);
+      }
+    }
+  }
+  // Once finished, a batch is refused and leaves no files behind.
+  Store s(dir);
+  s.finish(id);
+  std::vector<Store::FrameInput> late(2);
+  for (auto& f : late) f.depth = "late";
+  EXPECT_THROW(s.add_frames(id, late), Conflict);
+  EXPECT_EQ(frame_files(s, id), 6u);
+  EXPECT_EQ(s.get(Kind::Scan, id).frames, 4);
 }
 
 }  // namespace
