@@ -214,11 +214,28 @@ void StreamUpload::accept(FrameStreamParser::Frame& f) {
   pending_.push_back(std::move(in));
 }
 
-void StreamUpload::flush() {
+void StreamUpload::wait_in_flight() {
+  if (!in_flight_.valid()) return;
+  const std::size_t n = in_flight_frames_;
+  in_flight_frames_ = 0;
+  total_ = in_flight_.get();
+  stored_ += static_cast<std::int64_t>(n);
+}
+
+void StreamUpload::flush(bool background) {
+  wait_in_flight();
   if (pending_.empty()) return;
-  total_ = api_.store().add_frames(id_, pending_);
-  stored_ += static_cast<std::int64_t>(pending_.size());
+  if (!background) {
+    total_ = api_.store().add_frames(id_, pending_);
+    stored_ += static_cast<std::int64_t>(pending_.size());
+    pending_.clear();
+    return;
+  }
+  auto batch = std::make_shared<std::vector<store::Store::FrameInput>>(std::move(pending_));
   pending_.clear();
+  in_flight_frames_ = batch->size();
+  in_flight_ = std::async(std::launch::async,
+                          [this, batch] { return api_.store().add_frames(id_, *batch); });
 }
 
 bool StreamUpload::feed(const char* data, std::size_t n) {
@@ -237,7 +254,7 @@ bool StreamUpload::feed(const char* data, std::size_t n) {
     const auto waited = std::chrono::steady_clock::now() - pending_since_;
     if (pending_.size() >= limits_.batch_frames ||
         (!pending_.empty() && waited >= std::chrono::milliseconds(limits_.batch_ms)))
-      flush();
+      flush(true);
     return true;
   } catch (const ApiError& e) {
     error_ = error_response(e.status(), e.code(), e.what());
@@ -254,7 +271,10 @@ bool StreamUpload::feed(const char* data, std::size_t n) {
   parsed_.clear();
   // Whatever was whole and valid before the error is kept (as on a disconnect).
   try {
-    flush();
+    flush(false);
+  } catch (const store::Conflict& e) {
+    pending_.clear();
+    error_ = error_response(409, "conflict", e.what());
   } catch (const std::exception& e) {
     pending_.clear();
     error_ = error_response(500, "internal", e.what());
@@ -276,7 +296,7 @@ Response StreamUpload::with_counts(Response r) const {
 Response StreamUpload::finish(bool body_complete) {
   if (failed_) return with_counts(error_);
   try {
-    flush();
+    flush(false);
   } catch (const store::Conflict& e) {
     return with_counts(error_response(409, "conflict", e.what()));
   } catch (const std::exception& e) {

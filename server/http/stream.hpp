@@ -3,12 +3,13 @@
 // format of proto/frame-stream.md. The body is consumed piecewise as it arrives (never buffered
 // whole): FrameStreamParser cuts it into frames, StreamUpload checks each against the scan and
 // group-commits them to the store, one durable batch per `batch_frames` frames or `batch_ms`
-// milliseconds. Socket-free, so the tests drive it directly; server.cpp feeds it from
-// cpp-httplib's content reader.
+// milliseconds, committed on a background thread while the next batch is read. Socket-free, so the
+// tests drive it directly; server.cpp feeds it from cpp-httplib's content reader.
 
 #include <chrono>
 #include <cstddef>
 #include <cstdint>
+#include <future>
 #include <string>
 #include <vector>
 
@@ -85,7 +86,11 @@ class StreamUpload {
 
  private:
   void accept(FrameStreamParser::Frame& f);
-  void flush();
+  // Commits the pending frames: in the background (the next bytes are parsed meanwhile; at
+  // most one batch in flight, batches in order) or before returning. Both first wait for the
+  // batch in flight and rethrow its error.
+  void flush(bool background);
+  void wait_in_flight();
   Response with_counts(Response r) const;
 
   Api& api_;
@@ -96,6 +101,8 @@ class StreamUpload {
   std::vector<FrameStreamParser::Frame> parsed_;
   std::vector<store::Store::FrameInput> pending_;
   std::chrono::steady_clock::time_point pending_since_;
+  std::future<std::int64_t> in_flight_;  // the scan's frame count once the batch is committed
+  std::size_t in_flight_frames_ = 0;
   std::int64_t stored_ = 0, total_ = 0;
   bool failed_ = false;
   Response error_;

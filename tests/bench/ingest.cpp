@@ -39,11 +39,12 @@ double percentile(std::vector<double> v, double p) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  int frames_per_run = 300, poll_seconds = 10;
+  int frames_per_run = 300, poll_seconds = 10, stream_batch = 32;
   for (int i = 1; i + 1 < argc; i += 2) {
     std::string a = argv[i];
     if (a == "--frames") frames_per_run = std::stoi(argv[i + 1]);
     if (a == "--poll-seconds") poll_seconds = std::stoi(argv[i + 1]);
+    if (a == "--stream-batch") stream_batch = std::stoi(argv[i + 1]);
   }
   const fs::path dir = fs::temp_directory_path() / ("bench-ingest-" + std::to_string(getpid()));
   fs::remove_all(dir);
@@ -62,6 +63,7 @@ int main(int argc, char** argv) {
   http::Api api(store, &workers, metrics, ctx, "");
   http::ServerOptions so;
   so.port = 0;
+  so.stream.batch_frames = static_cast<std::size_t>(stream_batch);
   http::HttpServer server(api, so);
   server.bind();
   workers.start();
@@ -123,7 +125,8 @@ int main(int argc, char** argv) {
   }
 
   // Frame streams (proto/frame-stream.md): one chunked request of frames_per_run frames, raw or
-  // PNG depth, JPEG colour, group-committed by the server (default batches of 32 / 200 ms).
+  // PNG depth, JPEG colour, group-committed by the server (--stream-batch N frames, default 32;
+  // 1 shows what the group commit saves).
   const std::string raw = http::stream_writer::raw_depth(f.depth);
   for (const auto& [depth_name, depth_bytes] : {std::pair{"raw", raw}, std::pair{"png", depth}}) {
     const std::string id = new_scan();
@@ -154,6 +157,7 @@ int main(int argc, char** argv) {
     std::cout << json{{"name", "ingest_stream"},
                       {"size", "640x480 depth " + std::string(depth_name) + " + color jpeg"},
                       {"bytes_per_frame", one.size()},
+                      {"batch_frames", stream_batch},
                       {"frames", frames_per_run},
                       {"stored", ok ? json::parse(r->body)["frames_received"] : json(0)},
                       {"status", r ? r->status : 0},
