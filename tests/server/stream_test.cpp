@@ -1,9 +1,10 @@
 // The frame-stream route and the token/CORS rules over real loopback HTTP: a whole stream of a
 // synthetic scan (raw and PNG depth) reconstructed to a mesh, with its commits grouped; a stream
 // cut mid-frame (only whole frames kept, the count in GET); garbage and oversize frames; the
-// concurrent-stream cap while polling still works; tokens (401/403) and CORS preflights.
+// concurrent-stream cap while polling still works; tokens (401/403) and CORS preflights; and the
+// `fusion upload` binary streaming a TUM-style folder to this server (tokens, progress lines, a
+// server that is not there).
 
-#include <arpa/inet.h>
 #include <gtest/gtest.h>
 #include <httplib.h>
 #include <netinet/in.h>
@@ -431,6 +432,8 @@ std::string slurp(const fs::path& p) {
 }
 
 TEST_F(StreamTest, FusionUploadStreamsATumFolderAndDownloadsTheEnhancedMesh) {
+  options.tokens = std::make_shared<Tokens>(
+      Tokens::parse("write " + kWrite + "\nread " + kRead + "\n", "tokens"));
   start();
   const fs::path tum = dir.string() + "-tum";
   fs::remove_all(tum);
@@ -439,9 +442,16 @@ TEST_F(StreamTest, FusionUploadStreamsATumFolderAndDownloadsTheEnhancedMesh) {
   const std::string base = std::string(FUSION_BINARY) + " upload " + tum.string() +
                            " --intrinsics 131.25,131.25,79.5,59.5 --voxel-size 0.025" +
                            " --volume-size 1.6 --timeout 120";
-  const std::string cmd = base + " --server http://127.0.0.1:" + std::to_string(server->port()) +
-                          " -o " + out.string() + " >" + (tum / "stdout").string() + " 2>" +
-                          (tum / "stderr").string();
+  const std::string url = " --server http://127.0.0.1:" + std::to_string(server->port());
+  // A read-only token cannot create the scan: a clear failure, exit status 1.
+  const int rc0 = std::system((base + url + " --token " + kRead + " -o " + out.string() + " 2>" +
+                               (tum / "stderr0").string())
+                                  .c_str());
+  EXPECT_TRUE(WIFEXITED(rc0) && WEXITSTATUS(rc0) == 1) << rc0;
+  EXPECT_NE(slurp(tum / "stderr0").find("needs a write token"), std::string::npos)
+      << slurp(tum / "stderr0");
+  const std::string cmd = "FUSIOND_TOKEN=" + kWrite + " " + base + url + " -o " + out.string() +
+                          " >" + (tum / "stdout").string() + " 2>" + (tum / "stderr").string();
   const int rc = std::system(cmd.c_str());
   const std::string err = slurp(tum / "stderr");
   ASSERT_EQ(rc, 0) << err;
