@@ -288,6 +288,12 @@ TEST_F(StreamTest, GarbageAndOversizeFramesAre4xxAndKeepTheWholeFramesBefore) {
     EXPECT_EQ(r->status, 413);
     EXPECT_EQ(j["error"]["code"], "frame_too_large");
   }
+  {
+    auto r = client->Post(("/v1/scans/" + id + "/stream").c_str(), sw::preamble() + sw::end(),
+                          "text/plain");
+    EXPECT_EQ(body_of(r)["error"]["code"], "unsupported_media_type");
+    EXPECT_EQ(r->status, 415);
+  }
   EXPECT_EQ(frame_count(id), 1);
   // Streams need a receiving scan.
   auto r = post_chunked(*client, "0123456789abcdef0123456789abcdef", sw::preamble() + sw::end());
