@@ -11,12 +11,16 @@ packages=(
   libvulkan-dev mesa-vulkan-drivers glslang-tools vulkan-validationlayers vulkan-tools
   libopenmesh-dev libusb-1.0-0-dev libcpp-httplib-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev libeigen3-dev libsqlite3-dev libpng-dev libjpeg62-turbo-dev
+  chromium
 )
 
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
 done
+# The dashboard's npm packages (three.js) need npm; a Node.js from elsewhere that brings its own
+# npm is fine.
+command -v npm >/dev/null || missing+=(nodejs npm)
 if ((${#missing[@]})); then
   echo "setup: installing ${missing[*]}"
   if [[ $(id -u) -ne 0 ]]; then
@@ -26,6 +30,18 @@ if ((${#missing[@]})); then
   export DEBIAN_FRONTEND=noninteractive
   apt-get update -qq
   apt-get install -y -qq --no-install-recommends "${missing[@]}"
+fi
+
+# The dashboard's JavaScript packages, pinned by server/web/package-lock.json, into
+# server/web/node_modules (fusiond serves them under /vendor/): only when missing or when the
+# lock file changed since the last install.
+web=server/web
+stamp=$web/node_modules/.fusiond-lock.sha256
+lock_sum=$(sha256sum "$web/package-lock.json" | cut -d' ' -f1)
+if [[ ! -f $stamp || $(cat "$stamp") != "$lock_sum" ]]; then
+  echo "setup: npm ci --prefix $web"
+  npm ci --prefix "$web" --no-audit --no-fund
+  echo "$lock_sum" >"$stamp"
 fi
 
 build_dir=${BUILD_DIR:-build}

@@ -32,7 +32,7 @@ set_target_properties(fusion PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINAR
 
 # server/store, server/daemon, server/http: the fusiond service (store -> jobs -> API -> sockets).
 add_library(fusion_service STATIC store/files.cpp store/store.cpp daemon/spec.cpp daemon/jobs.cpp
-                                  daemon/metrics.cpp http/api.cpp)
+                                  daemon/metrics.cpp http/api.cpp http/static_files.cpp)
 target_link_libraries(fusion_service PUBLIC fusion_pipeline fusion_ingest fusion_mesh
                                             nlohmann_json::nlohmann_json SQLite::SQLite3)
 add_library(fusion_http STATIC http/server.cpp)
@@ -40,4 +40,5 @@ target_link_libraries(fusion_http PUBLIC fusion_service PkgConfig::HTTPLIB)
 
 add_executable(fusiond fusiond.cpp)
 target_link_libraries(fusiond PRIVATE fusion_http fusion_vk Threads::Threads)
+target_compile_definitions(fusiond PRIVATE FUSIOND_WEB_DIR="${CMAKE_CURRENT_SOURCE_DIR}/web")
 set_target_properties(fusiond PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

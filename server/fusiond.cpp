@@ -7,6 +7,7 @@
 
 #include <charconv>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <map>
@@ -40,6 +41,8 @@ const char* kUsage =
     "  --max-attempts N       a job that the daemon died during N times is failed (default 3)\n"
     "  --device NAME|INDEX    Vulkan device (as FUSION_VK_DEVICE)\n"
     "  --port-file FILE       write the bound port there once listening (for --listen ...:0)\n"
+    "  --web DIR              the dashboard's files, served at / (default: server/web of the\n"
+    "                         source tree this was built from; 'none': no dashboard)\n"
     "  --config FILE          read options from FILE first: one 'name = value' per line with\n"
     "                         the names above without '--' (# starts a comment); flags given\n"
     "                         on the command line win\n"
@@ -57,6 +60,7 @@ struct Config {
   int max_attempts = 3;
   std::string device;
   std::string port_file;
+  std::string web = FUSIOND_WEB_DIR;
 };
 
 int to_int(const std::string& flag, const std::string& text, int lo, int hi) {
@@ -89,6 +93,8 @@ void apply(Config& c, const std::string& name, const std::string& value) {
     c.device = value;
   else if (name == "port-file")
     c.port_file = value;
+  else if (name == "web")
+    c.web = value;
   else
     throw std::invalid_argument("unknown option '--" + name + "'\n" + kUsage);
 }
@@ -183,6 +189,14 @@ int run(int argc, char** argv) {
   daemon::Metrics metrics;
   daemon::Workers workers(store, ctx, ctx_error, metrics, c.workers);
   http::Api api(store, &workers, metrics, ctx, ctx_error);
+  if (c.web != "none") {
+    if (!std::filesystem::is_regular_file(std::filesystem::path(c.web) / "index.html"))
+      throw std::invalid_argument("--web: " + c.web + " has no index.html");
+    if (!std::filesystem::is_directory(std::filesystem::path(c.web) / "node_modules" / "three"))
+      std::cerr << "fusiond: " << c.web << "/node_modules/three is missing (run setup.sh): "
+                << "the dashboard's 3D view will not load\n";
+    api.set_web_root(c.web);
+  }
   http::HttpServer server(api, so);
   server.bind();
   workers.start();

@@ -82,3 +82,11 @@ gtest_discover_tests(http_tests
   PROPERTIES ENVIRONMENT "FUSION_VK_VALIDATION=1"
   DISCOVERY_MODE PRE_TEST)
 add_test(NAME cli.fusiond COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/fusiond_cli.sh $<TARGET_FILE:fusiond>)
+
+# The dashboard: static files, and the page in headless Chromium against a loopback fusiond.
+add_executable(dashboard_tests server/dashboard_test.cpp)
+target_link_libraries(dashboard_tests PRIVATE fusion_http fusion_test_support fusion_synthetic
+                                              GTest::gtest_main)
+target_compile_definitions(dashboard_tests PRIVATE FUSION_WEB_DIR="${PROJECT_SOURCE_DIR}/server/web")
+gtest_discover_tests(dashboard_tests PROPERTIES ENVIRONMENT "FUSION_VK_VALIDATION=1"
+                     DISCOVERY_MODE PRE_TEST)

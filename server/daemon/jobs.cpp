@@ -25,6 +25,16 @@ struct Cancelled {};
 // The daemon is stopping; the job goes back to the queue.
 struct Interrupted {};
 
+// The enhancement's stats with its 256-bin intensity histograms before and after (for the
+// dashboard's charts), when the mesh has colours.
+nlohmann::json enhance_stats(const pipeline::EnhanceResult& r) {
+  nlohmann::json stats = r.stats;
+  if (r.has_histograms)
+    stats["histograms"] = {
+        {"bins", 256}, {"before", r.histogram_before}, {"after", r.histogram_after}};
+  return stats;
+}
+
 }  // namespace
 
 StoreFrameSource::StoreFrameSource(std::vector<store::FrameRecord> frames,
@@ -187,7 +197,7 @@ void Workers::run_scan(const store::Record& record) {
     pipeline::EnhanceOptions e = spec.enhance;
     e.context = context_;
     mesh::Arrays enhanced = result.mesh;
-    stats["enhance"] = pipeline::enhance(enhanced, e).stats;
+    stats["enhance"] = enhance_stats(pipeline::enhance(enhanced, e));
     metrics_.stage("enhance", seconds_since(t));
     store::write_durable(out / kEnhancedMesh, mesh::write_mesh(enhanced, mesh::Format::Ply));
   }
@@ -225,7 +235,7 @@ void Workers::run_mesh(const store::Record& record) {
   fs::create_directories(out);
   store::fsync_dir(dir);
   store::write_durable(out / kMeshOutput, mesh::write_mesh(read.mesh, mesh::Format::Ply));
-  nlohmann::json stats = r.stats;
+  nlohmann::json stats = enhance_stats(r);
   stats["warnings"] = read.warnings;
   if (!store_.complete(id, stats)) throw Cancelled{};
 }

@@ -10,6 +10,7 @@
 
 #include "mesh/io.hpp"
 #include "server/daemon/spec.hpp"
+#include "server/http/static_files.hpp"
 #include "server/ingest/image.hpp"
 #include "server/store/files.hpp"
 
@@ -318,6 +319,8 @@ Response Api::route(const Request& r) {
       if (leaf == "cancel") return m == "POST" ? cancel(kind, id) : allow("POST");
     }
   }
+  if ((m == "GET" || m == "HEAD") && !web_root_.empty() && (p.empty() || p[0] != "v1"))
+    if (auto file = serve_static(web_root_, r.path)) return *file;
   throw ApiError(404, "not_found", "no route " + r.path);
 }
 

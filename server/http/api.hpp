@@ -5,6 +5,7 @@
 // (bad JSON, unknown fields, corrupt or mis-sized images, unknown ids, wrong state) and a 5xx
 // when we are. See proto/openapi.yaml for the contract.
 
+#include <filesystem>
 #include <map>
 #include <memory>
 #include <stdexcept>
@@ -69,6 +70,9 @@ class Api {
 
   /// Routes and answers one request. Never throws: exceptions become JSON errors.
   Response handle(const Request& request);
+  /// Serves the dashboard's static files from `root` (server/web) for GETs outside /v1/;
+  /// empty (the default): no dashboard.
+  void set_web_root(std::filesystem::path root) { web_root_ = std::move(root); }
 
  private:
   Response route(const Request& request);
@@ -91,6 +95,7 @@ class Api {
   daemon::Metrics& metrics_;
   std::shared_ptr<gpu::Context> context_;
   std::string context_error_;
+  std::filesystem::path web_root_;
 };
 
 }  // namespace fusion::http

@@ -1,0 +1,253 @@
+// The dashboard: the static handler (content types, index at /, three.js under /vendor/, no way
+// out of the web root), the jobs' 256-bin histograms in the stats, and the page itself in real
+// headless Chromium against a fusiond on loopback with a finished synthetic scan: it lists the
+// scan, loads its preview images, charts its before/after histograms and loads its GLB with
+// three.js. Skips (saying so) when chromium is not installed.
+
+#include <gtest/gtest.h>
+#include <httplib.h>
+#include <unistd.h>
+
+#include <array>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <regex>
+#include <thread>
+
+#include "server/http/server.hpp"
+#include "server/http/static_files.hpp"
+#include "tests/server/scan_support.hpp"
+#include "tests/support/gpu_test.hpp"
+
+namespace fusion::http {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+const fs::path kWeb = FUSION_WEB_DIR;
+
+Request get(const std::string& path) {
+  Request r;
+  r.method = "GET";
+  r.path = path;
+  return r;
+}
+
+class StaticFiles : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir = fs::temp_directory_path() / ("fusiond-static-" + std::to_string(::getpid()));
+    fs::remove_all(dir);
+    store = std::make_unique<store::Store>(dir / "data");
+    api = std::make_unique<Api>(*store, nullptr, metrics, nullptr, "no device in this test");
+    api->set_web_root(kWeb);
+  }
+  void TearDown() override {
+    api.reset();
+    store.reset();
+    fs::remove_all(dir);
+  }
+  fs::path dir;
+  daemon::Metrics metrics;
+  std::unique_ptr<store::Store> store;
+  std::unique_ptr<Api> api;
+};
+
+TEST_F(StaticFiles, ServesTheDashboardWithItsContentTypes) {
+  Response index = api->handle(get("/"));
+  ASSERT_EQ(index.status, 200) << index.body;
+  EXPECT_EQ(index.content_type, "text/html; charset=utf-8");
+  EXPECT_NE(index.body.find("<title>fusiond</title>"), std::string::npos);
+  EXPECT_EQ(api->handle(get("/index.html")).body, index.body);
+  Response js = api->handle(get("/app.js"));
+  ASSERT_EQ(js.status, 200);
+  EXPECT_EQ(js.content_type, "text/javascript; charset=utf-8");
+  EXPECT_EQ(api->handle(get("/style.css")).content_type, "text/css; charset=utf-8");
+  // The API is unchanged beside it.
+  EXPECT_EQ(api->handle(get("/healthz")).status, 200);
+  EXPECT_EQ(api->handle(get("/v1/scans")).content_type, "application/json");
+  EXPECT_EQ(static_content_type("a.PNG"), "image/png");
+  EXPECT_EQ(static_content_type("noext"), "application/octet-stream");
+}
+
+TEST_F(StaticFiles, ServesThreeJsUnderVendor) {
+  if (!fs::exists(kWeb / "node_modules/three/build/three.module.js"))
+    GTEST_SKIP() << "server/web/node_modules is missing: run setup.sh (npm ci)";
+  Response three = api->handle(get("/vendor/three/build/three.module.js"));
+  ASSERT_EQ(three.status, 200);
+  EXPECT_EQ(three.content_type, "text/javascript; charset=utf-8");
+  EXPECT_GT(three.body.size(), 100000u);
+  EXPECT_EQ(api->handle(get("/vendor/three/examples/jsm/loaders/GLTFLoader.js")).status, 200);
+}
+
+TEST_F(StaticFiles, NothingOutsideTheWebRootOrSetupFilesIsServed) {
+  fs::create_directories(dir / "data");
+  for (const std::string path :
+       {"/../README.md", "/vendor/../../README.md", "/vendor/../package.json", "/package.json",
+        "/package-lock.json", "/node_modules/three/package.json", "/.gitignore", "/%2e%2e/x",
+        "/vendor/", "/vendor", "/a\\..\\b", "/nosuch.html", "/v1/nosuch", "/app.js/"}) {
+    Response r = api->handle(get(path));
+    EXPECT_EQ(r.status, 404) << path << ": " << r.body.substr(0, 200);
+    EXPECT_EQ(r.content_type, "application/json") << path;
+  }
+  // A symlink inside the root that leads out of it is refused too.
+  const fs::path link = kWeb / "escape-test-link.txt";
+  std::error_code ec;
+  fs::create_symlink(fs::absolute("/etc/hostname"), link, ec);
+  if (!ec) {
+    EXPECT_EQ(api->handle(get("/escape-test-link.txt")).status, 404);
+    fs::remove(link);
+  }
+  // POST / is not a static route.
+  Request post = get("/");
+  post.method = "POST";
+  EXPECT_EQ(api->handle(post).status, 404);
+}
+
+// Runs a command, returns its stdout.
+std::string capture(const std::string& command) {
+  std::string out;
+  FILE* p = ::popen(command.c_str(), "r");
+  if (!p) return out;
+  std::array<char, 65536> buf;
+  std::size_t n;
+  while ((n = std::fread(buf.data(), 1, buf.size(), p)) > 0) out.append(buf.data(), n);
+  ::pclose(p);
+  return out;
+}
+
+std::string chromium_binary() {
+  for (const char* c : {"/usr/bin/chromium", "/usr/bin/chromium-browser"})
+    if (::access(c, X_OK) == 0) return c;
+  return "";
+}
+
+// An attribute's value on the first element whose opening tag contains `marker`.
+std::string attribute(const std::string& dom, const std::string& marker, const std::string& name) {
+  auto at = dom.find(marker);
+  if (at == std::string::npos) return "";
+  auto open = dom.rfind('<', at);
+  auto close = dom.find('>', at);
+  const std::string tag = dom.substr(open, close - open);
+  std::smatch m;
+  if (std::regex_search(tag, m, std::regex(" " + name + "=\"([^\"]*)\""))) return m[1];
+  return "";
+}
+
+class DashboardChromium : public test::GpuTest {};
+
+TEST_F(DashboardChromium, ListsAFinishedScanWithPreviewHistogramAnd3DView) {
+  const std::string chromium = chromium_binary();
+  if (chromium.empty()) GTEST_SKIP() << "chromium is not installed (setup.sh installs it)";
+  if (!fs::exists(kWeb / "node_modules/three"))
+    GTEST_SKIP() << "server/web/node_modules is missing: run setup.sh (npm ci)";
+  const fs::path dir =
+      fs::temp_directory_path() / ("fusiond-dashboard-" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  daemon::Metrics metrics;
+  store::Store store(dir / "data");
+  daemon::Workers workers(store, ctx, "", metrics, 1);
+  Api api(store, &workers, metrics, ctx, "");
+  api.set_web_root(kWeb);
+  ServerOptions o;
+  o.port = 0;
+  HttpServer server(api, o);
+  server.bind();
+  workers.start();
+  std::thread serving([&] { server.serve(); });
+  httplib::Client client("127.0.0.1", server.port());
+  client.set_read_timeout(60, 0);
+
+  // A finished scan: 6 synthetic frames, enhanced by global equalization (colour histograms).
+  const auto k = test::small_intrinsics();
+  auto created = client.Post("/v1/scans",
+                             test::scan_request(k, {{"enhance", {{"equalize", "global"}}}}).dump(),
+                             "application/json");
+  ASSERT_TRUE(created);
+  ASSERT_EQ(created->status, 201) << created->body;
+  const std::string id = json::parse(created->body)["id"];
+  for (const auto& f : test::synthetic_scan(6, k)) {
+    httplib::MultipartFormDataItems items = {{"depth", f.depth_png, "d.png", "image/png"},
+                                             {"color", f.color_png, "c.png", "image/png"},
+                                             {"timestamp", std::to_string(f.timestamp), "", ""}};
+    auto r = client.Post(("/v1/scans/" + id + "/frames").c_str(), items);
+    ASSERT_TRUE(r);
+    ASSERT_EQ(r->status, 202) << r->body;
+  }
+  ASSERT_EQ(client.Post(("/v1/scans/" + id + "/finish").c_str())->status, 202);
+  json rec;
+  for (auto t0 = Clock::now(); Clock::now() - t0 < std::chrono::seconds(90);) {
+    rec = json::parse(client.Get(("/v1/scans/" + id).c_str())->body);
+    if (rec["state"] == "done" || rec["state"] == "failed") break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  ASSERT_EQ(rec["state"], "done") << rec.dump();
+  // The job's stats carry both 256-bin histograms, each counting every vertex once.
+  const json& h = rec["stats"]["enhance"]["histograms"];
+  ASSERT_EQ(h["before"].size(), 256u);
+  ASSERT_EQ(h["after"].size(), 256u);
+  std::uint64_t before = 0, after = 0;
+  for (const auto& v : h["before"]) before += v.get<std::uint64_t>();
+  for (const auto& v : h["after"]) after += v.get<std::uint64_t>();
+  const auto vertices = rec["stats"]["enhance"]["before"]["vertices"].get<std::uint64_t>();
+  EXPECT_EQ(before, vertices);
+  EXPECT_EQ(after, vertices);
+  EXPECT_GT(vertices, 100u);
+
+  // The page in headless Chromium, no network beyond loopback; virtual time lets the polls and
+  // the module imports finish before the DOM is dumped.
+  const fs::path profile = dir / "chromium-profile";
+  const std::string url = "http://127.0.0.1:" + std::to_string(server.port()) + "/";
+  const auto t0 = Clock::now();
+  const std::string dom = capture(
+      "timeout 90 " + chromium +
+      " --headless --no-sandbox --disable-gpu --no-first-run --disable-extensions"
+      " --disable-background-networking --disable-sync --metrics-recording-only"
+      " --user-data-dir=" +
+      profile.string() + " --virtual-time-budget=15000 --dump-dom '" + url + "' 2>/dev/null");
+  const double chromium_s = std::chrono::duration<double>(Clock::now() - t0).count();
+  std::cout << "chromium --dump-dom took " << chromium_s << " s, " << dom.size() << " bytes\n";
+  server.stop();
+  serving.join();
+  workers.stop();
+  fs::remove_all(dir);
+
+  ASSERT_NE(dom.find("<table id=\"scans\""), std::string::npos) << dom.substr(0, 2000);
+  // The scan's row, in state done, with its name.
+  EXPECT_EQ(attribute(dom, "data-id=\"" + id + "\"", "data-state"), "done") << dom;
+  EXPECT_NE(dom.find("<td>room</td>"), std::string::npos);
+  // Both previews loaded: the image's naturalWidth is the scan's width.
+  EXPECT_EQ(attribute(dom, "alt=\"normals preview\"", "data-loaded"), std::to_string(k.width));
+  EXPECT_EQ(attribute(dom, "alt=\"colour preview\"", "data-loaded"), std::to_string(k.width));
+  // The histogram chart: 256 bins, totals as in the stats, bars drawn for both.
+  EXPECT_EQ(attribute(dom, "class=\"histogram\"", "data-bins"), "256");
+  EXPECT_EQ(attribute(dom, "class=\"histogram\"", "data-total-before"), std::to_string(before));
+  EXPECT_EQ(attribute(dom, "class=\"histogram\"", "data-total-after"), std::to_string(after));
+  const auto before_at = dom.find("<g class=\"before\">"),
+             after_at = dom.find("<g class=\"after\">");
+  ASSERT_NE(before_at, std::string::npos);
+  ASSERT_NE(after_at, std::string::npos);
+  auto bars = [&](std::size_t from, std::size_t to) {
+    int n = 0;
+    for (auto p = dom.find("<rect", from); p != std::string::npos && p < to;
+         p = dom.find("<rect", p + 1))
+      ++n;
+    return n;
+  };
+  EXPECT_GE(bars(before_at, after_at), 5);
+  EXPECT_GE(bars(after_at, dom.find("</g>", after_at)), 5);
+  // Download links for the mesh formats, and three.js loaded the GLB.
+  EXPECT_NE(dom.find("/v1/scans/" + id + "/mesh?format=glb&amp;variant=enhanced"),
+            std::string::npos);
+  EXPECT_NE(dom.find("/v1/scans/" + id + "/mesh?format=stl&amp;variant=raw"), std::string::npos);
+  EXPECT_EQ(attribute(dom, "id=\"viewer\"", "data-state"), "loaded")
+      << dom.substr(dom.find("id=\"viewer\""), 400);
+  EXPECT_EQ(attribute(dom, "id=\"viewer\"", "data-vertices"), std::to_string(vertices));
+  std::cout << "3D view: WebGL " << attribute(dom, "id=\"viewer\"", "data-webgl") << "\n";
+}
+
+}  // namespace
+}  // namespace fusion::http
