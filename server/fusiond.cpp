@@ -43,6 +43,9 @@ const char* kUsage =
     "  --port-file FILE       write the bound port there once listening (for --listen ...:0)\n"
     "  --web DIR              the dashboard's files, served at / (default: server/web of the\n"
     "                         source tree this was built from; 'none': no dashboard)\n"
+    "  --kinect-replay FILE   a .kcap capture stands in for an attached Kinect: GET /v1/devices\n"
+    "                         lists it and POST /v1/devices/kinect/scans replays it (demos,\n"
+    "                         tests); without it live scans use the Kinect on USB\n"
     "  --config FILE          read options from FILE first: one 'name = value' per line with\n"
     "                         the names above without '--' (# starts a comment); flags given\n"
     "                         on the command line win\n"
@@ -61,6 +64,7 @@ struct Config {
   std::string device;
   std::string port_file;
   std::string web = FUSIOND_WEB_DIR;
+  std::string kinect_replay;
 };
 
 int to_int(const std::string& flag, const std::string& text, int lo, int hi) {
@@ -95,6 +99,8 @@ void apply(Config& c, const std::string& name, const std::string& value) {
     c.port_file = value;
   else if (name == "web")
     c.web = value;
+  else if (name == "kinect-replay")
+    c.kinect_replay = value;
   else
     throw std::invalid_argument("unknown option '--" + name + "'\n" + kUsage);
 }
@@ -188,7 +194,11 @@ int run(int argc, char** argv) {
 
   daemon::Metrics metrics;
   daemon::Workers workers(store, ctx, ctx_error, metrics, c.workers);
+  std::unique_ptr<daemon::LiveScans> live =
+      c.kinect_replay.empty() ? daemon::LiveScans::libusb(store, &workers)
+                              : daemon::LiveScans::replay(store, &workers, c.kinect_replay);
   http::Api api(store, &workers, metrics, ctx, ctx_error);
+  api.set_live_scans(live.get());
   if (c.web != "none") {
     if (!std::filesystem::is_regular_file(std::filesystem::path(c.web) / "index.html"))
       throw std::invalid_argument("--web: " + c.web + " has no index.html");

@@ -90,3 +90,10 @@ target_link_libraries(dashboard_tests PRIVATE fusion_http fusion_test_support fu
 target_compile_definitions(dashboard_tests PRIVATE FUSION_WEB_DIR="${PROJECT_SOURCE_DIR}/server/web")
 gtest_discover_tests(dashboard_tests PROPERTIES ENVIRONMENT "FUSION_VK_VALIDATION=1"
                      DISCOVERY_MODE PRE_TEST)
+
+# Live Kinect scans through the API, a replayed synthetic capture standing in for the camera.
+add_executable(live_scan_tests server/live_scan_test.cpp)
+target_link_libraries(live_scan_tests PRIVATE fusion_http fusion_test_support fusion_synthetic
+                                              fusion_kinect_synth GTest::gtest_main)
+gtest_discover_tests(live_scan_tests PROPERTIES ENVIRONMENT "FUSION_VK_VALIDATION=1"
+                     DISCOVERY_MODE PRE_TEST)

@@ -319,6 +319,7 @@ Response Api::route(const Request& r) {
       if (leaf == "cancel") return m == "POST" ? cancel(kind, id) : allow("POST");
     }
   }
+  if (p.size() >= 2 && p[0] == "v1" && p[1] == "devices") return devices(r);
   if ((m == "GET" || m == "HEAD") && !web_root_.empty() && (p.empty() || p[0] != "v1"))
     if (auto file = serve_static(web_root_, r.path)) return *file;
   throw ApiError(404, "not_found", "no route " + r.path);
@@ -532,6 +533,33 @@ Response Api::create_mesh_job(const Request& r) {
   store::Record rec = store_.create_mesh_job(name, spec, r.body, mesh::format_name(*format));
   if (workers_) workers_->notify();
   return json_response(201, record_json(rec));
+}
+
+Response Api::devices(const Request& r) {
+  const auto p = split_path(r.path);
+  only_params(r, {});
+  if (p.size() == 2) {
+    if (r.method != "GET") throw ApiError(405, "method_not_allowed", "GET only on " + r.path);
+    return json_response(200, live_ ? live_->devices() : json{{"devices", json::array()}});
+  }
+  if (p.size() == 4 && p[2] == "kinect" && p[3] == "scans") {
+    if (r.method != "POST") throw ApiError(405, "method_not_allowed", "POST only on " + r.path);
+    if (!live_) throw ApiError(404, "no_device", "no Kinect found: live scans are not enabled");
+    json body = json::object();
+    if (!r.body.empty()) {
+      body = json::parse(r.body, nullptr, false);
+      if (body.is_discarded()) bad_request("invalid_json", "body: not JSON");
+    }
+    try {
+      store::Record rec = live_->start(body);
+      return json_response(201, record_json(rec));
+    } catch (const daemon::NoDevice& e) {
+      throw ApiError(404, "no_device", e.what());
+    } catch (const daemon::DeviceConflict& e) {
+      throw ApiError(409, "device_busy", e.what());
+    }
+  }
+  throw ApiError(404, "not_found", "no route " + r.path);
 }
 
 Response Api::healthz() {

@@ -15,6 +15,7 @@
 
 #include "gpu/vk/context.hpp"
 #include "server/daemon/jobs.hpp"
+#include "server/daemon/live_scans.hpp"
 #include "server/daemon/metrics.hpp"
 #include "server/store/store.hpp"
 
@@ -73,6 +74,8 @@ class Api {
   /// Serves the dashboard's static files from `root` (server/web) for GETs outside /v1/;
   /// empty (the default): no dashboard.
   void set_web_root(std::filesystem::path root) { web_root_ = std::move(root); }
+  /// Serves /v1/devices and live Kinect scans through `live` (null: no devices).
+  void set_live_scans(daemon::LiveScans* live) { live_ = live; }
 
  private:
   Response route(const Request& request);
@@ -96,6 +99,8 @@ class Api {
   std::shared_ptr<gpu::Context> context_;
   std::string context_error_;
   std::filesystem::path web_root_;
+  daemon::LiveScans* live_ = nullptr;
+  Response devices(const Request& r);
 };
 
 }  // namespace fusion::http

@@ -540,8 +540,8 @@ bool Store::complete(const std::string& id, const nlohmann::json& stats) {
 bool Store::fail(const std::string& id, const std::string& error) {
   Lease c(*this);
   auto s = c->prepare(
-      "UPDATE records SET state = 'failed', error = ?, updated = ? WHERE id = ? AND state = "
-      "'running'");
+      "UPDATE records SET state = 'failed', error = ?, updated = ? WHERE id = ? AND state IN "
+      "('running', 'receiving')");
   s.bind(1, error).bind(2, now_s()).bind(3, id).step();
   return c->changes() == 1;
 }

@@ -149,7 +149,8 @@ class Store {
   void set_progress(const std::string& id, const std::string& stage, double progress);
   /// running -> done with statistics; false if it was cancelled or deleted meanwhile.
   bool complete(const std::string& id, const nlohmann::json& stats);
-  /// running -> failed with the reason; false if it was cancelled or deleted meanwhile.
+  /// running (a job) or receiving (a live scan whose camera failed) -> failed with the reason;
+  /// false if it was cancelled or deleted meanwhile.
   bool fail(const std::string& id, const std::string& error);
   /// running -> queued without using up an attempt (the daemon is stopping, not crashing).
   void requeue(const std::string& id);

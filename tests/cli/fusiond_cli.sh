@@ -5,7 +5,7 @@ set -euo pipefail
 fusiond=$1
 help=$("$fusiond" --help)
 for flag in --listen --data --workers --http-threads --max-body-mb --read-timeout \
-            --write-timeout --max-attempts --device --port-file --web --config; do
+            --write-timeout --max-attempts --device --port-file --web --kinect-replay --config; do
   grep -q -- "$flag" <<<"$help" || { echo "--help does not mention $flag"; exit 1; }
 done
 set +e

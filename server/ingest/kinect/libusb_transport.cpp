@@ -286,6 +286,24 @@ void LibusbTransport::stop_stream(std::uint8_t endpoint) {
 
 }  // namespace
 
+std::vector<DeviceInfo> list_libusb_kinects() {
+  std::vector<DeviceInfo> found;
+  libusb_context* ctx = nullptr;
+  if (libusb_init(&ctx) != 0) return found;  // no USB here at all: none attached
+  libusb_device** list = nullptr;
+  const ssize_t count = libusb_get_device_list(ctx, &list);
+  for (ssize_t i = 0; i < count; ++i) {
+    libusb_device_descriptor d{};
+    if (libusb_get_device_descriptor(list[i], &d) != 0) continue;
+    if (d.idVendor == kVendorMicrosoft &&
+        (d.idProduct == kProductXbox360 || d.idProduct == kProductWindows))
+      found.push_back({d.idVendor, d.idProduct, d.bcdDevice, ""});
+  }
+  if (count >= 0) libusb_free_device_list(list, 1);
+  libusb_exit(ctx);
+  return found;
+}
+
 std::unique_ptr<Transport> open_libusb_transport() {
   auto t = std::make_unique<LibusbTransport>();
   t->open();

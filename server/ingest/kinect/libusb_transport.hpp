@@ -10,6 +10,7 @@
 // Permissions: see server/ingest/kinect/README.md (udev rule, --device /dev/bus/usb).
 
 #include <memory>
+#include <vector>
 
 #include "server/ingest/kinect/transport.hpp"
 
@@ -19,5 +20,9 @@ namespace fusion::ingest::kinect {
 /// there is none (or libusb cannot see the bus at all), std::runtime_error naming the step and
 /// libusb's error otherwise (with the udev hint for a permission error).
 std::unique_ptr<Transport> open_libusb_transport();
+
+/// The Kinect cameras on the bus (045e:02ae, 045e:02bf), without opening any; empty when there
+/// are none or libusb cannot see the bus.
+std::vector<DeviceInfo> list_libusb_kinects();
 
 }  // namespace fusion::ingest::kinect
