@@ -171,6 +171,57 @@ paths:
       responses:
         '200': {description: Cancelled}
         '409': {$ref: '#/components/responses/Error'}
+  /v1/devices:
+    get:
+      summary: Attached Kinect v1 cameras (libusb discovery; an empty list when none)
+      responses:
+        '200':
+          description: The cameras; `live_scan` is the id of the scan one is streaming, else null
+          content:
+            application/json:
+              schema:
+                type: object
+                properties:
+                  devices:
+                    type: array
+                    items:
+                      type: object
+                      properties:
+                        kind: {type: string, enum: [kinect]}
+                        model: {type: string, description: '1414, 1473, K4W'}
+                        usb_id: {type: string, example: '045e:02ae'}
+                        serial: {type: string}
+                        live_scan: {type: string, nullable: true}
+  /v1/devices/kinect/scans:
+    post:
+      summary: Start a live scan from the attached Kinect
+      description: |
+        Opens the camera, reads its calibration and creates a scan (state receiving, 640x480,
+        depth_scale 1000, depth registered to colour when the device has registration
+        parameters). Its frames are stored like uploads until `seconds` pass or `max_frames`
+        are stored; then the scan is finished and queued for the pipeline. A camera that fails
+        mid-scan (unplugged) ends the scan failed with the reason, keeping the frames stored
+        before. Cancel or delete it like any scan to stop early. The body may be empty.
+      requestBody:
+        content:
+          application/json:
+            schema:
+              type: object
+              additionalProperties: false
+              properties:
+                name: {type: string, default: kinect}
+                seconds: {type: number, exclusiveMinimum: 0, maximum: 3600, default: 10}
+                max_frames: {type: integer, minimum: 1}
+                options: {type: object, description: as ScanRequest.options}
+      responses:
+        '201': {description: Started, content: {application/json: {schema: {$ref: '#/components/schemas/Scan'}}}}
+        '400': {$ref: '#/components/responses/Error'}
+        '404': {description: 'no Kinect attached (error code no_device)', content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
+        '409': {description: 'the camera is busy with another live scan, or cannot scan (device_busy)', content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
+  /:
+    get:
+      summary: The web dashboard (server/web; three.js under /vendor/)
+      responses: {'200': {description: index.html, content: {text/html: {}}}}
   /healthz:
     get:
       summary: The process is alive
@@ -258,7 +309,7 @@ components:
         frames: {type: integer}
         attempts: {type: integer, description: times a worker started the job (a crash retries it, at most --max-attempts)}
         error: {type: string}
-        stats: {type: object, description: the reconstruction statistics (stats.json of fusion reconstruct)}
+        stats: {type: object, description: 'the reconstruction statistics (stats.json of fusion reconstruct); with options.enhance on a coloured mesh, stats.enhance.histograms holds the 256-bin intensity histograms {bins, before, after}'}
         intrinsics: {type: object}
         depth_scale: {type: number}
         options: {type: object}
