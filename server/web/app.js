@@ -159,8 +159,7 @@ function showDetail(rec) {
   $('#stats').textContent = JSON.stringify(rec.stats ?? {}, (k, v) => (k === 'histograms' ? '(charted above)' : v), 2);
 
   if (done) {
-    const q = kind === 'scans' ? '?format=glb' : '?format=glb';
-    loadViewer(`${base}/mesh${q}`);
+    loadViewer(`${base}/mesh?format=glb`);  // a scan's enhanced mesh when it has one
   } else {
     const viewer = $('#viewer');
     viewer.dataset.state = 'idle';
