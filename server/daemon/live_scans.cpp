@@ -2,6 +2,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <condition_variable>
 #include <deque>
 #include <iostream>
 
@@ -41,6 +42,9 @@ struct Pending {
 // Frames assembled on the transport's thread, waiting to be decoded and stored.
 struct Inbox {
   std::mutex mutex;
+  std::condition_variable room;  // signalled when pending frames were taken, or on stopping
+  bool wait_when_full = false;   // a replay waits for room (no frame lost); a live camera drops
+  bool stopping = false;
   kinect::StreamParser depth{kinect::kDepth11}, video{kinect::kBayer};
   std::shared_ptr<const std::vector<std::uint8_t>> latest_video;
   std::deque<Pending> pending;
@@ -173,9 +177,12 @@ void LiveScans::run(Session& s) {
     const kinect::DepthDecoder decoder(s.calibration, s.calibration.registration.has_value());
     const auto handler = [inbox](std::uint8_t ep, std::span<const std::uint8_t> packet,
                                  std::uint64_t host_ns) {
-      std::lock_guard lock(inbox->mutex);
+      std::unique_lock lock(inbox->mutex);
       if (ep == kinect::kEndpointDepth) {
         if (!inbox->depth.push(packet, host_ns)) return;
+        if (inbox->wait_when_full)
+          inbox->room.wait(lock,
+                           [&] { return inbox->pending.size() < kMaxPending || inbox->stopping; });
         if (inbox->pending.size() >= kMaxPending) {
           ++inbox->dropped;
           return;
@@ -188,7 +195,9 @@ void LiveScans::run(Session& s) {
     };
     s.camera->start_depth(handler);
     s.camera->start_video(handler);
-    if (auto* replay = dynamic_cast<kinect::ReplayTransport*>(s.transport.get())) replay->play();
+    auto* replay = dynamic_cast<kinect::ReplayTransport*>(s.transport.get());
+    inbox->wait_when_full = replay != nullptr;
+    if (replay) replay->play();
     const auto t0 = Clock::now();
     std::vector<std::uint8_t> rgb(kinect::kWidth * kinect::kHeight * 3);
     bool cancelled = false;
@@ -199,6 +208,7 @@ void LiveScans::run(Session& s) {
         std::lock_guard lock(inbox->mutex);
         batch.swap(inbox->pending);
       }
+      inbox->room.notify_all();
       for (Pending& p : batch) {
         if (s.max_frames && stored >= s.max_frames) break;
         ingest::Image16 depth{kinect::kWidth, kinect::kHeight, decoder.decode(p.depth.data)};
@@ -221,7 +231,11 @@ void LiveScans::run(Session& s) {
       }
       if (cancelled || (s.max_frames && stored >= s.max_frames)) break;
       if (const std::string e = s.transport->error(); !e.empty()) {
-        failure = e;
+        // Store what arrived intact before the break (one more pass), then end.
+        if (failure.empty()) {
+          failure = e;
+          continue;
+        }
         break;
       }
       if (s.stop) {
@@ -240,6 +254,11 @@ void LiveScans::run(Session& s) {
       }
       std::this_thread::sleep_for(std::chrono::milliseconds(20));
     }
+    {
+      std::lock_guard lock(inbox->mutex);
+      inbox->stopping = true;  // a waiting handler returns, so the streams can stop
+    }
+    inbox->room.notify_all();
     // The camera's stop sequence (its register writes fail on an unplugged device: ignored),
     // then the streams themselves: no callback runs after this (the transport waits for the
     // last one).
@@ -271,7 +290,13 @@ void LiveScans::run(Session& s) {
                 << "\n";
     }
   }
-  std::cerr << "fusiond: live scan " << s.id << " ended, " << stored << " frames"
+  std::uint64_t dropped = 0;
+  {
+    std::lock_guard lock(inbox->mutex);
+    dropped = inbox->dropped;
+  }
+  std::cerr << "fusiond: live scan " << s.id << " ended, " << stored << " frames stored, "
+            << dropped << " dropped (storing fell behind the camera)"
             << (failure.empty() ? "" : ": " + failure) << "\n";
   s.finished = true;
 }

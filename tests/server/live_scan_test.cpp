@@ -33,10 +33,10 @@ fs::path temp_path(const std::string& what) {
           ::testing::UnitTest::GetInstance()->current_test_info()->name());
 }
 
-// Four 640x480 frames of the room corner as a .kcap with video.
-fs::path write_room_capture(const fs::path& path) {
+// n (default 4) 640x480 frames of the room corner as a .kcap with video.
+fs::path write_room_capture(const fs::path& path, int n = 4) {
   const proto::Intrinsics k = test::kinect_intrinsics();
-  const auto poses = test::line({0.9, 0.9, 0.7}, {0.84, 0.95, 0.72}, {0.2, 0.2, 0.15}, 4);
+  const auto poses = test::line({0.9, 0.9, 0.7}, {0.84, 0.95, 0.72}, {0.2, 0.2, 0.15}, n);
   test::RenderOptions ro;
   ro.depth_scale = 1000;
   ro.max_steps = 256;
@@ -180,10 +180,24 @@ TEST_F(LiveScanTest, UnpluggingMidScanEndsItFailedKeepingTheFramesBeforeTheBreak
   EXPECT_LT(s, 10) << "the scan should end at the break, not at its 60 s";
   const std::string error = failed["error"];
   EXPECT_NE(error.find("the Kinect stopped during the live scan"), std::string::npos) << error;
-  EXPECT_GE(failed["frames"].get<int>(), 1);
-  EXPECT_LE(failed["frames"].get<int>(), 3);
+  // The cut lies in the 4th frame's depth packets: the 3 frames before it are kept.
+  EXPECT_EQ(failed["frames"], 3);
   // The camera is free again.
   EXPECT_TRUE(get("/v1/devices")["devices"][0]["live_scan"].is_null());
+}
+
+TEST_F(LiveScanTest, AReplayFasterThanTheStoreLosesNoFrameAndDoesNotHang) {
+  // 12 frames arrive far faster than they are stored (more than the 8 waiting frames the inbox
+  // holds): the replay waits for room, and the scan's error polling must not block on it.
+  files.push_back(write_room_capture(temp_path("twelve.kcap"), 12));
+  start(files.back());
+  auto [status, rec] = post("/v1/devices/kinect/scans",
+                            {{"seconds", 30}, {"max_frames", 12}, {"options", kOptions}});
+  ASSERT_EQ(status, 201) << rec.dump();
+  json queued = wait_for(rec["id"], {"queued", "running", "done", "failed"}, 20);
+  EXPECT_NE(queued["state"], "failed") << queued.dump();
+  EXPECT_EQ(queued["frames"], 12);
+  client->Delete(("/v1/scans/" + rec["id"].get<std::string>()).c_str());
 }
 
 TEST(LiveScanNoDevice, WithoutAKinectTheListIsEmptyAndAScanIs404) {

@@ -83,7 +83,7 @@ void ReplayTransport::stop_stream(std::uint8_t endpoint) {
 }
 
 std::string ReplayTransport::error() const {
-  std::lock_guard lock(mutex_);
+  std::lock_guard lock(error_mutex_);
   return error_;
 }
 
@@ -107,7 +107,7 @@ void ReplayTransport::run() {
         it->second(record.endpoint, packet, record.host_ns);
     }
   } catch (const std::exception& e) {
-    std::lock_guard lock(mutex_);
+    std::lock_guard lock(error_mutex_);
     error_ = e.what();
   }
 }

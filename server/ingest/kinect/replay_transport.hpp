@@ -43,7 +43,9 @@ class ReplayTransport : public Transport {
   DeviceInfo device_;
   CalibrationReplies calibration_;
   std::vector<std::uint8_t> reply_;  // the answer to the last command, "RB" header included
-  mutable std::mutex mutex_;         // guards handlers_ and error_
+  mutable std::mutex mutex_;         // guards handlers_ (handlers run under it)
+  // Guards error_ apart from mutex_, so error() answers while a handler runs (or waits).
+  mutable std::mutex error_mutex_;
   std::map<std::uint8_t, PacketHandler> handlers_;
   std::string error_;
   std::thread thread_;
