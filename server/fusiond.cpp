@@ -7,6 +7,7 @@
 
 #include <charconv>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <map>
@@ -53,6 +54,11 @@ const char* kUsage =
     "  --max-frame-mb N       largest frame of a stream, depth + colour, in MiB (default 32)\n"
     "  --stream-batch-frames N  frames of a stream committed together (default 32), or ...\n"
     "  --stream-batch-ms MS   ... the frames that waited MS (default 200)\n"
+    "  --web DIR              the dashboard's files, served at / (default: server/web of the\n"
+    "                         source tree this was built from; 'none': no dashboard)\n"
+    "  --kinect-replay FILE   a .kcap capture stands in for an attached Kinect: GET /v1/devices\n"
+    "                         lists it and POST /v1/devices/kinect/scans replays it (demos,\n"
+    "                         tests); without it live scans use the Kinect on USB\n"
     "  --config FILE          read options from FILE first: one 'name = value' per line with\n"
     "                         the names above without '--' (# starts a comment); flags given\n"
     "                         on the command line win\n"
@@ -76,6 +82,8 @@ struct Config {
   int max_frame_mb = 32;
   int stream_batch_frames = 32;
   int stream_batch_ms = 200;
+  std::string web = FUSIOND_WEB_DIR;
+  std::string kinect_replay;
 };
 
 int to_int(const std::string& flag, const std::string& text, int lo, int hi) {
@@ -120,6 +128,10 @@ void apply(Config& c, const std::string& name, const std::string& value) {
     c.stream_batch_frames = to_int(name, value, 1, 10000);
   else if (name == "stream-batch-ms")
     c.stream_batch_ms = to_int(name, value, 0, 60000);
+  else if (name == "web")
+    c.web = value;
+  else if (name == "kinect-replay")
+    c.kinect_replay = value;
   else
     throw std::invalid_argument("unknown option '--" + name + "'\n" + kUsage);
 }
@@ -233,7 +245,19 @@ int run(int argc, char** argv) {
 
   daemon::Metrics metrics;
   daemon::Workers workers(store, ctx, ctx_error, metrics, c.workers);
+  std::unique_ptr<daemon::LiveScans> live =
+      c.kinect_replay.empty() ? daemon::LiveScans::libusb(store, &workers)
+                              : daemon::LiveScans::replay(store, &workers, c.kinect_replay);
   http::Api api(store, &workers, metrics, ctx, ctx_error);
+  api.set_live_scans(live.get());
+  if (c.web != "none") {
+    if (!std::filesystem::is_regular_file(std::filesystem::path(c.web) / "index.html"))
+      throw std::invalid_argument("--web: " + c.web + " has no index.html");
+    if (!std::filesystem::is_directory(std::filesystem::path(c.web) / "node_modules" / "three"))
+      std::cerr << "fusiond: " << c.web << "/node_modules/three is missing (run setup.sh): "
+                << "the dashboard's 3D view will not load\n";
+    api.set_web_root(c.web);
+  }
   http::HttpServer server(api, so);
   server.bind();
   workers.start();

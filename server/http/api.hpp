@@ -5,6 +5,7 @@
 // (bad JSON, unknown fields, corrupt or mis-sized images, unknown ids, wrong state) and a 5xx
 // when we are. See proto/openapi.yaml for the contract.
 
+#include <filesystem>
 #include <map>
 #include <memory>
 #include <stdexcept>
@@ -14,6 +15,7 @@
 
 #include "gpu/vk/context.hpp"
 #include "server/daemon/jobs.hpp"
+#include "server/daemon/live_scans.hpp"
 #include "server/daemon/metrics.hpp"
 #include "server/store/store.hpp"
 
@@ -73,6 +75,11 @@ class Api {
 
   /// Routes and answers one request. Never throws: exceptions become JSON errors.
   Response handle(const Request& request);
+  /// Serves the dashboard's static files from `root` (server/web) for GETs outside /v1/;
+  /// empty (the default): no dashboard.
+  void set_web_root(std::filesystem::path root) { web_root_ = std::move(root); }
+  /// Serves /v1/devices and live Kinect scans through `live` (null: no devices).
+  void set_live_scans(daemon::LiveScans* live) { live_ = live; }
 
   /// What the stream route (stream.hpp), which bypasses handle(), works on.
   store::Store& store() { return store_; }
@@ -99,6 +106,9 @@ class Api {
   daemon::Metrics& metrics_;
   std::shared_ptr<gpu::Context> context_;
   std::string context_error_;
+  std::filesystem::path web_root_;
+  daemon::LiveScans* live_ = nullptr;
+  Response devices(const Request& r);
 };
 
 }  // namespace fusion::http
