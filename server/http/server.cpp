@@ -13,6 +13,13 @@ Request translate(const httplib::Request& in) {
   r.method = in.method;
   r.path = in.path;
   for (const auto& [k, v] : in.params) r.query.emplace(k, v);
+  // A browser cannot put a header on an <img> or a download link: reads may carry their token as
+  // access_token instead (it is taken out of the query the routes see). Writes need the header.
+  const bool read = in.method == "GET" || in.method == "HEAD";
+  if (auto it = r.query.find("access_token"); read && it != r.query.end()) {
+    if (!in.has_header("Authorization")) r.headers["authorization"] = "Bearer " + it->second;
+    r.query.erase(it);
+  }
   for (const auto& [k, v] : in.headers) {
     std::string key = k;
     for (auto& c : key) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));

@@ -12,6 +12,14 @@ let viewerKey = '';   // the mesh the 3D view holds
 
 const $ = (sel) => document.querySelector(sel);
 
+// A token for a fusiond started with --token-file, kept in this browser: sent as a Bearer header
+// on the API calls, and as access_token on what the browser fetches by itself (previews,
+// downloads, the 3D view's GLB), which cannot carry headers.
+let token = localStorage.getItem('fusiond-token') || '';
+const authHeaders = (h = {}) => (token ? {...h, Authorization: `Bearer ${token}`} : h);
+const withToken = (url) =>
+  token ? `${url}${url.includes('?') ? '&' : '?'}access_token=${encodeURIComponent(token)}` : url;
+
 function el(tag, attrs = {}, ...children) {
   const e = document.createElement(tag);
   for (const [k, v] of Object.entries(attrs)) {
@@ -32,7 +40,7 @@ function svg(tag, attrs = {}) {
 }
 
 async function getJson(path) {
-  const r = await fetch(path, {cache: 'no-store'});
+  const r = await fetch(path, {cache: 'no-store', headers: authHeaders()});
   const body = await r.json().catch(() => ({}));
   if (!r.ok) throw new Error(body.error ? `${body.error.code}: ${body.error.message}` : `HTTP ${r.status}`);
   return body;
@@ -122,7 +130,8 @@ function showDetail(rec) {
   previews.replaceChildren();
   if (kind === 'scans' && done) {
     for (const [label, q] of [['normals', ''], ['colour', '?kind=color']]) {
-      const img = el('img', {src: `${base}/preview.png${q}`, alt: `${label} preview`, class: 'preview'});
+      const img = el('img', {src: withToken(`${base}/preview.png${q}`), alt: `${label} preview`,
+                             class: 'preview'});
       img.addEventListener('load', () => { img.dataset.loaded = String(img.naturalWidth); });
       img.addEventListener('error', () => { img.dataset.loaded = 'error'; });
       previews.append(img);
@@ -141,11 +150,12 @@ function showDetail(rec) {
       for (const f of FORMATS) {
         const q = new URLSearchParams({format: f});
         if (v) q.set('variant', v);
-        li.append(el('a', {href: `${base}/mesh?${q}`, download: '', text: f.toUpperCase()}), ' ');
+        li.append(el('a', {href: withToken(`${base}/mesh?${q}`), download: '', text: f.toUpperCase()}),
+                  ' ');
       }
       downloads.append(li);
     }
-    if (kind === 'scans') downloads.append(el('li', {}, el('a', {href: `${base}/trajectory`, text: 'trajectory (TUM)'})));
+    if (kind === 'scans') downloads.append(el('li', {}, el('a', {href: withToken(`${base}/trajectory`), text: 'trajectory (TUM)'})));
   }
 
   const hist = $('#histograms');
@@ -159,7 +169,7 @@ function showDetail(rec) {
   $('#stats').textContent = JSON.stringify(rec.stats ?? {}, (k, v) => (k === 'histograms' ? '(charted above)' : v), 2);
 
   if (done) {
-    loadViewer(`${base}/mesh?format=glb`);  // a scan's enhanced mesh when it has one
+    loadViewer(withToken(`${base}/mesh?format=glb`));  // a scan's enhanced mesh when it has one
   } else {
     const viewer = $('#viewer');
     viewer.dataset.state = 'idle';
@@ -287,7 +297,7 @@ async function submitMesh(ev) {
   status.className = 'muted';
   try {
     const r = await fetch(`/v1/meshes?${q}`, {method: 'POST', body: file,
-                                              headers: {'Content-Type': 'application/octet-stream'}});
+                                              headers: authHeaders({'Content-Type': 'application/octet-stream'})});
     const body = await r.json();
     if (!r.ok) throw new Error(body.error ? body.error.message : `HTTP ${r.status}`);
     status.textContent = `queued ${body.id}`;
@@ -301,5 +311,12 @@ async function submitMesh(ev) {
 const m = /^#(scans|meshes)\/([0-9a-f]{32})$/.exec(location.hash);
 if (m) selected = {kind: m[1], id: m[2]};
 $('#mesh-form').addEventListener('submit', submitMesh);
+$('#token').value = token;
+$('#token').addEventListener('change', (ev) => {
+  token = ev.target.value.trim();
+  localStorage.setItem('fusiond-token', token);
+  shownKey = '';  // redraw the detail pane with the new token
+  refresh();
+});
 refresh();
 setInterval(refresh, POLL_MS);

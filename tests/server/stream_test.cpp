@@ -386,6 +386,14 @@ TEST_F(StreamTest, TokensGateReadsAndWritesAndCorsAnswersPreflights) {
   expect_error(reader.Post("/v1/scans", body, "application/json"), 403, "forbidden");
   const std::string id = create_scan();  // the write token
   EXPECT_EQ(reader.Get(("/v1/scans/" + id).c_str())->status, 200);
+  // Reads may carry the token as access_token (what a dashboard's <img> and links can do); it is
+  // not a query parameter the routes see, and writes still need the header.
+  EXPECT_EQ(anon.Get(("/v1/scans/" + id + "?access_token=" + kRead).c_str())->status, 200);
+  EXPECT_EQ(anon.Get(("/v1/scans?limit=5&access_token=" + kRead).c_str())->status, 200);
+  expect_error(anon.Get(("/v1/scans/" + id + "?access_token=nope-not-a-token").c_str()), 401,
+               "invalid_token");
+  expect_error(anon.Post(("/v1/scans/" + id + "/finish?access_token=" + kWrite).c_str()), 401,
+               "unauthorized");
   expect_error(
       reader.Post(("/v1/scans/" + id + "/stream").c_str(), sw::preamble() + sw::end(), kType), 403,
       "forbidden");
