@@ -19,6 +19,7 @@
 #include "server/http/stream_writer.hpp"
 #include "server/ingest/image.hpp"
 #include "server/ingest/open_dataset.hpp"
+#include "server/pipeline/reconstruct.hpp"
 
 namespace fusion::cli {
 namespace {
@@ -190,13 +191,7 @@ int upload(int argc, char** argv) {
   if (enhance)
     options["enhance"] = {{"subdivide", 1}, {"smooth", "isotropic"}, {"equalize", "global"}};
   const json create = {{"name", name},
-                       {"intrinsics",
-                        {{"width", k.width},
-                         {"height", k.height},
-                         {"fx", k.fx},
-                         {"fy", k.fy},
-                         {"cx", k.cx},
-                         {"cy", k.cy}}},
+                       {"intrinsics", pipeline::intrinsics_json(k)},
                        {"depth_scale", first.depth_scale},
                        {"options", options}};
   auto r = client.Post("/v1/scans", create.dump(), "application/json");

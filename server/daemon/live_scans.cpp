@@ -13,6 +13,7 @@
 #include "server/ingest/kinect/libusb_transport.hpp"
 #include "server/ingest/kinect/replay_transport.hpp"
 #include "server/ingest/kinect/stream.hpp"
+#include "server/pipeline/reconstruct.hpp"
 
 namespace fusion::daemon {
 
@@ -151,13 +152,7 @@ store::Record LiveScans::start(const json& body) {
   }
   const proto::Intrinsics k = kinect::depth_intrinsics(session->calibration);
   json spec = {{"name", name},
-               {"intrinsics",
-                {{"width", k.width},
-                 {"height", k.height},
-                 {"fx", k.fx},
-                 {"fy", k.fy},
-                 {"cx", k.cx},
-                 {"cy", k.cy}}},
+               {"intrinsics", pipeline::intrinsics_json(k)},
                {"depth_scale", 1000},
                {"options", body.value("options", json::object())}};
   parse_scan_spec(spec);  // the options, checked as for an upload

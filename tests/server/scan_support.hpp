@@ -10,6 +10,7 @@
 
 #include "proto/frame.hpp"
 #include "server/ingest/image.hpp"
+#include "server/pipeline/reconstruct.hpp"
 #include "tests/support/synthetic.hpp"
 
 namespace fusion::test {
@@ -44,13 +45,7 @@ inline std::vector<UploadFrame> synthetic_scan(int n, const proto::Intrinsics& k
 /// holds the room corner in front of the first camera.
 inline nlohmann::json scan_request(const proto::Intrinsics& k, const nlohmann::json& extra = {}) {
   nlohmann::json j = {{"name", "room"},
-                      {"intrinsics",
-                       {{"width", k.width},
-                        {"height", k.height},
-                        {"fx", k.fx},
-                        {"fy", k.fy},
-                        {"cx", k.cx},
-                        {"cy", k.cy}}},
+                      {"intrinsics", pipeline::intrinsics_json(k)},
                       {"depth_scale", 5000},
                       {"options", {{"voxel_size_m", 0.025}, {"volume_size_m", 1.6}}}};
   if (extra.is_object())
