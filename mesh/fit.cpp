@@ -1,5 +1,7 @@
 #include "mesh/fit.hpp"
 
+#include "mesh/parallel.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -28,32 +30,17 @@ unsigned thread_count(const FitOptions& o) {
   return std::max(1u, std::min(hw, kMaxThreads));
 }
 
-// Runs fn(thread, begin, end) over [0, n) split into one contiguous range per thread. fn must not
-// throw (nothing here does beyond std::bad_alloc, which then terminates, as anywhere).
+// Runs fn(range, begin, end) over [0, n) split into at most `threads` contiguous ranges, each
+// run once on its own thread; `range` < threads indexes per-range partial results. fn must not
+// throw (nothing here does beyond std::bad_alloc).
 template <typename Fn>
 void parallel_ranges(std::size_t n, unsigned threads, const Fn& fn) {
   if (n == 0) return;
-  const std::size_t t = std::min<std::size_t>(threads, (n + 255) / 256);
-  if (t <= 1) {
-    fn(0u, std::size_t{0}, n);
-    return;
-  }
-  std::vector<std::thread> pool;
-  const std::size_t per = (n + t - 1) / t;
-  std::size_t started_end = per;  // range [0, per) runs on this thread
-  for (std::size_t i = 1; i < t; ++i) {
-    const std::size_t b = i * per, e = std::min(n, b + per);
-    if (b >= e) break;
-    try {
-      pool.emplace_back([&fn, i, b, e] { fn(static_cast<unsigned>(i), b, e); });
-      started_end = e;
-    } catch (const std::system_error&) {
-      break;  // no more threads: this one does the rest
-    }
-  }
-  fn(0u, 0, std::min(n, per));
-  if (started_end < n) fn(0u, started_end, n);
-  for (std::thread& th : pool) th.join();
+  const std::size_t t = std::max<std::size_t>(1, std::min<std::size_t>(threads, (n + 255) / 256));
+  parallel::for_chunks(n, (n + t - 1) / t, static_cast<unsigned>(t),
+                       [&](std::size_t range, std::size_t begin, std::size_t end) {
+                         fn(static_cast<unsigned>(range), begin, end);
+                       });
 }
 
 bool finite3(const Vec3f& v) {
@@ -689,12 +676,7 @@ FitStepStats fit_step_cpu(const FitInputs& inputs, const std::vector<Vec3f>& in,
       count_status(s, st);
       s.max_move = std::max(s.max_move, std::sqrt(dist2(to_d(in[v]), to_d(out[v]))));
     }
-    // Ranges of one thread index may run twice (when a thread could not start): accumulate.
-    FitStepStats& p = part[th];
-    p.max_move = std::max(p.max_move, s.max_move);
-    p.quadric += s.quadric, p.plane += s.plane, p.tangent += s.tangent, p.feature += s.feature;
-    p.tangled += s.tangled, p.clamped += s.clamped, p.rejected += s.rejected;
-    p.degenerate += s.degenerate, p.fixed += s.fixed;
+    part[th] = s;  // each range runs once
   });
   FitStepStats total;
   for (const FitStepStats& p : part) {

@@ -104,7 +104,7 @@ void check_colors(const Arrays& m, const std::string& what) {
 // Runs fn(chunk, begin, end) over [0, n) in chunks of kChunk on up to kMaxThreads threads.
 template <typename Fn>
 void parallel_chunks(std::size_t n, const Fn& fn) {
-  parallel::for_chunks(n, kChunk, kMaxThreads, fn);
+  parallel::for_chunks(n, kChunk, parallel::hardware_threads(kMaxThreads), fn);
 }
 
 D3 closest_on_segment(const D3& p, const D3& a, const D3& b) {

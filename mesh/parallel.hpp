@@ -14,18 +14,22 @@
 
 namespace fusion::mesh::parallel {
 
-/// Runs fn(chunk_index, begin, end) over [0, n) in chunks of `chunk` elements on up to
-/// `max_threads` threads (fewer when the system has fewer cores or cannot start more).
+/// The hardware's threads, at most `cap` (at least 1).
+inline unsigned hardware_threads(unsigned cap) {
+  return std::max(1u, std::min(std::thread::hardware_concurrency(), cap));
+}
+
+/// Runs fn(chunk_index, begin, end) over [0, n) in chunks of `chunk` elements, each chunk once,
+/// on up to `threads` threads (fewer when there are fewer chunks or no more can be started).
 template <typename Fn>
-void for_chunks(std::size_t n, std::size_t chunk, unsigned max_threads, const Fn& fn) {
+void for_chunks(std::size_t n, std::size_t chunk, unsigned threads, const Fn& fn) {
   const std::size_t chunks = (n + chunk - 1) / chunk;
   if (chunks == 0) return;
   if (chunks == 1) {
     fn(std::size_t(0), std::size_t(0), n);
     return;
   }
-  const unsigned hw = std::max(1u, std::min(std::thread::hardware_concurrency(), max_threads));
-  const std::size_t threads = std::min<std::size_t>(chunks, hw);
+  const std::size_t used = std::min<std::size_t>(chunks, std::max(1u, threads));
   std::atomic<std::size_t> next{0};
   std::mutex mutex;
   std::exception_ptr error;
@@ -44,7 +48,7 @@ void for_chunks(std::size_t n, std::size_t chunk, unsigned max_threads, const Fn
     }
   };
   std::vector<std::thread> pool;
-  for (std::size_t t = 1; t < threads; ++t) {
+  for (std::size_t t = 1; t < used; ++t) {
     try {
       pool.emplace_back(work);
     } catch (const std::system_error&) {

@@ -54,7 +54,7 @@ template <typename... T>
 // Runs fn(begin, end) over [0, n) in chunks of `chunk` on up to kMaxThreads threads.
 template <typename Fn>
 void parallel_for(std::size_t n, std::size_t chunk, const Fn& fn) {
-  parallel::for_chunks(n, chunk, kMaxThreads,
+  parallel::for_chunks(n, chunk, parallel::hardware_threads(kMaxThreads),
                        [&](std::size_t, std::size_t begin, std::size_t end) { fn(begin, end); });
 }
 
