@@ -94,7 +94,12 @@ struct FitPush {
   uint in_lo, in_hi;              // float xyz per vertex: the positions read
   uint out_lo, out_hi;            // float xyz per vertex: the positions written
   uint status_lo, status_hi;      // uint per vertex
-  uint pad0, pad1;
+  // The feature pass (fit.comp specialised with constant 0 = true): the crease and corner
+  // vertices it fits, as uint vertex indices, and their count. The main pass skips them, so
+  // the isotropic kernel carries none of the feature code.
+  uint feature_list_lo, feature_list_hi;
+  uint feature_count;
+  uint pad0, pad1, pad2;
 };
 FUSION_PUSH_BLOCK(FitPush)
 
@@ -102,7 +107,7 @@ FUSION_PUSH_BLOCK(FitPush)
 static_assert(sizeof(FitVertex) == 32, "FitVertex must match the std430 layout");
 static_assert(sizeof(FitFeature) == 64, "FitFeature must match the std430 layout");
 static_assert(sizeof(FitParams) == 32, "FitParams must match the std430 layout");
-static_assert(sizeof(FitPush) == 96, "FitPush must match the std430 layout");
+static_assert(sizeof(FitPush) == 112, "FitPush must match the std430 layout");
 }  // namespace fusion::shader
 #endif
 

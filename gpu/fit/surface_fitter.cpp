@@ -17,7 +17,10 @@ void upload(Buffer& b, std::span<const T> data) {
 }  // namespace
 
 SurfaceFitter::SurfaceFitter(std::shared_ptr<Context> ctx)
-    : ctx_(ctx), kernel_(ctx, "fit", sizeof(shader::FitPush)), seq_(ctx) {
+    : ctx_(ctx),
+      kernel_(ctx, "fit", sizeof(shader::FitPush), {SpecConstant::boolean(0, false)}),
+      feature_kernel_(ctx, "fit", sizeof(shader::FitPush), {SpecConstant::boolean(0, true)}),
+      seq_(ctx) {
   if (!ctx_->features().buffer_device_address)
     throw Error("surface fitting needs buffer device addresses, which '" + ctx_->info().name +
                 "' lacks");
@@ -48,6 +51,15 @@ void SurfaceFitter::set_inputs(const shader::FitParams& params,
   upload(ensure(ring_, ring.size_bytes(), "fit rings"), ring);
   upload(ensure(fit_, fit.size_bytes(), "fit points"), fit);
   upload(ensure(features_, features.size_bytes(), "fit features"), features);
+  // The vertices the feature pass fits: exactly those fit.comp's is_feature() skips.
+  std::vector<std::uint32_t> list;
+  for (std::size_t v = 0; v < vertices.size(); ++v)
+    if ((vertices[v].flags & (FUSION_FIT_FLAG_CREASE | FUSION_FIT_FLAG_CORNER)) != 0u &&
+        vertices[v].feature != FUSION_FIT_NO_FEATURE)
+      list.push_back(static_cast<std::uint32_t>(v));
+  feature_count_ = static_cast<std::uint32_t>(list.size());
+  upload(ensure(feature_list_, list.size() * sizeof(std::uint32_t), "fit feature list"),
+         std::span<const std::uint32_t>(list));
   const std::uint64_t n = params.vertex_count;
   ensure(in_, n * 12, "fit positions in");
   ensure(out_, n * 12, "fit positions out");
@@ -78,7 +90,13 @@ void SurfaceFitter::step(std::span<const float> in, std::span<float> out,
   put(in_, push.in_lo, push.in_hi);
   put(out_, push.out_lo, push.out_hi);
   put(status_, push.status_lo, push.status_hi);
+  put(feature_list_, push.feature_list_lo, push.feature_list_hi);
+  push.feature_count = feature_count_;
+  // The two passes write disjoint vertices, so they need no barrier between them.
   seq_.dispatch(kernel_, {}, push, groups_for(kernel_, static_cast<std::uint32_t>(n)), "fit");
+  if (feature_count_ > 0)
+    seq_.dispatch(feature_kernel_, {}, push, groups_for(feature_kernel_, feature_count_),
+                  "fit features");
   seq_.submit();
   out_->read_bytes(out.data(), out.size_bytes());
   status_->read_bytes(status.data(), status.size_bytes());

@@ -8,6 +8,7 @@
 #include <memory>
 #include <optional>
 #include <span>
+#include <vector>
 
 #include "gpu/vk/buffer.hpp"
 #include "gpu/vk/kernel.hpp"
@@ -32,8 +33,8 @@ class SurfaceFitter {
   /// size does not match the inputs.
   void step(std::span<const float> in, std::span<float> out, std::span<std::uint32_t> status);
 
-  /// GPU milliseconds of the last step's kernel.
-  double last_ms() const { return seq_.ms("fit"); }
+  /// GPU milliseconds of the last step's kernels.
+  double last_ms() const { return seq_.ms("fit") + seq_.ms("fit features"); }
   const std::shared_ptr<Context>& context() const { return ctx_; }
 
  private:
@@ -41,10 +42,12 @@ class SurfaceFitter {
   Buffer& ensure(std::optional<Buffer>& buffer, std::uint64_t bytes, const char* label);
 
   std::shared_ptr<Context> ctx_;
-  Kernel kernel_;
+  Kernel kernel_;          // every vertex but the crease and corner ones
+  Kernel feature_kernel_;  // the crease and corner vertices of feature_list_
   Sequence seq_;
   shader::FitParams params_{};
-  std::optional<Buffer> vertices_, ring_, fit_, features_, in_, out_, status_;
+  std::uint32_t feature_count_ = 0;
+  std::optional<Buffer> vertices_, ring_, fit_, features_, feature_list_, in_, out_, status_;
 };
 
 }  // namespace fusion::gpu

@@ -73,6 +73,28 @@ TEST_F(GpuTest, FitStepMatchesTheCpuOracleOnANoisySphere) {
   expect_steps_agree(fitter, m, {}, 3);
 }
 
+// The shader unrolls rings of up to 8 and falls back to loops above that (shaders/fit.comp):
+// UV spheres whose poles have every valence from 3 to 16 (the largest the kernel moves), side by
+// side in one mesh so that SIMD groups mix them.
+TEST_F(GpuTest, FitStepMatchesTheCpuOracleOnRingsOfEveryValence) {
+  Arrays m;
+  for (int segments = 3; segments <= 16; ++segments) {
+    Arrays s = uv_sphere(segments, 4, 1.0, {3.0 * segments, 0, 0});
+    const auto offset = static_cast<std::uint32_t>(m.positions.size());
+    m.positions.insert(m.positions.end(), s.positions.begin(), s.positions.end());
+    for (Triangle t : s.faces) m.faces.push_back({t[0] + offset, t[1] + offset, t[2] + offset});
+  }
+  add_noise(m, mesh::vertex_normals(m), 0.1 * mean_edge(m), 5);
+  mesh::FitInputs inputs = mesh::build_fit_inputs(m, {});
+  std::vector<int> moved_by_valence(17, 0);
+  for (const shader::FitVertex& v : inputs.vertices)
+    if (v.flags == 0 && v.ring_count <= 16) moved_by_valence[v.ring_count] = 1;
+  for (int k = 3; k <= 16; ++k)
+    EXPECT_EQ(moved_by_valence[k], 1) << "no free vertex of valence " << k;
+  gpu::SurfaceFitter fitter(ctx);
+  expect_steps_agree(fitter, m, {}, 2);
+}
+
 TEST_F(GpuTest, FitStepMatchesTheCpuOracleOnANoisyCubeAnisotropically) {
   Cube c = cube(6);
   add_noise(c.mesh, mesh::vertex_normals(c.mesh), 0.1 * mean_edge(c.mesh), 3);

@@ -1,5 +1,6 @@
 #pragma once
-// Analytic test meshes shared by the mesh and GPU fitting tests: icospheres, height-field grids,
+// Analytic test meshes shared by the mesh and GPU fitting tests: icospheres, UV spheres,
+// height-field grids,
 // a lattice cube with face labels, deterministic Gaussian noise along normals, mean edge length.
 
 #include <array>
@@ -52,6 +53,44 @@ inline Arrays icosphere(int level, double radius) {
   for (const D3& u : p)
     m.positions.push_back({float(radius * u[0]), float(radius * u[1]), float(radius * u[2])});
   m.faces = std::move(f);
+  return m;
+}
+
+// A latitude-longitude sphere of `radius` around `centre` with `segments` meridians and `rings`
+// parallels (rings >= 1): its two poles have valence `segments`, every other vertex 6. Outward
+// winding.
+inline Arrays uv_sphere(int segments, int rings, double radius, D3 centre = {0, 0, 0}) {
+  Arrays m;
+  const double pi = std::acos(-1.0);
+  auto put = [&](double theta, double phi) {
+    m.positions.push_back({float(centre[0] + radius * std::sin(theta) * std::cos(phi)),
+                           float(centre[1] + radius * std::sin(theta) * std::sin(phi)),
+                           float(centre[2] + radius * std::cos(theta))});
+  };
+  put(0, 0);  // north pole: vertex 0
+  for (int r = 1; r <= rings; ++r)
+    for (int s = 0; s < segments; ++s)
+      put(pi * r / (rings + 1), 2 * pi * (s + 0.5 * (r % 2)) / segments);
+  put(pi, 0);  // south pole
+  const auto south = static_cast<std::uint32_t>(m.positions.size() - 1);
+  auto at = [&](int r, int s) {
+    return static_cast<std::uint32_t>(1 + (r - 1) * segments + (s % segments));
+  };
+  for (int s = 0; s < segments; ++s) {
+    m.faces.push_back({0, at(1, s), at(1, s + 1)});
+    m.faces.push_back({south, at(rings, s + 1), at(rings, s)});
+  }
+  for (int r = 1; r < rings; ++r)
+    for (int s = 0; s < segments; ++s) {
+      // Rings alternate their half-segment offset, so the diagonals alternate too.
+      if (r % 2) {
+        m.faces.push_back({at(r, s), at(r + 1, s + 1), at(r, s + 1)});
+        m.faces.push_back({at(r, s), at(r + 1, s), at(r + 1, s + 1)});
+      } else {
+        m.faces.push_back({at(r, s), at(r + 1, s), at(r, s + 1)});
+        m.faces.push_back({at(r, s + 1), at(r + 1, s), at(r + 1, s + 1)});
+      }
+    }
   return m;
 }
 
