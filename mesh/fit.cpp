@@ -370,6 +370,8 @@ Sides classify(const FitInputs& in, const FaceGeometry& g, std::uint32_t v, doub
   return s;
 }
 
+// Not classified for features (anisotropic mode): fixed vertices and boundary ones, which keep
+// their whole fit set and only move along their normal.
 bool fixed_for_fit(const FitVertex& fv) {
   return (fv.flags & (fitk::kFlagBoundary | fitk::kFlagIsolated | fitk::kFlagHighValence)) != 0;
 }
@@ -466,7 +468,7 @@ FitInputs build_fit_inputs(const Arrays& mesh, const FitOptions& options) {
     fv.feature = fitk::kNoFeature;
     if (in.fan_begin[v + 1] == in.fan_begin[v]) fv.flags |= fitk::kFlagIsolated;
     if (t.boundary[v]) {
-      fv.flags |= fitk::kFlagBoundary;
+      fv.flags |= fitk::kFlagBoundary | (options.fix_boundary ? fitk::kFlagPinned : 0u);
       ++in.boundary_vertices;
     }
     if (fv.ring_count > fitk::kMaxRing) fv.flags |= fitk::kFlagHighValence;
@@ -739,7 +741,8 @@ FitReport smooth(Arrays& mesh, const FitOptions& options, const FitStep& step) {
   for (const FitVertex& fv : in.vertices) {
     if (fv.flags & fitk::kFlagCrease) ++report.crease_vertices;
     if (fv.flags & fitk::kFlagCorner) ++report.corner_vertices;
-    if ((fv.flags & fitk::kFlagFixedMask) != 0 || fv.ring_count < 3) ++report.fixed_vertices;
+    const std::uint32_t min_ring = (fv.flags & fitk::kFlagBoundary) != 0 ? 2 : 3;
+    if ((fv.flags & fitk::kFlagFixedMask) != 0 || fv.ring_count < min_ring) ++report.fixed_vertices;
   }
   if (report.iterations == 0) return report;
   const std::vector<Vec3f> world = from_fit_space(in, cur);

@@ -87,6 +87,10 @@ struct FitOptions {
   // vertex's mean spoke h; 0 = unweighted. 0.85 measured closest to the truth on a noisy bunny
   // and cube (tests/bench/fit); larger sigmas let the far 2-ring bend the quadric.
   double weight_sigma = 0.85;
+  // Boundary vertices (of an open mesh) move only along their fitted normal onto their quadric,
+  // so the boundary keeps its place within the surface but loses its noise across it; true
+  // keeps them exactly where they are.
+  bool fix_boundary = false;
   // Anisotropic mode only:
   double crease_angle_deg = 45;  // dihedral angle of a crease (filtered normals), (0, 180)
   double aniso_radius = 4;       // distance scale of D(), mean edge lengths, > 0
@@ -99,14 +103,15 @@ void validate_fit_options(const FitOptions& options);
 
 // What smooth_cpu() did. Per-vertex counts are those of the last iteration.
 struct FitReport {
-  int iterations = 0;                 // Jacobi steps run
-  double last_max_move = 0;           // largest move of the last step, in mean edge lengths
-  std::size_t plane_fallbacks = 0;    // quadric ill-conditioned: plane (or tangent plane) used
-  std::size_t tangled = 0;            // vertices whose projected 1-ring has an empty kernel
-  std::size_t crease_vertices = 0;    // anisotropic: moved along a crease
-  std::size_t corner_vertices = 0;    // anisotropic: moved to a corner
-  std::size_t boundary_vertices = 0;  // fixed on a boundary
-  std::size_t fixed_vertices = 0;     // fixed for any reason, boundary ones included
+  int iterations = 0;               // Jacobi steps run
+  double last_max_move = 0;         // largest move of the last step, in mean edge lengths
+  std::size_t plane_fallbacks = 0;  // quadric ill-conditioned: plane (or tangent plane) used
+  std::size_t tangled = 0;          // vertices whose projected 1-ring has an empty kernel
+  std::size_t crease_vertices = 0;  // anisotropic: moved along a crease
+  std::size_t corner_vertices = 0;  // anisotropic: moved to a corner
+  std::size_t boundary_vertices =
+      0;  // on a boundary (moved only along their normal unless fix_boundary)
+  std::size_t fixed_vertices = 0;  // fixed for any reason, boundary ones included
 };
 
 // Exactly what a GPU implementation uploads (the first block) plus what the host keeps for the

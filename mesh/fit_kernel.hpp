@@ -51,7 +51,12 @@
 //  nearly parallel ones (Gram determinant below kMinCornerDet, or below kMinPivot for a crease)
 //  leave it fixed. The move is bounded and guarded as in step 6, against each incident triangle's
 //  current normal (a feature's triangles have no common normal).
-//  Fixed vertices (boundary, isolated, valence above kMaxRing, unresolvable features) stay.
+//  Boundary vertices (an open fan q_0 .. q_{k-1}, no closing triangle) go through steps 1-4 on
+//  their one-sided neighbourhood and then move along n only, onto the quadric (c = 0 in step 6):
+//  the boundary keeps its place within the surface but loses its noise across it. The flip
+//  guard counts the open fan's triangles.
+//  Fixed vertices (isolated, valence above kMaxRing, unresolvable features, and boundary ones
+//  pinned by FitOptions::fix_boundary) stay.
 // Any non-finite intermediate leaves the vertex where it was (kStatusRejected).
 
 #include <cmath>
@@ -93,8 +98,8 @@ constexpr uint kFlagHighValence = FUSION_FIT_FLAG_HIGH_VALENCE;
 constexpr uint kFlagFixedFeature = FUSION_FIT_FLAG_FIXED_FEATURE;
 constexpr uint kFlagCrease = FUSION_FIT_FLAG_CREASE;
 constexpr uint kFlagCorner = FUSION_FIT_FLAG_CORNER;
-constexpr uint kFlagFixedMask =
-    kFlagBoundary | kFlagIsolated | kFlagHighValence | kFlagFixedFeature;
+constexpr uint kFlagPinned = FUSION_FIT_FLAG_PINNED;
+constexpr uint kFlagFixedMask = kFlagPinned | kFlagIsolated | kFlagHighValence | kFlagFixedFeature;
 
 constexpr uint kStatusFixed = FUSION_FIT_STATUS_FIXED;
 constexpr uint kStatusQuadric = FUSION_FIT_STATUS_QUADRIC;
@@ -394,9 +399,11 @@ inline uint negative_triangles(const FitVertex& V, const uint* ring, const float
                                const float ref[3], bool use_ref) {
   uint neg = 0;
   const uint k = V.ring_count;
+  // A boundary vertex's fan is open: q_0 .. q_{k-1} without the closing (q_{k-1}, q_0).
+  const uint first = (V.flags & kFlagBoundary) != 0u ? 1u : 0u;
   float a[3];
-  local_offset(pos, ring[V.ring_begin + k - 1u], p, inv_h, a);
-  for (uint i = 0; i < k; ++i) {
+  local_offset(pos, ring[V.ring_begin + (first == 1u ? 0u : k - 1u)], p, inv_h, a);
+  for (uint i = first; i < k; ++i) {
     float b[3];
     local_offset(pos, ring[V.ring_begin + i], p, inv_h, b);
     float r[3], c[3];
@@ -533,7 +540,9 @@ inline uint fit_vertex(uint v, const FitParams& params, const FitVertex* vertice
   out[0] = p[0];
   out[1] = p[1];
   out[2] = p[2];
-  if ((V.flags & kFlagFixedMask) != 0u || V.ring_count < 3u || V.ring_count > kMaxRing)
+  const bool open = (V.flags & kFlagBoundary) != 0u;
+  if ((V.flags & kFlagFixedMask) != 0u || V.ring_count < (open ? 2u : 3u) ||
+      V.ring_count > kMaxRing)
     return kStatusFixed;
   const uint k = V.ring_count;
 
@@ -568,9 +577,10 @@ inline uint fit_vertex(uint v, const FitParams& params, const FitVertex* vertice
   // 3. Normal and frame.
   float n0[3] = {0.0f, 0.0f, 0.0f};
   {
+    const uint first = open ? 1u : 0u;  // an open fan has no closing triangle
     float a[3];
-    local_offset(pos, ring[V.ring_begin + k - 1u], p, inv_h, a);
-    for (uint i = 0; i < k; ++i) {
+    local_offset(pos, ring[V.ring_begin + (open ? 0u : k - 1u)], p, inv_h, a);
+    for (uint i = first; i < k; ++i) {
       float b[3], c[3];
       local_offset(pos, ring[V.ring_begin + i], p, inv_h, b);
       cross3(a, b, c);
@@ -653,7 +663,11 @@ inline uint fit_vertex(uint v, const FitParams& params, const FitVertex* vertice
     signed_area += ux[i] * uy[j] - ux[j] * uy[i];
   }
   float cx = 0.0f, cy = 0.0f, rad = 0.0f;
-  if (!flat_ring && signed_area > 0.0f && mic_center(ux, uy, k, 0.0f, 0.0f, &cx, &cy, &rad)) {
+  if (open) {
+    // Boundary: no tangential move (the boundary stays where it is within the surface), only
+    // onto the quadric along n.
+  } else if (!flat_ring && signed_area > 0.0f &&
+             mic_center(ux, uy, k, 0.0f, 0.0f, &cx, &cy, &rad)) {
     if (!(rad > 0.0f)) status |= kStatusTangled;
   } else {
     cx = 0.0f;

@@ -64,7 +64,7 @@ const float kMinCornerDet = FUSION_FIT_MIN_CORNER_DET;
 const float kMinScaleRel = FUSION_FIT_MIN_SCALE_REL;
 const float kFeatureDamping = FUSION_FIT_FEATURE_DAMPING;
 const int kGuardHalvings = FUSION_FIT_GUARD_HALVINGS;
-const uint kFixedFlags = FUSION_FIT_FLAG_BOUNDARY | FUSION_FIT_FLAG_ISOLATED |
+const uint kFixedFlags = FUSION_FIT_FLAG_PINNED | FUSION_FIT_FLAG_ISOLATED |
                          FUSION_FIT_FLAG_HIGH_VALENCE | FUSION_FIT_FLAG_FIXED_FEATURE;
 
 // Finite by the exponent bits: immune to a compiler that assumes no NaNs.
@@ -630,7 +630,9 @@ bool facing_against(vec3 a, vec3 b, vec3 delta, vec3 ref, bool use_ref) {
 
 uint negative_triangles(FitVertex V, vec3 delta, vec3 ref, bool use_ref) {
   uint k = V.ring_count;
-  uint neg = facing_against(ring_last(k), rl[0], delta, ref, use_ref) ? 1u : 0u;
+  // A boundary vertex's fan is open: no closing triangle (q_{k-1}, q_0).
+  bool open = (V.flags & FUSION_FIT_FLAG_BOUNDARY) != 0u;
+  uint neg = !open && facing_against(ring_last(k), rl[0], delta, ref, use_ref) ? 1u : 0u;
 #define FIT_NEGATIVE(i) \
   neg += uint(i) + 1u < k && facing_against(rl[i], FIT_NEXT(i, k), delta, ref, use_ref) ? 1u : 0u;
   FIT_RING16(FIT_NEGATIVE)
@@ -759,7 +761,9 @@ bool is_feature(FitVertex V) {
 uint fit_vertex(uint v, FitVertex V, inout vec3 result) {
   vec3 p = position(v);
   result = p;
-  if ((V.flags & kFixedFlags) != 0u || V.ring_count < 3u || V.ring_count > kMaxRing)
+  bool open = (V.flags & FUSION_FIT_FLAG_BOUNDARY) != 0u;
+  if ((V.flags & kFixedFlags) != 0u || V.ring_count < (open ? 2u : 3u) ||
+      V.ring_count > kMaxRing)
     return FUSION_FIT_STATUS_FIXED;
   uint k = V.ring_count;
 
@@ -788,7 +792,7 @@ uint fit_vertex(uint v, FitVertex V, inout vec3 result) {
   }
 
   // 3. Normal and frame.
-  vec3 n0 = cross(ring_last(k), rl[0]);
+  vec3 n0 = open ? vec3(0.0) : cross(ring_last(k), rl[0]);  // an open fan does not close
 #define FIT_AREA_VECTOR(i) n0 += uint(i) + 1u < k ? cross(rl[i], FIT_NEXT(i, k)) : vec3(0.0);
   FIT_RING16(FIT_AREA_VECTOR)
   float area = sqrt(dot(n0, n0));
@@ -870,13 +874,16 @@ uint fit_vertex(uint v, FitVertex V, inout vec3 result) {
   // Rings of up to 8 (nearly all) take the unrolled MIC; the general one's loops cost next to
   // nothing where no invocation of the SIMD group needs them.
   bool mic = false;
-  if (!flat_ring && signed_area > 0.0) {
+  if (open) {
+    // Boundary: no tangential move, only onto the quadric along n.
+  } else if (!flat_ring && signed_area > 0.0) {
     if (k <= 8u)
       mic = mic_center8(k, 0.0, 0.0, cx, cy, rad);
     else
       mic = mic_center(k, 0.0, 0.0, cx, cy, rad);
   }
-  if (mic) {
+  if (open) {
+  } else if (mic) {
     if (!(rad > 0.0)) status |= FUSION_FIT_STATUS_TANGLED;
   } else {
     cx = 0.0;

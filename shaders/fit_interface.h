@@ -28,13 +28,15 @@ namespace fusion::shader {
 #define FUSION_FIT_FEATURE_DAMPING 0.05f  // feature: Tikhonov weight of the side-plane solve
 #define FUSION_FIT_GUARD_HALVINGS 4       // flip guard: halve the move at most this often
 
-// FitVertex::flags: boundary, isolated, high-valence and unresolvable feature vertices are fixed.
+// FitVertex::flags: isolated, high-valence, unresolvable feature and pinned vertices are fixed.
+// Boundary vertices (an open fan) move only along their normal, onto their quadric.
 #define FUSION_FIT_FLAG_BOUNDARY 1u
 #define FUSION_FIT_FLAG_ISOLATED 2u
 #define FUSION_FIT_FLAG_HIGH_VALENCE 4u
 #define FUSION_FIT_FLAG_FIXED_FEATURE 8u
 #define FUSION_FIT_FLAG_CREASE 16u
 #define FUSION_FIT_FLAG_CORNER 32u
+#define FUSION_FIT_FLAG_PINNED 64u  // held in place by the options (FitOptions::fix_boundary)
 
 // Per-vertex status bits the kernel returns.
 #define FUSION_FIT_STATUS_FIXED 1u  // flagged fixed, not computed

@@ -31,6 +31,8 @@ const char* const kEnhanceOptionsHelp =
     "  --smooth MODE        none (default), isotropic or anisotropic (keeps sharp edges):\n"
     "                       quadric fitting with optimum (inscribed-circle) projection\n"
     "  --iterations N       fitting steps at most (default 10)\n"
+    "  --fix-boundary       keep an open mesh's boundary vertices where they are (by default\n"
+    "                       they move along their normal onto their fitted surface)\n"
     "  --fit-device D       auto (default: the GPU, the CPU without a Vulkan device), gpu, cpu\n"
     "  --equalize MODE      none (default), global (the thesis), or adaptive (contrast-limited,\n"
     "                       over surface regions: for scans lit unevenly)\n"
@@ -69,6 +71,8 @@ bool parse_enhance_option(const std::string& a, const std::function<std::string(
     o.clip_limit = parse_double(a, value());
   else if (a == "--strict")
     o.strict = true;
+  else if (a == "--fix-boundary")
+    o.fix_boundary = true;
   else
     return false;
   return true;

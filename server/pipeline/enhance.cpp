@@ -217,11 +217,13 @@ EnhanceResult enhance(mesh::Arrays& m, const EnhanceOptions& o) {
     const bool aniso = o.smooth == EnhanceOptions::Smooth::Anisotropic;
     nlohmann::json stage = {{"stage", "smooth"},
                             {"mode", aniso ? "anisotropic" : "isotropic"},
-                            {"max_iterations", o.smooth_iterations}};
+                            {"max_iterations", o.smooth_iterations},
+                            {"fix_boundary", o.fix_boundary}};
     make_clean(m, o.strict, "smooth", stage, r.log);
     mesh::FitOptions fo;
     fo.mode = aniso ? mesh::FitMode::Anisotropic : mesh::FitMode::Isotropic;
     fo.iterations = o.smooth_iterations;
+    fo.fix_boundary = o.fix_boundary;
     std::shared_ptr<gpu::Context> ctx = o.context;
     std::string device = "cpu";
     if (o.fit_backend != EnhanceOptions::FitBackend::Cpu && !ctx) {

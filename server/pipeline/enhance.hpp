@@ -24,6 +24,7 @@ struct EnhanceOptions {
   double omega = 1.0 / 16;  // butterfly tension; 0 = midpoint subdivision
   enum class Smooth { None, Isotropic, Anisotropic } smooth = Smooth::None;
   int smooth_iterations = 10;  // Jacobi steps at most (fewer once the moves are below tolerance)
+  bool fix_boundary = false;   // pin boundary vertices (mesh::FitOptions::fix_boundary)
   // Where the per-vertex fitting runs: the GPU (through `context`, or a context created for the
   // job), the CPU oracle, or the GPU when a Vulkan device can be opened and the CPU otherwise.
   enum class FitBackend { Auto, Gpu, Cpu } fit_backend = FitBackend::Auto;

@@ -77,6 +77,45 @@ assert a["std"] > 3 * b["std"], (b, a)   # 6 vertices spread over the range
 assert a["max"] > 0.85, a   # the brightest, reddish, is scaled back into gamut
 PY
 
+# An open, noisy 8x8 grid: by default its boundary vertices move (along their normal);
+# --fix-boundary keeps them exactly.
+python3 - "$dir/open.off" <<'PY'
+import random, sys
+random.seed(3)
+n = 8
+with open(sys.argv[1], "w") as f:
+    f.write("OFF\n%d %d 0\n" % (n * n, 2 * (n - 1) ** 2))
+    for j in range(n):
+        for i in range(n):
+            f.write("%g %g %g\n" % (i, j, random.gauss(0, 0.2)))
+    for j in range(n - 1):
+        for i in range(n - 1):
+            v = j * n + i
+            f.write("3 %d %d %d\n3 %d %d %d\n" % (v, v + 1, v + n + 1, v, v + n + 1, v + n))
+PY
+for pin in "" "--fix-boundary"; do
+  "$fusion" enhance "$dir/open.off" -o "$dir/open-out$pin.off" --smooth isotropic --iterations 3 \
+    --fit-device cpu $pin --json >"$dir/open.json" || fail "open grid $pin"
+  python3 - "$dir/open.off" "$dir/open-out$pin.off" "$dir/open.json" "$pin" <<'PY' ||
+import json, sys
+def verts(path):
+    lines = open(path).read().split("\n")
+    nv = int(lines[1].split()[0])
+    return [tuple(map(float, l.split()[:3])) for l in lines[2:2 + nv]]
+a, b = verts(sys.argv[1]), verts(sys.argv[2])
+n = 8
+edge = [j * n + i for j in range(n) for i in range(n) if i in (0, n - 1) or j in (0, n - 1)]
+moved = sum(1 for v in edge if max(abs(x - y) for x, y in zip(a[v], b[v])) > 1e-4)
+sm = json.load(open(sys.argv[3]))["stages"][0]
+assert sm["fix_boundary"] == (sys.argv[4] != ""), sm
+if sys.argv[4]:
+    assert moved == 0, "%d boundary vertices moved with --fix-boundary" % moved
+else:
+    assert moved > len(edge) // 2, "only %d of %d boundary vertices moved" % (moved, len(edge))
+PY
+    fail "boundary behaviour $pin: $(cat "$dir/open.json")"
+done
+
 # A non-manifold mesh is repaired for subdivision (or refused with --strict).
 cat >"$dir/bowtie.off" <<'MESH'
 OFF

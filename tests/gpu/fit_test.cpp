@@ -95,6 +95,15 @@ TEST_F(GpuTest, FitStepMatchesTheCpuOracleOnRingsOfEveryValence) {
   expect_steps_agree(fitter, m, {}, 2);
 }
 
+// Boundary vertices take the open-fan path (normal-only moves, no closing triangle).
+TEST_F(GpuTest, FitStepMatchesTheCpuOracleOnAnOpenSurface) {
+  Arrays m = grid(24, [](double x, double y) { return 0.002 * (x - 12) * (y - 9) + 0.01 * x * x; });
+  add_noise(m, mesh::vertex_normals(m), 0.2 * mean_edge(m), 9);
+  ASSERT_GT(mesh::build_fit_inputs(m, {}).boundary_vertices, 80u);
+  gpu::SurfaceFitter fitter(ctx);
+  expect_steps_agree(fitter, m, {}, 2);
+}
+
 TEST_F(GpuTest, FitStepMatchesTheCpuOracleOnANoisyCubeAnisotropically) {
   Cube c = cube(6);
   add_noise(c.mesh, mesh::vertex_normals(c.mesh), 0.1 * mean_edge(c.mesh), 3);

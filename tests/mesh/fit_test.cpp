@@ -513,7 +513,7 @@ TEST(FitSmooth, CleanSphereStaysOnTheSphere) {
   EXPECT_GE(a1.mean_min_deg, a0.mean_min_deg - 0.1);
 }
 
-TEST(FitSmooth, NoisyPlaneBecomesFlatAndItsBoundaryStays) {
+TEST(FitSmooth, NoisyPlaneBecomesFlatItsBoundaryToo) {
   Arrays noisy = flat_grid(40);
   std::vector<std::array<float, 3>> up(noisy.positions.size(), {0, 0, 1});
   add_noise(noisy, up, 0.3, 777);
@@ -550,14 +550,32 @@ TEST(FitSmooth, NoisyPlaneBecomesFlatAndItsBoundaryStays) {
   EXPECT_LE(rms(two), before / 3.5);
   EXPECT_LE(rms(three), before / 5);
   EXPECT_EQ(rep.boundary_vertices, 156u);
+  // Boundary vertices move along their fitted normal only: they flatten too, and stay nearly
+  // where they were in the plane; fix_boundary pins them bit for bit.
+  double boundary_before = 0, boundary_after = 0, sideways = 0;
   for (std::size_t v = 0; v < noisy.positions.size(); ++v) {
-    if (!interior[v]) {
-      EXPECT_EQ(two.positions[v], noisy.positions[v]) << "boundary vertex " << v;
-      EXPECT_EQ(three.positions[v], noisy.positions[v]) << "boundary vertex " << v;
-    }
+    if (interior[v]) continue;
+    boundary_before += double(noisy.positions[v][2]) * noisy.positions[v][2];
+    boundary_after += double(weighted.positions[v][2]) * weighted.positions[v][2];
+    sideways =
+        std::max(sideways, std::hypot(double(weighted.positions[v][0] - noisy.positions[v][0]),
+                                      double(weighted.positions[v][1] - noisy.positions[v][1])));
   }
+  std::printf("boundary: RMS height %.4f -> %.4f, largest in-plane move %.4f edges\n",
+              std::sqrt(boundary_before / 156), std::sqrt(boundary_after / 156), sideways);
+  EXPECT_LE(boundary_after, boundary_before / 2.25);  // RMS down by 1.5x at least (1.8x)
+  EXPECT_LT(sideways, 0.15);
+  Arrays pinned = noisy;
+  FitOptions fix;
+  fix.fix_boundary = true;
+  const FitReport pinned_rep = smooth_cpu(pinned, fix);
+  EXPECT_EQ(pinned_rep.fixed_vertices, 156u);
+  for (std::size_t v = 0; v < noisy.positions.size(); ++v)
+    if (!interior[v]) EXPECT_EQ(pinned.positions[v], noisy.positions[v]) << "boundary vertex " << v;
+  EXPECT_LE(rms(pinned), before / 3);
   EXPECT_TRUE(all_finite(two));
   EXPECT_TRUE(all_finite(three));
+  EXPECT_TRUE(all_finite(weighted));
 }
 
 TEST(FitSmooth, CleanPlaneBarelyMovesAndConvergesAtOnce) {
@@ -570,7 +588,7 @@ TEST(FitSmooth, CleanPlaneBarelyMovesAndConvergesAtOnce) {
   for (const Vec3f& p : m.positions) EXPECT_LT(std::fabs(p[2]), 1e-5);
 }
 
-TEST(FitSmooth, OpenCapKeepsItsBoundaryAndImprovesInside) {
+TEST(FitSmooth, OpenCapImprovesInsideAndAlongItsBoundary) {
   // The part of a noisy icosphere above z = 0.2: an open cap with one boundary loop.
   const Arrays full = icosphere(4, 1.0);
   Arrays cap;
@@ -611,10 +629,28 @@ TEST(FitSmooth, OpenCapKeepsItsBoundaryAndImprovesInside) {
   std::printf("open cap: interior mean |r - R| %.4f h -> %.4f h\n", before / h, after / h);
   EXPECT_EQ(rep.boundary_vertices, boundary);
   EXPECT_LE(after, 0.6 * before);
-  for (std::size_t v = 0; v < cap.positions.size(); ++v)
-    if (!interior[v]) {
-      EXPECT_EQ(cap.positions[v], noisy.positions[v]) << "boundary vertex " << v;
-    }
+  // The boundary loop: closer to the sphere, moved (nearly) only along the radius.
+  std::vector<std::uint8_t> on_boundary(interior.size());
+  for (std::size_t v = 0; v < interior.size(); ++v) on_boundary[v] = !interior[v];
+  const double b_before = mean_radius_error(noisy, 1.0, &on_boundary);
+  const double b_after = mean_radius_error(cap, 1.0, &on_boundary);
+  double sideways = 0;
+  for (std::size_t v = 0; v < cap.positions.size(); ++v) {
+    if (interior[v]) continue;
+    const D3 d = sub(to_d(cap.positions[v]), to_d(noisy.positions[v]));
+    const D3 r = to_d(radial[v]);
+    sideways = std::max(sideways, norm(sub(d, scale(r, dot(d, r)))) / h);
+  }
+  std::printf("open cap: boundary mean |r - R| %.4f h -> %.4f h, largest sideways move %.3f h\n",
+              b_before / h, b_after / h, sideways);
+  EXPECT_LE(b_after, 0.7 * b_before);
+  EXPECT_LT(sideways, 0.25);
+  Arrays pinned = noisy;
+  FitOptions fix;
+  fix.fix_boundary = true;
+  smooth_cpu(pinned, fix);
+  for (std::size_t v = 0; v < pinned.positions.size(); ++v)
+    if (!interior[v]) EXPECT_EQ(pinned.positions[v], noisy.positions[v]) << "boundary vertex " << v;
 }
 
 // Per-face normal error against the cube's true face normals, split by distance from the edges.
@@ -802,7 +838,7 @@ TEST(FitSmooth, DegenerateMeshesNeverProduceNaN) {
   const FitReport rep = smooth_cpu(single, FitOptions{});
   EXPECT_EQ(single.positions, tri.positions);
   EXPECT_EQ(rep.boundary_vertices, 3u);
-  EXPECT_EQ(rep.fixed_vertices, 3u);
+  EXPECT_EQ(rep.fixed_vertices, 0u);  // free to move along their normal, but 3 points fit no curve
 }
 
 TEST(FitSmooth, KeepsNormalsAndColoursConsistent) {
