@@ -208,6 +208,17 @@ struct Seen {
   }
 };
 
+// Sets kFlagRingLeads where the vertex's first ring_count fit points are its 1-ring in ring order
+// (side masks aside), as the candidates of a manifold ring always are.
+void mark_ring_leads(FitVertex& fv, const std::vector<std::uint32_t>& fit,
+                     const std::vector<std::uint32_t>& ring) {
+  fv.flags &= ~fitk::kFlagRingLeads;
+  if (fv.fit_end0 - fv.fit_begin < fv.ring_count) return;
+  for (std::uint32_t i = 0; i < fv.ring_count; ++i)
+    if ((fit[fv.fit_begin + i] & fitk::kIndexMask) != ring[fv.ring_begin + i]) return;
+  fv.flags |= fitk::kFlagRingLeads;
+}
+
 void ring_search(std::uint32_t v, int max_rings, const std::vector<std::uint32_t>& ring_begin,
                  const std::vector<std::uint32_t>& ring, Seen& seen,
                  std::uint32_t (&level_end)[fitk::kMaxLevels], std::uint32_t* out) {
@@ -512,6 +523,9 @@ FitInputs build_fit_inputs(const Arrays& mesh, const FitOptions& options) {
     in.fit = in.candidates;  // update_fit_inputs() filters into it
   else
     in.fit = std::move(in.candidates);
+  parallel_ranges(nv, threads, [&](unsigned, std::size_t b, std::size_t e) {
+    for (std::size_t v = b; v < e; ++v) mark_ring_leads(in.vertices[v], in.fit, in.ring);
+  });
 
   in.params.max_move = static_cast<float>(options.max_move);
   in.params.relaxation = static_cast<float>(options.relaxation);
@@ -567,13 +581,15 @@ void update_fit_inputs(FitInputs& in, const std::vector<Vec3f>& pos) {
   parallel_ranges(nv, threads, [&](unsigned, std::size_t b, std::size_t e) {
     for (std::size_t v = b; v < e; ++v) {
       FitVertex& fv = in.vertices[v];
-      fv.flags &= ~(fitk::kFlagCrease | fitk::kFlagCorner | fitk::kFlagFixedFeature);
+      fv.flags &=
+          ~(fitk::kFlagCrease | fitk::kFlagCorner | fitk::kFlagFixedFeature | fitk::kFlagRingLeads);
       fv.feature = fitk::kNoFeature;
       const std::uint32_t begin = fv.fit_begin;
       const std::array<std::uint32_t, 3>& cend = in.candidate_end[v];
       if (fixed_for_fit(fv)) {
         for (std::uint32_t j = begin; j < cend[2]; ++j) in.fit[j] = in.candidates[j];
         fv.fit_end0 = cend[0], fv.fit_end1 = cend[1], fv.fit_end2 = cend[2];
+        mark_ring_leads(fv, in.fit, in.ring);
         continue;
       }
       const Sides s = classify(in, g, static_cast<std::uint32_t>(v), cos_crease);
@@ -623,6 +639,7 @@ void update_fit_inputs(FitInputs& in, const std::vector<Vec3f>& pos) {
         *ends[level] = w;
       }
       for (std::uint32_t k = w; k < cend[2]; ++k) in.fit[k] = in.candidates[k] & fitk::kIndexMask;
+      mark_ring_leads(fv, in.fit, in.ring);
     }
   });
 }

@@ -99,6 +99,7 @@ constexpr uint kFlagFixedFeature = FUSION_FIT_FLAG_FIXED_FEATURE;
 constexpr uint kFlagCrease = FUSION_FIT_FLAG_CREASE;
 constexpr uint kFlagCorner = FUSION_FIT_FLAG_CORNER;
 constexpr uint kFlagPinned = FUSION_FIT_FLAG_PINNED;
+constexpr uint kFlagRingLeads = FUSION_FIT_FLAG_RING_LEADS;
 constexpr uint kFlagFixedMask = kFlagPinned | kFlagIsolated | kFlagHighValence | kFlagFixedFeature;
 
 constexpr uint kStatusFixed = FUSION_FIT_STATUS_FIXED;

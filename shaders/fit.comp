@@ -2,13 +2,17 @@
 // One Jacobi step of quadric surface fitting with optimum (MIC) projection, one invocation per
 // vertex: the GLSL transliteration of mesh/fit_kernel.hpp (the CPU oracle), which documents the
 // maths step by step; keep the two in step. Same operations in the same order, but shaped for
-// SIMD drivers such as lavapipe, which run a whole group through every branch and keep
-// run-time-indexed arrays in memory: the 6x6 normal equations and their LDL^T solve are written
-// out, the 1-ring lives in literal-indexed slots (FIT_RING16), rings of up to 8 take an
-// unrolled MIC, fit points come four per loop iteration, and crease/corner vertices have their
-// own specialised pass. That took a step at 1M vertices on lavapipe from 0.65 to about 1.9
-// million vertex updates per second (tests/bench/fit.cpp). Positions are in fit space (xyz
-// floats per vertex), read from `pos` and written to `out_pos`, so every vertex sees the
+// SIMD drivers such as lavapipe, which run a whole group through every branch (a masked-off
+// block still costs its instructions), keep run-time-indexed arrays in memory, and fetch from a
+// buffer at a per-invocation address lane by lane (the dominant cost: about 25 cycles a lane on
+// a Zen 3 host). So the 6x6 normal equations and their LDL^T solve are written out; the 1-ring
+// lives in literal-indexed slots (FIT_RING16) and the first fit points in a literal-indexed cache
+// (fc[]), each fetched once; the host sorts the vertices by valence into pipelines specialised
+// for rings of up to 6, 8 and 16 (kRingSlots), so that unused slots and MIC candidates are
+// compiled out; and crease/corner vertices have their own specialised pass. On lavapipe (2
+// cores, AMD EPYC host) that took a 1M-vertex step from 0.82 to about 2 million vertex updates
+// per second, 1.7x the CPU oracle on 2 threads (tests/bench/fit.cpp). Positions are in fit space
+// (xyz floats per vertex), read from `pos` and written to `out_pos`, so every vertex sees the
 // previous step's positions.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_buffer_reference : require
@@ -16,10 +20,14 @@
 #include "fit_interface.h"
 
 layout(local_size_x = 64) in;
-// The feature pass fits only the crease and corner vertices of push.feature_list; the main pass
-// every other vertex. Lavapipe runs both sides of every branch for a whole SIMD group, so one
-// kernel for both would pay the feature path's three plane fits everywhere.
+// Every pipeline fits the vertices of its push.list. The feature pass fits the crease and corner
+// vertices; the others every other vertex. Lavapipe runs both sides of every branch for a whole
+// SIMD group, so one kernel for both would pay the feature path's three plane fits everywhere.
 layout(constant_id = 0) const bool kFeaturePass = false;
+// Ring slots of this pipeline: 6, 8 or 16 (FUSION_FIT_MAX_RING). The host sorts the vertices into
+// lists by valence and runs each list through the pipeline of the smallest class that holds it,
+// so the slots (and the MIC candidates) a class cannot use are compiled out, not run masked off.
+layout(constant_id = 1) const uint kRingSlots = 16u;
 layout(push_constant) uniform Push { FitPush push; };
 layout(buffer_reference, std430, buffer_reference_align = 4) readonly buffer VertexArray {
   FitVertex v[];
@@ -48,7 +56,7 @@ layout(buffer_reference, std430, buffer_reference_align = 4) writeonly buffer Ui
 #define pos FloatArray(uvec2(push.in_lo, push.in_hi)).v
 #define out_pos FloatOut(uvec2(push.out_lo, push.out_hi)).v
 #define status_out UintOut(uvec2(push.status_lo, push.status_hi)).v
-#define feature_list UintArray(uvec2(push.feature_list_lo, push.feature_list_hi)).v
+#define list UintArray(uvec2(push.list_lo, push.list_hi)).v
 
 const uint kMaxRing = FUSION_FIT_MAX_RING;
 const uint kMaxLevels = FUSION_FIT_MAX_LEVELS;
@@ -329,16 +337,33 @@ float eval_height(float beta[6], float x, float y) {
 // Lavapipe (and other SIMD drivers without divergence analysis) runs every loop iteration with
 // exec-mask bookkeeping and keeps any array indexed by a run-time value in memory, read and written
 // lane by lane. So the 1-ring lives in kMaxRing = 16 slots that are only ever indexed by literals:
-// FIT_RING16(OP) runs OP(i) for i = 0..15, each a straight-line copy; slots past the ring's k
-// entries are computed too and ignored by the caller. mesh/fit_kernel.hpp loops over 0..k-1; the
-// arithmetic and its order are the same.
+// FIT_RING16(OP) runs OP(i) for the pipeline's slots i < kRingSlots, each a straight-line copy;
+// slots past the ring's k entries are computed too and ignored by the caller. mesh/fit_kernel.hpp
+// loops over 0..k-1; the arithmetic and its order are the same.
 #define FIT_RING16(OP) \
-  OP(0) OP(1) OP(2) OP(3) OP(4) OP(5) OP(6) OP(7)                                             \
-  OP(8) OP(9) OP(10) OP(11) OP(12) OP(13) OP(14) OP(15)
+  FIT_LIVE(0, OP) FIT_LIVE(1, OP) FIT_LIVE(2, OP) FIT_LIVE(3, OP)     \
+  FIT_LIVE(4, OP) FIT_LIVE(5, OP) FIT_LIVE(6, OP) FIT_LIVE(7, OP)     \
+  FIT_LIVE(8, OP) FIT_LIVE(9, OP) FIT_LIVE(10, OP) FIT_LIVE(11, OP)   \
+  FIT_LIVE(12, OP) FIT_LIVE(13, OP) FIT_LIVE(14, OP) FIT_LIVE(15, OP)
+// OP(i) where this pipeline has slot i: a branch on a specialization constant, folded away.
+#define FIT_SLOT_LIVE(i) (uint(i) < kRingSlots)
+#define FIT_LIVE(i, OP) \
+  if (FIT_SLOT_LIVE(i)) {  \
+    OP(i)                  \
+  }
 float ring16_check[kMaxRing == 16u ? 1 : -1];  // FIT_RING16 must cover FUSION_FIT_MAX_RING
 
 // The vertex's 1-ring as offsets from p in local units (divided by h), fetched once.
 vec3 rl[kMaxRing];
+
+// The first kFitCache fit points of the vertex as offsets from p in local units, fetched once
+// for both the plane fit and the height field (a fetch from a buffer at a per-invocation address
+// is a lane-by-lane loop on SIMD drivers; a register is not). Literal indices only, as rl[].
+const uint kFitCache = 24u;
+#define FIT_CACHE24(OP)                                                                  \
+  OP(0) OP(1) OP(2) OP(3) OP(4) OP(5) OP(6) OP(7) OP(8) OP(9) OP(10) OP(11) OP(12) OP(13) \
+  OP(14) OP(15) OP(16) OP(17) OP(18) OP(19) OP(20) OP(21) OP(22) OP(23)
+vec3 fc[kFitCache];
 
 // rl[k - 1] and rl[slot] without a run-time index.
 vec3 ring_last(uint k) {
@@ -449,16 +474,19 @@ bool mic_center(uint n, float px, float py, out float cx, out float cy, out floa
 // mic_center() for rings of at most 8 edges, unrolled over literal slots (see FIT_RING16): the
 // same candidates in the same order with the same tests, as selects instead of branches. An edge
 // too short to use keeps its slot with a half-plane every point satisfies (0, 0, -3e38) and
-// `usable` cleared, so the triples and pairs that involve it are skipped.
+// `usable` cleared, so the triples and pairs that involve it are skipped. In the 6-slot pipeline
+// the candidates with slots 6 and 7 are compiled out (FIT_SLOT_LIVE): 20 triples instead of 56.
 float mx8[8], my8[8], g8[8];
 uint usable8;
 
-#define MIC8_SIDE(l, x, y, t) (mx8[l] * (x) + my8[l] * (y) - g8[l] >= (t) - kFeasibleTol)
+#define MIC8_SIDE(l, x, y, t) \
+  (!FIT_SLOT_LIVE(l) || mx8[l] * (x) + my8[l] * (y) - g8[l] >= (t) - kFeasibleTol)
 #define MIC8_FEASIBLE(x, y, t)                                                          \
   (MIC8_SIDE(0, x, y, t) && MIC8_SIDE(1, x, y, t) && MIC8_SIDE(2, x, y, t) &&           \
    MIC8_SIDE(3, x, y, t) && MIC8_SIDE(4, x, y, t) && MIC8_SIDE(5, x, y, t) &&           \
    MIC8_SIDE(6, x, y, t) && MIC8_SIDE(7, x, y, t))
-#define MIC8_EDGE(i)                                                                     \
+#define MIC8_EDGE(i) if (FIT_SLOT_LIVE(i)) MIC8_EDGE_BODY(i)
+#define MIC8_EDGE_BODY(i)                                                                     \
   {                                                                                      \
     float x0 = ux[i], y0 = uy[i];                                                        \
     float x1 = uint(i) + 1u < n ? ux[i + 1] : ux[0], y1 = uint(i) + 1u < n ? uy[i + 1] : uy[0]; \
@@ -471,7 +499,8 @@ uint usable8;
     usable8 |= use ? 1u << i : 0u;                                                       \
     m += use ? 1u : 0u;                                                                  \
   }
-#define MIC8_TRIPLE(a, b, c)                                                                      \
+#define MIC8_TRIPLE(a, b, c) if (FIT_SLOT_LIVE(c)) MIC8_TRIPLE_BODY(a, b, c)
+#define MIC8_TRIPLE_BODY(a, b, c)                                                                 \
   {                                                                                               \
     float det = mx8[a] * (-my8[b] + my8[c]) - my8[a] * (-mx8[b] + mx8[c]) -                       \
                 (mx8[b] * my8[c] - my8[b] * mx8[c]);                                              \
@@ -498,13 +527,15 @@ uint usable8;
     bd = take ? d : bd;                                                                   \
     have = have || take;                                                                  \
   }
-#define MIC8_FOOT(a)                                                           \
+#define MIC8_FOOT(a) if (FIT_SLOT_LIVE(a)) MIC8_FOOT_BODY(a)
+#define MIC8_FOOT_BODY(a)                                                           \
   {                                                                            \
     float t = g8[a] + rho - (mx8[a] * px + my8[a] * py);                       \
     float x = px + t * mx8[a], y = py + t * my8[a];                            \
     MIC8_TAKE(x, y, (usable8 & (1u << a)) != 0u)                               \
   }
-#define MIC8_CORNER(a, b)                                                      \
+#define MIC8_CORNER(a, b) if (FIT_SLOT_LIVE(b)) MIC8_CORNER_BODY(a, b)
+#define MIC8_CORNER_BODY(a, b)                                                      \
   {                                                                            \
     float det = mx8[a] * my8[b] - my8[a] * mx8[b];                             \
     float ga = g8[a] + rho, gb = g8[b] + rho;                                  \
@@ -557,7 +588,8 @@ bool mic_center8(uint n, float px, float py, out float cx, out float cy, out flo
   MIC8_TAKE(px, py, true)
   if (!have) return false;
   float rad = 3.0e38;
-#define MIC8_RADIUS(l) rad = min(rad, mx8[l] * bx + my8[l] * by - g8[l]);
+#define MIC8_RADIUS(l) \
+  if (FIT_SLOT_LIVE(l)) rad = min(rad, mx8[l] * bx + my8[l] * by - g8[l]);
   MIC8_RADIUS(0) MIC8_RADIUS(1) MIC8_RADIUS(2) MIC8_RADIUS(3)
   MIC8_RADIUS(4) MIC8_RADIUS(5) MIC8_RADIUS(6) MIC8_RADIUS(7)
   if (!finite1(rad)) return false;
@@ -580,7 +612,7 @@ void moments_clear(inout Moments m) {
   for (int k = 0; k < 6; ++k) m.ss[k] = 0.0;
 }
 
-// Weight w is 1 or 0 (a padding slot, see fit_offset()): the sums are then exactly the CPU's.
+// Weight w is 1 or 0 (an empty cache slot, see fc[]): the sums are then exactly the CPU's.
 void moments_add(inout Moments m, vec3 d, float w) {
   m.n += w;
   m.s += w * d;
@@ -732,19 +764,16 @@ uint fit_feature(FitVertex V, FitFeature F, vec3 p, float h, inout vec3 result) 
          commit_move(V, p, h, params.max_move, vec3(0.0), false, delta, result);
 }
 
-// Fit point j of a block of four (see the loops in fit_vertex()) as an offset from p in local
-// units; a slot at or past `end` repeats the last point with weight `on` = 0, which adds exact
-// zeros, so the sums equal the CPU's one-point-per-iteration loop.
-vec3 fit_offset(uint j, uint end, vec3 p, float inv_h, out float on) {
-  on = j < end ? 1.0 : 0.0;
-  return (position(fit[min(j, end - 1u)] & kIndexMask) - p) * inv_h;
+// Fit point j as an offset from p in local units.
+vec3 fit_offset(uint j, vec3 p, float inv_h) {
+  return (position(fit[j] & kIndexMask) - p) * inv_h;
 }
 
-void height_sample(uint j, uint end, vec3 p, float inv_h, vec3 n, vec3 ex, vec3 ey) {
-  float on;
-  vec3 d = fit_offset(j, end, p, inv_h, on);
+// The height-field sample of offset d (weight w: 1, or 0 for an empty cache slot, which adds
+// exact zeros so that the sums equal the CPU's one-point-at-a-time loop).
+void height_sample(vec3 d, float w, vec3 n, vec3 ex, vec3 ey) {
   float x = dot(d, ex), y = dot(d, ey);
-  add_sample(x, y, dot(d, n), on * exp(-(x * x + y * y) * params.weight_falloff));
+  add_sample(x, y, dot(d, n), w * exp(-(x * x + y * y) * params.weight_falloff));
 }
 
 // One past the last fit point of ring level l (a select, not an indexed array: see add_sample).
@@ -752,26 +781,24 @@ uint level_end(FitVertex V, uint l) {
   return l == 0u ? V.fit_end0 : l == 1u ? V.fit_end1 : V.fit_end2;
 }
 
-// A crease or corner vertex: the feature pass's (SurfaceFitter lists them the same way).
-bool is_feature(FitVertex V) {
-  return (V.flags & (FUSION_FIT_FLAG_CREASE | FUSION_FIT_FLAG_CORNER)) != 0u &&
-         V.feature != FUSION_FIT_NO_FEATURE;
-}
-
 uint fit_vertex(uint v, FitVertex V, inout vec3 result) {
   vec3 p = position(v);
   result = p;
   bool open = (V.flags & FUSION_FIT_FLAG_BOUNDARY) != 0u;
   if ((V.flags & kFixedFlags) != 0u || V.ring_count < (open ? 2u : 3u) ||
-      V.ring_count > kMaxRing)
+      V.ring_count > kRingSlots)
     return FUSION_FIT_STATUS_FIXED;
   uint k = V.ring_count;
 
   // 1. Local scale.
   float h = 0.0;
-#define FIT_FETCH(i)                                                    \
-  rl[i] = position(ring[V.ring_begin + min(uint(i), k - 1u)]) - p;      \
-  h += uint(i) < k ? length(rl[i]) : 0.0;
+#define FIT_FETCH(i)                                         \
+  if (uint(i) < k) {                                         \
+    rl[i] = position(ring[V.ring_begin + uint(i)]) - p;      \
+    h += length(rl[i]);                                      \
+  } else {                                                   \
+    rl[i] = rl[max(i - 1, 0)];                               \
+  }
   FIT_RING16(FIT_FETCH)
   h /= float(k);
   float mag = max(abs(p.x), max(abs(p.y), abs(p.z)));
@@ -801,48 +828,47 @@ uint fit_vertex(uint v, FitVertex V, inout vec3 result) {
     n0 = vec3(0.0, 0.0, 1.0);
   else
     n0 /= area;
+  uint base_end = level_end(V, base);
+  uint cache_end = min(base_end, V.fit_begin + kFitCache);
+  bool ring_leads = (V.flags & FUSION_FIT_FLAG_RING_LEADS) != 0u;  // then fit_end0 >= begin + k
+#define FIT_LOAD(i)                                      \
+  if (FIT_SLOT_LIVE(i) && ring_leads && uint(i) < k)     \
+    fc[i] = rl[min(i, 15)];                              \
+  else if (V.fit_begin + uint(i) < cache_end)            \
+    fc[i] = fit_offset(V.fit_begin + uint(i), p, inv_h); \
+  else                                                   \
+    fc[i] = vec3(0.0);
+  FIT_CACHE24(FIT_LOAD)
+#define FIT_ON(i) (V.fit_begin + uint(i) < cache_end ? 1.0 : 0.0)
   vec3 n, ex, ey;
   {
     Moments mom;
     moments_clear(mom);
     moments_add(mom, vec3(0.0), 1.0);
-    uint end = level_end(V, base);
-    for (uint j = V.fit_begin; j < end; j += 4u) {
-      float on;
-      vec3 d = fit_offset(j, end, p, inv_h, on);
-      moments_add(mom, d, on);
-      d = fit_offset(j + 1u, end, p, inv_h, on);
-      moments_add(mom, d, on);
-      d = fit_offset(j + 2u, end, p, inv_h, on);
-      moments_add(mom, d, on);
-      d = fit_offset(j + 3u, end, p, inv_h, on);
-      moments_add(mom, d, on);
-    }
+#define FIT_MOMENTS(i) moments_add(mom, fc[i], FIT_ON(i));
+    FIT_CACHE24(FIT_MOMENTS)
+    for (uint j = cache_end; j < base_end; ++j) moments_add(mom, fit_offset(j, p, inv_h), 1.0);
     vec3 mean_point;
     moments_plane(mom, n0, n, mean_point);
   }
   tangent_frame(n, ex, ey);
 
-  // 4. Height field, growing levels from the base one while ill-conditioned.
+  // 4. Height field over the base level, growing levels while ill-conditioned.
   M = float[36](0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,  //
                 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,  //
                 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
   rhs = float[6](0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
   float beta[6] = float[6](0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
   add_sample(0.0, 0.0, 0.0, 1.0);
+#define FIT_HEIGHT(i) height_sample(fc[i], FIT_ON(i), n, ex, ey);
+  FIT_CACHE24(FIT_HEIGHT)
   uint status = 0u;
-  uint start = V.fit_begin;
-  for (uint l = 0u; l < kMaxLevels; ++l) {
+  uint start = cache_end;
+  for (uint l = base; l < kMaxLevels; ++l) {
     uint end = level_end(V, l);
-    for (uint j = start; j < end; j += 4u) {
-      height_sample(j, end, p, inv_h, n, ex, ey);
-      height_sample(j + 1u, end, p, inv_h, n, ex, ey);
-      height_sample(j + 2u, end, p, inv_h, n, ex, ey);
-      height_sample(j + 3u, end, p, inv_h, n, ex, ey);
-    }
+    for (uint j = start; j < end; ++j) height_sample(fit_offset(j, p, inv_h), 1.0, n, ex, ey);
     start = end;
     uint count = 1u + end - V.fit_begin;
-    if (l < base) continue;
     // The last level with points takes the fallbacks; earlier ones only the quadric (one call
     // site per solve keeps the shader small).
     bool last = l + 1u == kMaxLevels || end == V.fit_end2;
@@ -871,13 +897,12 @@ uint fit_vertex(uint v, FitVertex V, inout vec3 result) {
   }
   FIT_RING16(FIT_SIGNED_AREA)
   float cx = 0.0, cy = 0.0, rad = 0.0;
-  // Rings of up to 8 (nearly all) take the unrolled MIC; the general one's loops cost next to
-  // nothing where no invocation of the SIMD group needs them.
+  // Rings of up to 8 (nearly all) take the unrolled MIC, larger ones the general one.
   bool mic = false;
   if (open) {
     // Boundary: no tangential move, only onto the quadric along n.
   } else if (!flat_ring && signed_area > 0.0) {
-    if (k <= 8u)
+    if (kRingSlots <= 8u)
       mic = mic_center8(k, 0.0, 0.0, cx, cy, rad);
     else
       mic = mic_center(k, 0.0, 0.0, cx, cy, rad);
@@ -900,15 +925,9 @@ uint fit_vertex(uint v, FitVertex V, inout vec3 result) {
 }
 
 void main() {
-  uint v = gl_GlobalInvocationID.x;
-  if (kFeaturePass) {
-    if (v >= push.feature_count) return;
-    v = feature_list[v];
-  } else if (v >= params.vertex_count) {
-    return;
-  }
+  if (gl_GlobalInvocationID.x >= push.list_count) return;
+  uint v = list[gl_GlobalInvocationID.x];
   FitVertex V = vertices[v];
-  if (!kFeaturePass && is_feature(V)) return;  // the feature pass writes it
   vec3 result;
   uint status = fit_vertex(v, V, result);
   out_pos[3u * v] = result.x;

@@ -37,6 +37,9 @@ namespace fusion::shader {
 #define FUSION_FIT_FLAG_CREASE 16u
 #define FUSION_FIT_FLAG_CORNER 32u
 #define FUSION_FIT_FLAG_PINNED 64u  // held in place by the options (FitOptions::fix_boundary)
+// A hint, no change to the result: the vertex's first ring_count fit points are its 1-ring, in
+// ring order (fit.comp then reuses the 1-ring it has fetched instead of fetching them again).
+#define FUSION_FIT_FLAG_RING_LEADS 128u
 
 // Per-vertex status bits the kernel returns.
 #define FUSION_FIT_STATUS_FIXED 1u  // flagged fixed, not computed
@@ -96,11 +99,10 @@ struct FitPush {
   uint in_lo, in_hi;              // float xyz per vertex: the positions read
   uint out_lo, out_hi;            // float xyz per vertex: the positions written
   uint status_lo, status_hi;      // uint per vertex
-  // The feature pass (fit.comp specialised with constant 0 = true): the crease and corner
-  // vertices it fits, as uint vertex indices, and their count. The main pass skips them, so
-  // the isotropic kernel carries none of the feature code.
-  uint feature_list_lo, feature_list_hi;
-  uint feature_count;
+  // The vertices this dispatch fits, as uint vertex indices, and their count: one list per
+  // pipeline (SurfaceFitter sorts the vertices by valence class and feature, see fit.comp).
+  uint list_lo, list_hi;
+  uint list_count;
   uint pad0, pad1, pad2;
 };
 FUSION_PUSH_BLOCK(FitPush)

@@ -1,6 +1,8 @@
 #include "gpu/fit/surface_fitter.hpp"
 
 #include <algorithm>
+#include <array>
+#include <iterator>
 #include <stdexcept>
 #include <string>
 
@@ -14,13 +16,29 @@ void upload(Buffer& b, std::span<const T> data) {
   if (!data.empty()) b.upload(data);
 }
 
+// The pipelines, by the vertices they fit: fit.comp specialised with (feature pass, ring slots).
+struct PassSpec {
+  bool feature;
+  std::uint32_t ring_slots;
+  const char* label;
+};
+constexpr PassSpec kPasses[] = {
+    {false, 6, "fit 6"}, {false, 8, "fit 8"}, {false, 16, "fit 16"}, {true, 16, "fit features"}};
+static_assert(std::size(kPasses) == 4);
+
+// Which pass fits vertex V: crease and corner vertices the feature pass, the others the
+// smallest ring class that holds their 1-ring (larger rings than FUSION_FIT_MAX_RING go to the
+// largest, which leaves them fixed).
+std::size_t pass_of(const shader::FitVertex& V) {
+  if ((V.flags & (FUSION_FIT_FLAG_CREASE | FUSION_FIT_FLAG_CORNER)) != 0u &&
+      V.feature != FUSION_FIT_NO_FEATURE)
+    return 3;
+  return V.ring_count <= 6 ? 0 : V.ring_count <= 8 ? 1 : 2;
+}
+
 }  // namespace
 
-SurfaceFitter::SurfaceFitter(std::shared_ptr<Context> ctx)
-    : ctx_(ctx),
-      kernel_(ctx, "fit", sizeof(shader::FitPush), {SpecConstant::boolean(0, false)}),
-      feature_kernel_(ctx, "fit", sizeof(shader::FitPush), {SpecConstant::boolean(0, true)}),
-      seq_(ctx) {
+SurfaceFitter::SurfaceFitter(std::shared_ptr<Context> ctx) : ctx_(ctx), seq_(ctx) {
   if (!ctx_->features().buffer_device_address)
     throw Error("surface fitting needs buffer device addresses, which '" + ctx_->info().name +
                 "' lacks");
@@ -51,15 +69,21 @@ void SurfaceFitter::set_inputs(const shader::FitParams& params,
   upload(ensure(ring_, ring.size_bytes(), "fit rings"), ring);
   upload(ensure(fit_, fit.size_bytes(), "fit points"), fit);
   upload(ensure(features_, features.size_bytes(), "fit features"), features);
-  // The vertices the feature pass fits: exactly those fit.comp's is_feature() skips.
-  std::vector<std::uint32_t> list;
+  // Every vertex in exactly one pass's list, the lists one after another in one buffer; each
+  // list in vertex order, so that neighbouring invocations read neighbouring data.
+  std::array<std::uint32_t, kPassCount> count{};
+  for (const shader::FitVertex& V : vertices) ++count[pass_of(V)];
+  std::array<std::uint32_t, kPassCount> next{};
+  for (std::size_t p = 0; p < kPassCount; ++p) {
+    list_offset_[p] = p == 0 ? 0 : list_offset_[p - 1] + count_[p - 1];
+    count_[p] = count[p];
+    next[p] = list_offset_[p];
+  }
+  std::vector<std::uint32_t> lists(vertices.size());
   for (std::size_t v = 0; v < vertices.size(); ++v)
-    if ((vertices[v].flags & (FUSION_FIT_FLAG_CREASE | FUSION_FIT_FLAG_CORNER)) != 0u &&
-        vertices[v].feature != FUSION_FIT_NO_FEATURE)
-      list.push_back(static_cast<std::uint32_t>(v));
-  feature_count_ = static_cast<std::uint32_t>(list.size());
-  upload(ensure(feature_list_, list.size() * sizeof(std::uint32_t), "fit feature list"),
-         std::span<const std::uint32_t>(list));
+    lists[next[pass_of(vertices[v])]++] = static_cast<std::uint32_t>(v);
+  upload(ensure(lists_, lists.size() * sizeof(std::uint32_t), "fit vertex lists"),
+         std::span<const std::uint32_t>(lists));
   const std::uint64_t n = params.vertex_count;
   ensure(in_, n * 12, "fit positions in");
   ensure(out_, n * 12, "fit positions out");
@@ -90,16 +114,28 @@ void SurfaceFitter::step(std::span<const float> in, std::span<float> out,
   put(in_, push.in_lo, push.in_hi);
   put(out_, push.out_lo, push.out_hi);
   put(status_, push.status_lo, push.status_hi);
-  put(feature_list_, push.feature_list_lo, push.feature_list_hi);
-  push.feature_count = feature_count_;
-  // The two passes write disjoint vertices, so they need no barrier between them.
-  seq_.dispatch(kernel_, {}, push, groups_for(kernel_, static_cast<std::uint32_t>(n)), "fit");
-  if (feature_count_ > 0)
-    seq_.dispatch(feature_kernel_, {}, push, groups_for(feature_kernel_, feature_count_),
-                  "fit features");
+  // The passes write disjoint vertices, so they need no barriers between them.
+  const std::uint64_t lists = lists_->device_address();
+  for (std::size_t p = 0; p < kPassCount; ++p) {
+    if (count_[p] == 0) continue;
+    if (!kernels_[p])  // compiled on first use: most meshes need two or three of the four
+      kernels_[p].emplace(ctx_, "fit", sizeof(shader::FitPush),
+                          std::vector<SpecConstant>{SpecConstant::boolean(0, kPasses[p].feature),
+                                                    SpecConstant::u32(1, kPasses[p].ring_slots)});
+    const std::uint64_t a = lists + std::uint64_t(list_offset_[p]) * sizeof(std::uint32_t);
+    push.list_lo = static_cast<shader::uint>(a), push.list_hi = static_cast<shader::uint>(a >> 32);
+    push.list_count = count_[p];
+    seq_.dispatch(*kernels_[p], {}, push, groups_for(*kernels_[p], count_[p]), kPasses[p].label);
+  }
   seq_.submit();
   out_->read_bytes(out.data(), out.size_bytes());
   status_->read_bytes(status.data(), status.size_bytes());
+}
+
+double SurfaceFitter::last_ms() const {
+  double ms = 0;
+  for (const PassSpec& p : kPasses) ms += seq_.ms(p.label);
+  return ms;
 }
 
 }  // namespace fusion::gpu

@@ -4,6 +4,7 @@
 // the CPU as the oracle), so GPU and CPU see exactly the same neighbourhoods. It knows nothing of
 // meshes: vertices, rings and fit sets are plain arrays of the structs in shaders/fit_interface.h.
 
+#include <array>
 #include <cstdint>
 #include <memory>
 #include <optional>
@@ -34,7 +35,7 @@ class SurfaceFitter {
   void step(std::span<const float> in, std::span<float> out, std::span<std::uint32_t> status);
 
   /// GPU milliseconds of the last step's kernels.
-  double last_ms() const { return seq_.ms("fit") + seq_.ms("fit features"); }
+  double last_ms() const;
   const std::shared_ptr<Context>& context() const { return ctx_; }
 
  private:
@@ -42,12 +43,14 @@ class SurfaceFitter {
   Buffer& ensure(std::optional<Buffer>& buffer, std::uint64_t bytes, const char* label);
 
   std::shared_ptr<Context> ctx_;
-  Kernel kernel_;          // every vertex but the crease and corner ones
-  Kernel feature_kernel_;  // the crease and corner vertices of feature_list_
+  // Four passes, each fit.comp specialised for its vertices: 1-rings of up to 6, 8 and 16
+  // neighbours, and the crease and corner vertices (surface_fitter.cpp: kPasses).
+  static constexpr std::size_t kPassCount = 4;
+  std::array<std::optional<Kernel>, kPassCount> kernels_;
   Sequence seq_;
   shader::FitParams params_{};
-  std::uint32_t feature_count_ = 0;
-  std::optional<Buffer> vertices_, ring_, fit_, features_, feature_list_, in_, out_, status_;
+  std::array<std::uint32_t, kPassCount> list_offset_{}, count_{};  // into lists_
+  std::optional<Buffer> vertices_, ring_, fit_, features_, lists_, in_, out_, status_;
 };
 
 }  // namespace fusion::gpu

@@ -137,6 +137,75 @@ void compare_quality(const std::string& name, const mesh::Arrays& truth, double 
   std::filesystem::remove_all(dir);
 }
 
+// One CPU step and one GPU step of each mode on mesh m (medians of `runs`), one JSON line each.
+void bench_speed(const std::string& name, const mesh::Arrays& m, int runs, unsigned threads,
+                 gpu::SurfaceFitter& fitter) {
+  std::size_t small_rings = 0;  // vertices of valence <= 6 (the cheapest GPU pass)
+  {
+    std::vector<std::uint32_t> valence(m.vertex_count(), 0);
+    for (const mesh::Triangle& t : m.faces)
+      for (std::uint32_t v : t) ++valence[v];  // faces around a vertex; = valence inside
+    for (std::uint32_t k : valence) small_rings += k <= 6 ? 1 : 0;
+  }
+  for (mesh::FitMode mode : {mesh::FitMode::Isotropic, mesh::FitMode::Anisotropic}) {
+    mesh::FitOptions o;
+    o.mode = mode;
+    o.threads = threads;
+    std::vector<double> build_s, step_s, update_s, gpu_step_s, gpu_kernel_s;
+    mesh::FitStepStats stats;
+    for (int r = 0; r < runs; ++r) {
+      auto t = Clock::now();
+      mesh::FitInputs in = mesh::build_fit_inputs(m, o);
+      build_s.push_back(ms_since(t) / 1e3);
+      const std::vector<mesh::Vec3f> pos = mesh::to_fit_space(in, m.positions);
+      std::vector<mesh::Vec3f> out;
+      t = Clock::now();
+      stats = mesh::fit_step_cpu(in, pos, out);
+      step_s.push_back(ms_since(t) / 1e3);
+      // GPU: upload the inputs once (timed apart from the step, as a loop reuses them).
+      mesh::FitStep gpu_step = mesh::gpu_fit_step(fitter);
+      std::vector<mesh::Vec3f> gpu_out;
+      gpu_step(in, true, pos, gpu_out);
+      t = Clock::now();
+      gpu_step(in, false, pos, gpu_out);
+      gpu_step_s.push_back(ms_since(t) / 1e3);
+      gpu_kernel_s.push_back(fitter.last_ms() / 1e3);
+      if (mode == mesh::FitMode::Anisotropic) {
+        t = Clock::now();
+        mesh::update_fit_inputs(in, out);
+        update_s.push_back(ms_since(t) / 1e3);
+      }
+    }
+    const double step = median(step_s);
+    nlohmann::json j = {{"bench", "fit"},
+                        {"mode", mode == mesh::FitMode::Isotropic ? "isotropic" : "anisotropic"},
+                        {"mesh", name},
+                        {"vertices", m.positions.size()},
+                        {"valence_le6", double(small_rings) / double(m.vertex_count())},
+                        {"threads", threads ? threads : std::thread::hardware_concurrency()},
+                        {"build_s", median(build_s)},
+                        {"step_s", step},
+                        {"vertex_updates_per_s", double(m.positions.size()) / step},
+                        {"quadric", stats.quadric},
+                        {"plane", stats.plane + stats.tangent},
+                        {"feature", stats.feature},
+                        {"tangled", stats.tangled}};
+    if (!update_s.empty()) j["update_s"] = median(update_s);
+    j["gpu_device"] = fitter.context()->info().name;
+    j["gpu_step_s"] = median(gpu_step_s);
+    j["gpu_kernel_s"] = median(gpu_kernel_s);
+    j["gpu_vertex_updates_per_s"] = double(m.positions.size()) / median(gpu_step_s);
+    j["gpu_over_cpu_speed"] = step / median(gpu_step_s);
+    std::cout << j.dump() << std::endl;
+  }
+}
+
+mesh::Arrays load_bunny(const std::string& path) {
+  mesh::RepairOptions ro;
+  ro.outward = false;
+  return mesh::repair(mesh::read_mesh(path).mesh, nullptr, ro);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -166,65 +235,17 @@ int main(int argc, char** argv) {
   if (sizes.empty()) sizes = {100000, 1000000};
   auto ctx = gpu::Context::create();
   gpu::SurfaceFitter fitter(ctx);
-  for (std::size_t size : sizes) {
-    const mesh::Arrays m = noisy_grid(size);
-    for (mesh::FitMode mode : {mesh::FitMode::Isotropic, mesh::FitMode::Anisotropic}) {
-      mesh::FitOptions o;
-      o.mode = mode;
-      o.threads = threads;
-      std::vector<double> build_s, step_s, update_s, gpu_step_s, gpu_kernel_s;
-      mesh::FitStepStats stats;
-      for (int r = 0; r < runs; ++r) {
-        auto t = Clock::now();
-        mesh::FitInputs in = mesh::build_fit_inputs(m, o);
-        build_s.push_back(ms_since(t) / 1e3);
-        const std::vector<mesh::Vec3f> pos = mesh::to_fit_space(in, m.positions);
-        std::vector<mesh::Vec3f> out;
-        t = Clock::now();
-        stats = mesh::fit_step_cpu(in, pos, out);
-        step_s.push_back(ms_since(t) / 1e3);
-        // GPU: upload the inputs once (timed apart from the step, as a loop reuses them).
-        mesh::FitStep gpu_step = mesh::gpu_fit_step(fitter);
-        std::vector<mesh::Vec3f> gpu_out;
-        gpu_step(in, true, pos, gpu_out);
-        t = Clock::now();
-        gpu_step(in, false, pos, gpu_out);
-        gpu_step_s.push_back(ms_since(t) / 1e3);
-        gpu_kernel_s.push_back(fitter.last_ms() / 1e3);
-        if (mode == mesh::FitMode::Anisotropic) {
-          t = Clock::now();
-          mesh::update_fit_inputs(in, out);
-          update_s.push_back(ms_since(t) / 1e3);
-        }
-      }
-      const double step = median(step_s);
-      nlohmann::json j = {{"bench", "fit"},
-                          {"mode", mode == mesh::FitMode::Isotropic ? "isotropic" : "anisotropic"},
-                          {"vertices", m.positions.size()},
-                          {"threads", threads ? threads : std::thread::hardware_concurrency()},
-                          {"build_s", median(build_s)},
-                          {"step_s", step},
-                          {"vertex_updates_per_s", double(m.positions.size()) / step},
-                          {"quadric", stats.quadric},
-                          {"plane", stats.plane + stats.tangent},
-                          {"feature", stats.feature},
-                          {"tangled", stats.tangled}};
-      if (!update_s.empty()) j["update_s"] = median(update_s);
-      j["gpu_device"] = ctx->info().name;
-      j["gpu_step_s"] = median(gpu_step_s);
-      j["gpu_kernel_s"] = median(gpu_kernel_s);
-      j["gpu_vertex_updates_per_s"] = double(m.positions.size()) / median(gpu_step_s);
-      j["gpu_over_cpu_speed"] = step / median(gpu_step_s);
-      std::cout << j.dump() << std::endl;
-    }
+  for (std::size_t size : sizes) bench_speed("noisy_grid", noisy_grid(size), runs, threads, fitter);
+  if (std::filesystem::exists(bunny)) {
+    // A scanned mesh's mix of valences (most of the grid's are 6).
+    mesh::Arrays b = load_bunny(bunny);
+    test::add_noise(b, mesh::vertex_normals(b), 0.4 * test::mean_edge(b), 2024);
+    bench_speed("stanford_bunny", b, runs, threads, fitter);
   }
   if (with_quality) {
     compare_quality("cube_24", test::cube(24).mesh, 0.25, fitter);
     if (std::filesystem::exists(bunny)) {
-      mesh::RepairOptions ro;
-      ro.outward = false;
-      compare_quality("stanford_bunny", mesh::repair(mesh::read_mesh(bunny).mesh, nullptr, ro), 0.4,
-                      fitter);
+      compare_quality("stanford_bunny", load_bunny(bunny), 0.4, fitter);
     } else {
       std::cout
           << nlohmann::json{{"bench", "fit_quality"}, {"skipped", "no bunny at " + bunny}}.dump()

@@ -88,7 +88,8 @@ TEST_F(GpuTest, FitStepMatchesTheCpuOracleOnRingsOfEveryValence) {
   mesh::FitInputs inputs = mesh::build_fit_inputs(m, {});
   std::vector<int> moved_by_valence(17, 0);
   for (const shader::FitVertex& v : inputs.vertices)
-    if (v.flags == 0 && v.ring_count <= 16) moved_by_valence[v.ring_count] = 1;
+    if ((v.flags & ~FUSION_FIT_FLAG_RING_LEADS) == 0 && v.ring_count <= 16)
+      moved_by_valence[v.ring_count] = 1;
   for (int k = 3; k <= 16; ++k)
     EXPECT_EQ(moved_by_valence[k], 1) << "no free vertex of valence " << k;
   gpu::SurfaceFitter fitter(ctx);

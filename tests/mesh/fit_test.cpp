@@ -365,7 +365,7 @@ TEST(FitInputs, RingsAndFitSetsOfAGrid) {
   EXPECT_EQ(in.boundary_vertices, 32u);
   EXPECT_NEAR(in.scale, mean_edge(m), 1e-6);
   const fitk::FitVertex& c = in.vertices[40];  // the centre: hexagonal rings of 6, 12, 18
-  EXPECT_EQ(c.flags, 0u);
+  EXPECT_EQ(c.flags, fitk::kFlagRingLeads);    // free; its fit set starts with its 1-ring
   EXPECT_EQ(c.ring_count, 6u);
   EXPECT_EQ(c.fit_end0 - c.fit_begin, 6u);
   EXPECT_EQ(c.fit_end1 - c.fit_begin, 18u);
@@ -392,6 +392,40 @@ TEST(FitInputs, RingsAndFitSetsOfAGrid) {
   two.max_rings = 2;
   FitInputs in2 = build_fit_inputs(m, two);
   EXPECT_EQ(in2.vertices[40].fit_end2 - in2.vertices[40].fit_begin, 18u);
+}
+
+// kFlagRingLeads (the GPU kernel's hint to reuse the 1-ring it fetched as the first fit points)
+// is set exactly where the fit set starts with the 1-ring in ring order: every free vertex of an
+// isotropic cube, and in anisotropic mode not where the filter dropped a 1-ring neighbour (the
+// vertices next to the cube's edges).
+TEST(FitInputs, RingLeadsFlagsExactlyTheFitSetsThatStartWithTheRing) {
+  const Cube c = cube(6);
+  Arrays noisy = c.mesh;
+  add_noise(noisy, vertex_normals(c.mesh), 0.3 * mean_edge(c.mesh), 3);
+  auto leads = [](const FitInputs& in, const fitk::FitVertex& fv) {
+    if (fv.fit_end0 - fv.fit_begin < fv.ring_count) return false;
+    for (std::uint32_t i = 0; i < fv.ring_count; ++i)
+      if ((in.fit[fv.fit_begin + i] & fitk::kIndexMask) != in.ring[fv.ring_begin + i]) return false;
+    return true;
+  };
+  FitOptions aniso;
+  aniso.mode = FitMode::Anisotropic;
+  for (const FitOptions& o : {FitOptions{}, aniso}) {
+    const FitInputs in = build_fit_inputs(noisy, o);
+    std::size_t flagged = 0, not_flagged = 0;
+    for (const fitk::FitVertex& fv : in.vertices) {
+      const bool flag = (fv.flags & fitk::kFlagRingLeads) != 0;
+      EXPECT_EQ(flag, leads(in, fv));
+      ++(flag ? flagged : not_flagged);
+    }
+    std::printf("%s: %zu flagged, %zu not\n", o.mode == FitMode::Isotropic ? "iso" : "aniso",
+                flagged, not_flagged);
+    EXPECT_GT(flagged, in.vertex_count() / 2);
+    if (o.mode == FitMode::Isotropic)
+      EXPECT_EQ(not_flagged, 0u);
+    else
+      EXPECT_GT(not_flagged, 0u);
+  }
 }
 
 TEST(FitInputs, RefusesBadInputWithClearMessages) {
