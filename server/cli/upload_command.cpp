@@ -202,13 +202,39 @@ int upload(int argc, char** argv) {
             << "x" << k.height << ")\n";
 
   // 2. The frames, in one stream; resumed from the server's count when the connection breaks.
+  // Each attempt names the frame it starts at (Fusiond-First-Frame), so the server refuses a
+  // resume that would store a frame twice or skip one.
   const std::size_t total = source->size();
   std::size_t stored = 0;
   Progress upload("upload");
+  // After a break: the scan's frame count once the server has noticed the break and committed
+  // what it received (it holds the scan's stream claim until then).
+  auto count_after_break = [&](const httplib::Result& broken, std::size_t sent) -> std::size_t {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+    for (int misses = 0;;) {
+      auto g = client.Get(("/v1/scans/" + id).c_str());
+      if (g && g->status == 200) {
+        const json j = json::parse(g->body);
+        if (!j.value("streaming", false)) return j["frames"].get<std::size_t>();
+      } else if (g) {
+        fail("streaming frames broke (" + httplib::to_string(broken.error()) + "), and then scan " +
+             id + ": " + server_error(g));
+      } else if (++misses >= 10) {
+        gone(broken, "while streaming frames (" + std::to_string(sent) + " of " +
+                         std::to_string(total) + " sent; it does not answer either)");
+      }
+      if (std::chrono::steady_clock::now() > deadline)
+        fail("the stream broke and the server still reads it after 120 s; scan " + id +
+             " holds what it received, upload the rest later");
+      std::this_thread::sleep_for(std::chrono::milliseconds(250));
+    }
+  };
+  int breaks = 0;
   for (int attempt = 0;; ++attempt) {
     std::size_t next = stored;
+    const httplib::Headers headers = {{"Fusiond-First-Frame", std::to_string(stored)}};
     auto s = client.Post(
-        ("/v1/scans/" + id + "/stream").c_str(),
+        ("/v1/scans/" + id + "/stream").c_str(), headers,
         [&](std::size_t offset, httplib::DataSink& sink) {
           std::string bytes;
           if (offset == 0) bytes = sw::preamble();
@@ -236,17 +262,26 @@ int upload(int argc, char** argv) {
       stored = json::parse(s->body)["frames"].get<std::size_t>();
       break;
     }
-    if (s && s->status == 503 && attempt < 60) {  // too many streams: wait for a slot
+    const json err = s ? json::parse(s->body, nullptr, false) : json();
+    const std::string code =
+        err.is_object() && err.contains("error") ? err["error"].value("code", "") : "";
+    if (s && (s->status == 503 || code == "stream_active") && attempt < 120) {
+      // Too many streams, or the old request of this scan not yet over: wait for it.
       std::this_thread::sleep_for(std::chrono::seconds(1));
+      if (code == "stream_active") stored = count_after_break(s, next);
+      continue;
+    }
+    if (s && code == "frame_count_mismatch" && attempt < 120) {
+      stored = err["frames"].get<std::size_t>();
+      if (stored > total) fail("scan " + id + " holds more frames than were sent");
       continue;
     }
     if (s) fail("streaming frames: " + server_error(s));
-    // The connection broke: ask how many frames the server kept, and go on from there.
-    auto g = client.Get(("/v1/scans/" + id).c_str());
-    if (!g || g->status != 200 || attempt >= 3)
-      gone(s, "while streaming frames (" + std::to_string(next) + " of " + std::to_string(total) +
-                  " sent" + (g && g->status == 200 ? "" : "; it does not answer either") + ")");
-    stored = json::parse(g->body)["frames"].get<std::size_t>();
+    // The connection broke: the server keeps the frames it received whole; go on after them.
+    if (++breaks > 5)
+      gone(s, "while streaming frames, " + std::to_string(breaks) + " times (" +
+                  std::to_string(next) + " of " + std::to_string(total) + " sent)");
+    stored = count_after_break(s, next);
     std::cerr << "\nfusion upload: the stream broke (" << httplib::to_string(s.error())
               << "); the server holds " << stored << " frames, resuming\n";
     if (stored > total) fail("the server holds more frames than were sent");

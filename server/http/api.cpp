@@ -306,7 +306,9 @@ Response Api::route(const Request& r) {
     if (p.size() == 3) {
       if (m == "GET") {
         only_params(r, {});
-        return json_response(200, record_json(store_.get(kind, id)));
+        json j = record_json(store_.get(kind, id));
+        if (kind == store::Kind::Scan) j["streaming"] = streaming(id);
+        return json_response(200, j);
       }
       if (m == "DELETE") return remove(kind, id);
       return allow("GET, DELETE");
@@ -604,6 +606,25 @@ Response Api::metrics() {
   r.content_type = "text/plain; version=0.0.4; charset=utf-8";
   r.body = o.str();
   return r;
+}
+
+void Api::claim_stream(const std::string& id) {
+  std::lock_guard<std::mutex> lock(streams_mu_);
+  if (!streaming_.insert(id).second)
+    throw ApiError(409, "stream_active",
+                   "scan " + id +
+                       " is receiving another frame stream; retry once it has ended (GET shows "
+                       "\"streaming\": false)");
+}
+
+void Api::release_stream(const std::string& id) noexcept {
+  std::lock_guard<std::mutex> lock(streams_mu_);
+  streaming_.erase(id);
+}
+
+bool Api::streaming(const std::string& id) const {
+  std::lock_guard<std::mutex> lock(streams_mu_);
+  return streaming_.count(id) > 0;
 }
 
 }  // namespace fusion::http

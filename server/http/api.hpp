@@ -8,6 +8,8 @@
 #include <filesystem>
 #include <map>
 #include <memory>
+#include <mutex>
+#include <set>
 #include <stdexcept>
 #include <string>
 #include <utility>
@@ -85,6 +87,14 @@ class Api {
   store::Store& store() { return store_; }
   daemon::Metrics& counters() { return metrics_; }
 
+  /// One frame stream per scan at a time, so that a client resuming after a broken connection
+  /// cannot race the old request's last commit: claim_stream() throws ApiError 409
+  /// stream_active while another request holds scan `id`; release_stream() ends the claim.
+  /// GET /v1/scans/{id} reports a held claim as "streaming": true.
+  void claim_stream(const std::string& id);
+  void release_stream(const std::string& id) noexcept;
+  bool streaming(const std::string& id) const;
+
  private:
   Response route(const Request& request);
   Response create_scan(const Request& r);
@@ -108,6 +118,8 @@ class Api {
   std::string context_error_;
   std::filesystem::path web_root_;
   daemon::LiveScans* live_ = nullptr;
+  mutable std::mutex streams_mu_;
+  std::set<std::string> streaming_;  // scans with a stream being read
   Response devices(const Request& r);
 };
 

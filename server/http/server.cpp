@@ -3,6 +3,7 @@
 #include <httplib.h>
 
 #include <cctype>
+#include <cstdlib>
 #include <stdexcept>
 
 namespace fusion::http {
@@ -75,7 +76,8 @@ std::optional<Response> HttpServer::preflight(const Request& r) const {
   out.content_type.clear();
   if (!allowed_origin(r.header("origin"))) return out;  // no CORS headers: the browser refuses
   out.headers.emplace_back("Access-Control-Allow-Methods", "GET, POST, DELETE, OPTIONS");
-  out.headers.emplace_back("Access-Control-Allow-Headers", "Authorization, Content-Type");
+  out.headers.emplace_back("Access-Control-Allow-Headers",
+                           "Authorization, Content-Type, Fusiond-First-Frame");
   out.headers.emplace_back("Access-Control-Max-Age", "600");
   return out;
 }
@@ -123,7 +125,16 @@ Response HttpServer::stream(const httplib::Request& req, const httplib::ContentR
     drain();
   } else {
     try {
-      StreamUpload up(api_, req.matches[1].str(), options_.stream);
+      std::optional<std::int64_t> first_frame;
+      if (const std::string h = r.header("fusiond-first-frame"); !h.empty()) {
+        char* end = nullptr;
+        const long long v = std::strtoll(h.c_str(), &end, 10);
+        if (end == h.c_str() || *end != '\0' || v < 0)
+          throw ApiError(400, "bad_header",
+                         std::string(kFirstFrameHeader) + ": '" + h + "' is not a frame number");
+        first_frame = v;
+      }
+      StreamUpload up(api_, req.matches[1].str(), options_.stream, first_frame);
       const bool complete = reader([&](const char* data, std::size_t n) {
         if (up.feed(data, n)) return true;
         dropped += n;

@@ -123,7 +123,8 @@ void FrameStreamParser::feed(const char* data, std::size_t n, std::vector<Frame>
   }
 }
 
-StreamUpload::StreamUpload(Api& api, const std::string& scan_id, const StreamLimits& limits)
+StreamUpload::StreamUpload(Api& api, const std::string& scan_id, const StreamLimits& limits,
+                           std::optional<std::int64_t> first_frame)
     : api_(api), id_(scan_id), limits_(limits), parser_(limits.max_frame_bytes) {
   if (!store::valid_id(id_))
     throw ApiError(400, "invalid_id", "'" + id_ + "' is not an id (32 lowercase hex digits)");
@@ -131,7 +132,26 @@ StreamUpload::StreamUpload(Api& api, const std::string& scan_id, const StreamLim
   if (rec.state != store::kReceiving)
     throw store::Conflict("scan " + id_ + " is " + rec.state + ", not receiving frames");
   spec_ = daemon::parse_scan_spec(rec.spec);
-  total_ = rec.frames;
+  api_.claim_stream(id_);
+  claimed_ = true;
+  // The count again under the claim: no other stream can change it now.
+  total_ = api_.store().get(store::Kind::Scan, id_).frames;
+  if (first_frame && *first_frame != total_) {
+    failed_ = true;
+    error_ = error_response(409, "frame_count_mismatch",
+                            "the stream starts at frame " + std::to_string(*first_frame) +
+                                " but scan " + id_ + " holds " + std::to_string(total_) +
+                                " frames; resume from frame " + std::to_string(total_));
+  }
+}
+
+StreamUpload::~StreamUpload() {
+  // A batch still in flight (finish() not reached) is waited for before the claim goes.
+  try {
+    if (in_flight_.valid()) in_flight_.wait();
+  } catch (...) {
+  }
+  if (claimed_) api_.release_stream(id_);
 }
 
 // Checks one parsed frame against the scan and queues it for the next batch.

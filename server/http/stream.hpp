@@ -10,6 +10,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <future>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -65,11 +66,24 @@ class FrameStreamParser {
   Frame frame_;
 };
 
-/// One stream upload into a receiving scan.
+/// The request header with which a client says which frame number its stream starts at (the
+/// scan's frame count it expects); optional.
+inline constexpr const char* kFirstFrameHeader = "Fusiond-First-Frame";
+
+/// One stream upload into a receiving scan; it holds the scan's stream claim (Api::claim_stream)
+/// while it lives.
 class StreamUpload {
  public:
-  /// Throws store::NotFound / store::Conflict (not a receiving scan) before any byte is read.
-  StreamUpload(Api& api, const std::string& scan_id, const StreamLimits& limits);
+  /// Throws store::NotFound / store::Conflict (not a receiving scan) and ApiError (409
+  /// stream_active: another stream holds the scan) before any byte is read. With
+  /// `first_frame` (the Fusiond-First-Frame header) other than the scan's frame count, the upload
+  /// is failed from the start: feed() stores nothing and finish() answers 409
+  /// frame_count_mismatch with the counts.
+  StreamUpload(Api& api, const std::string& scan_id, const StreamLimits& limits,
+               std::optional<std::int64_t> first_frame = std::nullopt);
+  ~StreamUpload();
+  StreamUpload(const StreamUpload&) = delete;
+  StreamUpload& operator=(const StreamUpload&) = delete;
 
   /// Consumes body bytes; false once an error stopped the upload (the rest of the body is then
   /// to be ignored, and finish() answers with the error).
@@ -95,6 +109,7 @@ class StreamUpload {
 
   Api& api_;
   std::string id_;
+  bool claimed_ = false;
   StreamLimits limits_;
   daemon::ScanSpec spec_;
   FrameStreamParser parser_;

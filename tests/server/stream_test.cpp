@@ -8,6 +8,7 @@
 #include <gtest/gtest.h>
 #include <httplib.h>
 #include <netinet/in.h>
+#include <poll.h>
 #include <sys/socket.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -54,8 +55,8 @@ std::string frames_bytes(const std::vector<test::UploadFrame>& frames, std::size
 
 // POSTs `body` chunked, in pieces of `piece` bytes.
 httplib::Result post_chunked(httplib::Client& c, const std::string& id, const std::string& body,
-                             std::size_t piece = 7000) {
-  return c.Post(("/v1/scans/" + id + "/stream").c_str(),
+                             std::size_t piece = 7000, const httplib::Headers& headers = {}) {
+  return c.Post(("/v1/scans/" + id + "/stream").c_str(), headers,
                 [&body, piece](std::size_t offset, httplib::DataSink& sink) {
                   if (offset >= body.size()) {
                     sink.done();
@@ -358,6 +359,78 @@ TEST_F(StreamTest, StreamsBeyondTheCapGet503WhilePollingGoesOn) {
   EXPECT_EQ(frame_count(id), 2);
 }
 
+// One stream per scan at a time (409 stream_active, GET says "streaming"), and a stream that
+// names the wrong first frame is refused with the scan's count, storing nothing: what lets a
+// client resume after a break without storing a frame twice.
+TEST_F(StreamTest, OneStreamPerScanAndTheFirstFrameHeaderGuardsResumes) {
+  options.stream.batch_frames = 1;
+  start();
+  const auto frames = test::synthetic_scan(3, k);
+  const std::string id = create_scan();
+  auto streaming = [&] {
+    auto r = client->Get(("/v1/scans/" + id).c_str());
+    return r && r->status == 200 && json::parse(r->body).value("streaming", false);
+  };
+  EXPECT_FALSE(streaming());
+  const std::string first = sw::preamble() + frames_bytes(frames, 1);
+  std::atomic<bool> release{false};
+  std::thread holder([&] {
+    httplib::Client c("127.0.0.1", server->port());
+    c.set_read_timeout(30, 0);
+    auto r = c.Post(("/v1/scans/" + id + "/stream").c_str(),
+                    [&](std::size_t offset, httplib::DataSink& sink) {
+                      if (offset == 0) {
+                        sink.write(first.data(), first.size());
+                        return true;
+                      }
+                      while (!release) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+                      const std::string end = sw::end();
+                      sink.write(end.data(), end.size());
+                      sink.done();
+                      return true;
+                    },
+                    kType);
+    EXPECT_TRUE(r);
+    if (r) {
+      EXPECT_EQ(r->status, 200) << r->body;
+    }
+  });
+  for (auto t0 = Clock::now(); Clock::now() - t0 < std::chrono::seconds(10);) {
+    if (frame_count(id) == 1) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  ASSERT_EQ(frame_count(id), 1);
+  EXPECT_TRUE(streaming());
+  auto r = post_chunked(*client, id, sw::preamble() + frames_bytes(frames, 1) + sw::end());
+  json j = body_of(r);
+  EXPECT_EQ(r->status, 409);
+  EXPECT_EQ(j["error"]["code"], "stream_active") << j.dump();
+  release = true;
+  holder.join();
+  EXPECT_FALSE(streaming());
+  EXPECT_EQ(frame_count(id), 1);
+
+  const std::string next =
+      sw::preamble() + frames_bytes(frames, 2).substr(frames_bytes(frames, 1).size()) + sw::end();
+  // Resuming from frame 0 when the scan holds 1: refused with the count, nothing stored.
+  r = post_chunked(*client, id, next, 7000, {{"Fusiond-First-Frame", "0"}});
+  j = body_of(r);
+  EXPECT_EQ(r->status, 409);
+  EXPECT_EQ(j["error"]["code"], "frame_count_mismatch") << j.dump();
+  EXPECT_EQ(j["frames"], 1);
+  EXPECT_EQ(j["frames_received"], 0);
+  r = post_chunked(*client, id, next, 7000, {{"Fusiond-First-Frame", "1x"}});
+  j = body_of(r);
+  EXPECT_EQ(r->status, 400);
+  EXPECT_EQ(j["error"]["code"], "bad_header") << j.dump();
+  EXPECT_EQ(frame_count(id), 1);
+  r = post_chunked(*client, id, next, 7000, {{"Fusiond-First-Frame", "1"}});
+  j = body_of(r);
+  EXPECT_EQ(r->status, 200) << r->body;
+  EXPECT_EQ(j["frames"], 2);
+  EXPECT_EQ(store->frames(id).size(), 2u);
+}
+
 TEST_F(StreamTest, TokensGateReadsAndWritesAndCorsAnswersPreflights) {
   options.tokens = std::make_shared<Tokens>(
       Tokens::parse("# fusiond tokens\nwrite " + kWrite + "\nread " + kRead + "\n", "tokens"));
@@ -507,6 +580,140 @@ TEST_F(StreamTest, FusionUploadStreamsATumFolderAndDownloadsTheEnhancedMesh) {
   const int rc2 = std::system(gone.c_str());
   EXPECT_TRUE(WIFEXITED(rc2) && WEXITSTATUS(rc2) == 1) << rc2;
   EXPECT_NE(slurp(tum / "stderr2").find("went away"), std::string::npos) << slurp(tum / "stderr2");
+  fs::remove_all(tum);
+}
+
+// A loopback TCP relay to the server that breaks the first frame-stream connection once it has
+// relayed `cut_after` bytes of it from the client (both sides closed, as a dropped network
+// would); every other connection passes through untouched.
+class CuttingProxy {
+ public:
+  CuttingProxy(int upstream_port, std::size_t cut_after)
+      : upstream_port_(upstream_port), cut_after_(cut_after) {
+    listen_fd_ = ::socket(AF_INET, SOCK_STREAM, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    socklen_t len = sizeof a;
+    if (::bind(listen_fd_, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 ||
+        ::listen(listen_fd_, 16) != 0 ||
+        ::getsockname(listen_fd_, reinterpret_cast<sockaddr*>(&a), &len) != 0)
+      throw std::runtime_error("proxy: cannot listen");
+    port_ = ntohs(a.sin_port);
+    acceptor_ = std::thread([this] { accept_loop(); });
+  }
+  ~CuttingProxy() {
+    stop_ = true;
+    acceptor_.join();
+    for (auto& t : relays_) t.join();
+    ::close(listen_fd_);
+  }
+  int port() const { return port_; }
+  int cuts() const { return cuts_; }
+
+ private:
+  void accept_loop() {
+    while (!stop_) {
+      pollfd p{listen_fd_, POLLIN, 0};
+      if (::poll(&p, 1, 50) <= 0) continue;
+      const int fd = ::accept(listen_fd_, nullptr, nullptr);
+      if (fd >= 0) relays_.emplace_back([this, fd] { relay(fd); });
+    }
+  }
+  void relay(int down) {
+    const int up = ::socket(AF_INET, SOCK_STREAM, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    a.sin_port = htons(static_cast<std::uint16_t>(upstream_port_));
+    if (::connect(up, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
+      ::close(up), ::close(down);
+      return;
+    }
+    bool first = true, cutting = false;
+    std::size_t relayed = 0;
+    char buf[16384];
+    while (!stop_) {
+      pollfd p[2] = {{down, POLLIN, 0}, {up, POLLIN, 0}};
+      if (::poll(p, 2, 50) <= 0) continue;
+      bool closed = false;
+      for (int side = 0; side < 2 && !closed; ++side) {
+        if (!(p[side].revents & (POLLIN | POLLHUP | POLLERR))) continue;
+        ssize_t n = ::recv(p[side].fd, buf, sizeof buf, 0);
+        if (n <= 0) {
+          closed = true;
+          break;
+        }
+        if (side == 0) {
+          if (first) {
+            const std::string line(buf, static_cast<std::size_t>(n));
+            cutting = !cut_done_ && line.rfind("POST /v1/scans/", 0) == 0 &&
+                      line.substr(0, line.find('\r')).find("/stream ") != std::string::npos;
+            first = false;
+          }
+          if (cutting && relayed + static_cast<std::size_t>(n) >= cut_after_) {
+            n = static_cast<ssize_t>(cut_after_ - relayed);
+            (void)::send(up, buf, static_cast<std::size_t>(n), MSG_NOSIGNAL);
+            cut_done_ = true;
+            ++cuts_;
+            closed = true;
+            break;
+          }
+          relayed += static_cast<std::size_t>(n);
+        }
+        (void)::send(p[1 - side].fd, buf, static_cast<std::size_t>(n), MSG_NOSIGNAL);
+      }
+      if (closed) break;
+    }
+    ::close(up), ::close(down);
+  }
+
+  int upstream_port_;
+  std::size_t cut_after_;
+  int listen_fd_ = -1, port_ = 0;
+  std::atomic<bool> stop_{false}, cut_done_{false};
+  std::atomic<int> cuts_{0};
+  std::thread acceptor_;
+  std::vector<std::thread> relays_;  // only the acceptor adds to it, joined after it
+};
+
+// The connection breaks mid-stream: `fusion upload` asks the server how many frames it kept and
+// streams the rest; the scan ends with every frame exactly once, in order.
+TEST_F(StreamTest, FusionUploadResumesAfterTheStreamBreaks) {
+  start();
+  const fs::path tum = dir.string() + "-tum";
+  fs::remove_all(tum);
+  const auto frames = test::synthetic_scan(8, k);
+  write_tum(tum, frames);
+  // About three and a half frames into the stream (PNG depth and colour, as the client sends).
+  std::size_t cut = 400 + 8;
+  for (int i = 0; i < 3; ++i)
+    cut +=
+        sw::frame("png", frames[i].depth_png, "png", frames[i].color_png, 0, std::nullopt).size();
+  cut += frames[3].depth_png.size() / 2;
+  CuttingProxy proxy(server->port(), cut);
+  const fs::path out = tum / "room.ply";
+  const std::string cmd = std::string(FUSION_BINARY) + " upload " + tum.string() +
+                          " --intrinsics 131.25,131.25,79.5,59.5 --voxel-size 0.025" +
+                          " --volume-size 1.6 --no-enhance --timeout 120 --server " +
+                          "http://127.0.0.1:" + std::to_string(proxy.port()) + " -o " +
+                          out.string() + " >" + (tum / "stdout").string() + " 2>" +
+                          (tum / "stderr").string();
+  const int rc = std::system(cmd.c_str());
+  const std::string err = slurp(tum / "stderr");
+  ASSERT_EQ(rc, 0) << err;
+  EXPECT_EQ(proxy.cuts(), 1);
+  EXPECT_NE(err.find("the stream broke"), std::string::npos) << err;
+  EXPECT_NE(err.find("resuming"), std::string::npos) << err;
+  if (const auto at = err.find("fusion upload: the stream broke"); at != std::string::npos)
+    std::printf("%s\n", err.substr(at, err.find('\n', at) - at).c_str());
+  const json summary = json::parse(slurp(tum / "stdout"));
+  EXPECT_EQ(summary["frames"], 8);
+  const auto stored = store->frames(summary["id"]);
+  ASSERT_EQ(stored.size(), 8u);
+  for (std::size_t i = 0; i < stored.size(); ++i)
+    EXPECT_NEAR(stored[i].timestamp, 1000 + 0.1 * static_cast<double>(i), 1e-6) << i;
+  EXPECT_GT(fs::file_size(out), 1000u);
   fs::remove_all(tum);
 }
 
