@@ -5,6 +5,8 @@
 #include <condition_variable>
 #include <deque>
 #include <iostream>
+#include <thread>
+#include <vector>
 
 #include "server/daemon/spec.hpp"
 #include "server/ingest/image.hpp"
@@ -52,7 +54,55 @@ struct Inbox {
   std::uint64_t dropped = 0;  // frames the store could not keep up with
 };
 
-constexpr std::size_t kMaxPending = 8;
+// About half a second of camera frames: room for a group commit's latency.
+constexpr std::size_t kMaxPending = 16;
+
+// Decodes and PNG-encodes a batch of frames for the store, the frames spread over the cores
+// (encoding is most of a frame's cost: about 25 ms of 30 on one core).
+std::vector<store::Store::FrameInput> encode_frames(const std::deque<Pending>& batch,
+                                                    std::size_t count,
+                                                    const kinect::DepthDecoder& decoder) {
+  std::vector<store::Store::FrameInput> out(count);
+  auto work = [&](std::size_t first, std::size_t step) {
+    std::vector<std::uint8_t> rgb(kinect::kWidth * kinect::kHeight * 3);
+    for (std::size_t i = first; i < count; i += step) {
+      const Pending& p = batch[i];
+      store::Store::FrameInput& f = out[i];
+      f.depth = ingest::encode_png16(
+          {kinect::kWidth, kinect::kHeight, decoder.decode(p.depth.data)}, ingest::PngSpeed::Fast);
+      if (p.video) {
+        kinect::demosaic_grbg(*p.video, kinect::kWidth, kinect::kHeight, rgb);
+        f.color =
+            ingest::encode_png({kinect::kWidth, kinect::kHeight, 3, rgb}, ingest::PngSpeed::Fast);
+        f.color_extension = "png";
+      }
+      f.timestamp = static_cast<double>(p.depth.host_ns) * 1e-9;
+    }
+  };
+  const std::size_t threads =
+      std::min<std::size_t>(count, std::max(1u, std::thread::hardware_concurrency()));
+  std::vector<std::thread> helpers;
+  std::exception_ptr error;
+  std::mutex error_mutex;
+  for (std::size_t t = 1; t < threads; ++t)
+    helpers.emplace_back([&, t] {
+      try {
+        work(t, threads);
+      } catch (...) {
+        std::lock_guard lock(error_mutex);
+        error = std::current_exception();
+      }
+    });
+  try {
+    work(0, std::max<std::size_t>(threads, 1));
+  } catch (...) {
+    std::lock_guard lock(error_mutex);
+    error = std::current_exception();
+  }
+  for (auto& h : helpers) h.join();
+  if (error) std::rethrow_exception(error);
+  return out;
+}
 
 }  // namespace
 
@@ -194,7 +244,6 @@ void LiveScans::run(Session& s) {
     inbox->wait_when_full = replay != nullptr;
     if (replay) replay->play();
     const auto t0 = Clock::now();
-    std::vector<std::uint8_t> rgb(kinect::kWidth * kinect::kHeight * 3);
     bool cancelled = false;
     int polls = 0;
     for (;;) {
@@ -204,25 +253,20 @@ void LiveScans::run(Session& s) {
         batch.swap(inbox->pending);
       }
       inbox->room.notify_all();
-      for (Pending& p : batch) {
-        if (s.max_frames && stored >= s.max_frames) break;
-        ingest::Image16 depth{kinect::kWidth, kinect::kHeight, decoder.decode(p.depth.data)};
-        std::string color;
-        if (p.video) {
-          kinect::demosaic_grbg(*p.video, kinect::kWidth, kinect::kHeight, rgb);
-          color = ingest::encode_png({kinect::kWidth, kinect::kHeight, 3, rgb});
-        }
+      // The frames still wanted, encoded in parallel and committed as one group (one syncfs and
+      // one transaction, as a stream's batch).
+      std::size_t take = batch.size();
+      if (s.max_frames) take = std::min<std::size_t>(take, s.max_frames - stored);
+      if (take > 0) {
+        const auto frames = encode_frames(batch, take, decoder);
         try {
-          store_->add_frame(s.id, ingest::encode_png16(depth), color, color.empty() ? "" : "png",
-                            static_cast<double>(p.depth.host_ns) * 1e-9, std::nullopt);
+          store_->add_frames(s.id, frames);
+          stored += static_cast<std::int64_t>(take);
         } catch (const store::Conflict&) {
           cancelled = true;  // cancelled or deleted through the API
-          break;
         } catch (const store::NotFound&) {
           cancelled = true;
-          break;
         }
-        ++stored;
       }
       if (cancelled || (s.max_frames && stored >= s.max_frames)) break;
       if (const std::string e = s.transport->error(); !e.empty()) {

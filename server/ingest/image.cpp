@@ -8,6 +8,7 @@
 
 #include <jerror.h>
 #include <png.h>
+#include <zlib.h>  // Z_RLE; libpng-dev depends on zlib1g-dev
 
 #include <algorithm>
 #include <atomic>
@@ -366,11 +367,17 @@ void on_png_write(png_structp png, png_bytep data, png_size_t n) {
 void on_png_flush(png_structp) {}
 
 bool encode_png_protected(PngWriteContext* c, png_uint_32 width, png_uint_32 height, int bit_depth,
-                          int color_type, png_bytepp rows) {
+                          int color_type, png_bytepp rows, PngSpeed speed) {
   if (setjmp(png_jmpbuf(c->png))) return false;
   png_set_write_fn(c->png, c, on_png_write, on_png_flush);
   png_set_IHDR(c->png, c->info, width, height, bit_depth, color_type, PNG_INTERLACE_NONE,
                PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
+  // Run-length deflate: camera images (noisy colour, smooth depth) gain next to nothing from
+  // zlib's string matching, which costs most of the time (see PngSpeed).
+  png_set_compression_strategy(c->png, Z_RLE);
+  png_set_compression_level(c->png, 1);
+  png_set_filter(c->png, PNG_FILTER_TYPE_BASE,
+                 speed == PngSpeed::Fast ? PNG_FILTER_SUB : PNG_ALL_FILTERS);
   png_write_info(c->png, c->info);
   if (bit_depth == 16 && std::endian::native == std::endian::little) png_set_swap(c->png);
   png_write_image(c->png, rows);
@@ -379,7 +386,7 @@ bool encode_png_protected(PngWriteContext* c, png_uint_32 width, png_uint_32 hei
 }
 
 std::string encode(const unsigned char* pixels, std::uint32_t width, std::uint32_t height,
-                   int bit_depth, int color_type, std::size_t row_bytes) {
+                   int bit_depth, int color_type, std::size_t row_bytes, PngSpeed speed) {
   std::string out;
   PngWriteContext c;
   c.out = &out;
@@ -389,7 +396,7 @@ std::string encode(const unsigned char* pixels, std::uint32_t width, std::uint32
   std::vector<png_bytep> rows(height);
   for (std::uint32_t y = 0; y < height; ++y)
     rows[y] = const_cast<png_bytep>(pixels + row_bytes * y);  // libpng copies rows before use
-  if (!encode_png_protected(&c, width, height, bit_depth, color_type, rows.data()))
+  if (!encode_png_protected(&c, width, height, bit_depth, color_type, rows.data(), speed))
     throw ImageError(std::string("encode_png: ") + c.message.text);
   return out;
 }
@@ -455,20 +462,20 @@ Image8 read_color(const std::filesystem::path& path) {
   return read_color(read_file(path), path.string());
 }
 
-std::string encode_png(const Image8& image) {
+std::string encode_png(const Image8& image, PngSpeed speed) {
   if (image.channels != 1 && image.channels != 3)
     throw ImageError("encode_png: image has " + std::to_string(image.channels) +
                      " channels; expected 1 (grey) or 3 (RGB)");
   check_encodable(image.width, image.height, image.channels, image.pixels.size(), "encode_png");
   return encode(image.pixels.data(), image.width, image.height, 8,
                 image.channels == 1 ? PNG_COLOR_TYPE_GRAY : PNG_COLOR_TYPE_RGB,
-                std::size_t{image.width} * image.channels);
+                std::size_t{image.width} * image.channels, speed);
 }
 
-std::string encode_png16(const Image16& image) {
+std::string encode_png16(const Image16& image, PngSpeed speed) {
   check_encodable(image.width, image.height, 1, image.pixels.size(), "encode_png16");
   return encode(reinterpret_cast<const unsigned char*>(image.pixels.data()), image.width,
-                image.height, 16, PNG_COLOR_TYPE_GRAY, std::size_t{image.width} * 2);
+                image.height, 16, PNG_COLOR_TYPE_GRAY, std::size_t{image.width} * 2, speed);
 }
 
 void write_png(const std::filesystem::path& path, const Image8& image) {

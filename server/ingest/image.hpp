@@ -44,10 +44,17 @@ Image16 read_png16(std::string_view bytes, const std::string& name);
 Image8 read_color(const std::filesystem::path& path);
 Image8 read_color(std::string_view bytes, const std::string& name);
 
+/// How PNG encoding trades size for time; both are lossless and plain PNG. Measured on a TUM
+/// frame (640x480, this project's 2-core machine): zlib's defaults took 109 ms / 476 KB for the
+/// colour image and 30 ms / 89 KB for the depth. Balanced (adaptive row filters, run-length
+/// deflate): 25 ms / 443 KB and 9 ms / 101 KB. Fast (the Sub filter only, run-length deflate):
+/// about 18 ms / 486 KB and 5 ms / 106 KB, for live capture at 30 frames/s.
+enum class PngSpeed { Balanced, Fast };
+
 /// Encodes an 8-bit grey (1 channel) or RGB (3 channels) image as PNG bytes.
-std::string encode_png(const Image8& image);
+std::string encode_png(const Image8& image, PngSpeed speed = PngSpeed::Balanced);
 /// Encodes a 16-bit greyscale PNG, the depth format read_png16 reads.
-std::string encode_png16(const Image16& image);
+std::string encode_png16(const Image16& image, PngSpeed speed = PngSpeed::Balanced);
 /// Writes a PNG file atomically (a temporary beside it, then renamed).
 void write_png(const std::filesystem::path& path, const Image8& image);
 void write_png16(const std::filesystem::path& path, const Image16& image);

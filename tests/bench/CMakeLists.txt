@@ -29,7 +29,9 @@ target_compile_definitions(bench_fit PRIVATE FUSION_BENCH_DIR="${CMAKE_CURRENT_S
 set_target_properties(bench_fit PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
 
 add_executable(bench_kinect kinect.cpp)
-target_link_libraries(bench_kinect PRIVATE fusion_kinect_synth nlohmann_json::nlohmann_json)
+target_link_libraries(bench_kinect PRIVATE fusion_kinect_synth fusion_synthetic fusion_service
+                                           PNG::PNG nlohmann_json::nlohmann_json)
+target_compile_definitions(bench_kinect PRIVATE FUSION_BENCH_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 set_target_properties(bench_kinect PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
 
 add_executable(bench_ingest ingest.cpp ${PROJECT_SOURCE_DIR}/tests/ingest/test_jpeg.cpp)
