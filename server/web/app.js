@@ -15,7 +15,19 @@ const $ = (sel) => document.querySelector(sel);
 // A token for a fusiond started with --token-file, kept in this browser: sent as a Bearer header
 // on the API calls, and as access_token on what the browser fetches by itself (previews,
 // downloads, the 3D view's GLB), which cannot carry headers.
+// A link may carry it in its fragment, which browsers never send to a server:
+// http://host:8080/#token=T (or #scans/ID&token=T); it is then kept and taken out of the address.
 let token = localStorage.getItem('fusiond-token') || '';
+{
+  const parts = location.hash.replace(/^#/, '').split('&');
+  const given = parts.find((p) => p.startsWith('token='));
+  if (given) {
+    token = decodeURIComponent(given.slice('token='.length)).trim();
+    localStorage.setItem('fusiond-token', token);
+    const rest = parts.filter((p) => p !== given).join('&');
+    history.replaceState(null, '', location.pathname + location.search + (rest ? `#${rest}` : ''));
+  }
+}
 const authHeaders = (h = {}) => (token ? {...h, Authorization: `Bearer ${token}`} : h);
 const withToken = (url) =>
   token ? `${url}${url.includes('?') ? '&' : '?'}access_token=${encodeURIComponent(token)}` : url;
@@ -42,7 +54,11 @@ function svg(tag, attrs = {}) {
 async function getJson(path) {
   const r = await fetch(path, {cache: 'no-store', headers: authHeaders()});
   const body = await r.json().catch(() => ({}));
-  if (!r.ok) throw new Error(body.error ? `${body.error.code}: ${body.error.message}` : `HTTP ${r.status}`);
+  if (!r.ok) {
+    const e = new Error(body.error ? `${body.error.code}: ${body.error.message}` : `HTTP ${r.status}`);
+    e.status = r.status;
+    throw e;
+  }
   return body;
 }
 
@@ -254,6 +270,7 @@ async function refresh() {
     const [scans, meshes] = await Promise.all([getJson('/v1/scans?limit=100'), getJson('/v1/meshes?limit=100')]);
     $('#health').textContent = `up — ${scans.scans.length} scans, ${meshes.meshes.length} mesh jobs`;
     $('#health').className = 'muted';
+    delete $('#health').dataset.auth;
     if (!selected) {
       // Open the newest finished scan (or mesh job) when nothing is chosen.
       const first = scans.scans.find((r) => r.state === 'done');
@@ -276,8 +293,18 @@ async function refresh() {
       }
     }
   } catch (e) {
-    $('#health').textContent = `cannot reach fusiond: ${e.message}`;
-    $('#health').className = 'error';
+    const health = $('#health');
+    health.className = 'error';
+    if (e.status === 401 || e.status === 403) {
+      // fusiond has a token file: say what to do rather than that it is unreachable.
+      health.dataset.auth = e.status === 401 ? 'needed' : 'refused';
+      health.textContent = e.status === 401
+        ? (token ? 'this token is not one of fusiond\'s: enter another' : 'fusiond needs a token: enter it')
+        : `this token may not read: ${e.message}`;
+    } else {
+      delete health.dataset.auth;
+      health.textContent = `cannot reach fusiond: ${e.message}`;
+    }
   }
 }
 
@@ -308,7 +335,7 @@ async function submitMesh(ev) {
   }
 }
 
-const m = /^#(scans|meshes)\/([0-9a-f]{32})$/.exec(location.hash);
+const m = /^#(scans|meshes)\/([0-9a-f]{32})(&|$)/.exec(location.hash);
 if (m) selected = {kind: m[1], id: m[2]};
 $('#mesh-form').addEventListener('submit', submitMesh);
 $('#token').value = token;

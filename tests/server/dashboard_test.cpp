@@ -1,8 +1,9 @@
 // The dashboard: the static handler (content types, index at /, three.js under /vendor/, no way
 // out of the web root), the jobs' 256-bin histograms in the stats, and the page itself in real
-// headless Chromium against a fusiond on loopback with a finished synthetic scan: it lists the
-// scan, loads its preview images, charts its before/after histograms and loads its GLB with
-// three.js. Skips (saying so) when chromium is not installed.
+// headless Chromium against a fusiond on loopback with a token file and a finished synthetic
+// scan: without a token the page says it needs one and lists nothing; given the read token in the
+// link's fragment it lists the scan, loads its preview images, charts its before/after
+// histograms and loads its GLB with three.js. Skips (saying so) when chromium is not installed.
 
 #include <gtest/gtest.h>
 #include <httplib.h>
@@ -139,7 +140,7 @@ std::string attribute(const std::string& dom, const std::string& marker, const s
 
 class DashboardChromium : public test::GpuTest {};
 
-TEST_F(DashboardChromium, ListsAFinishedScanWithPreviewHistogramAnd3DView) {
+TEST_F(DashboardChromium, NeedsATokenThenListsAFinishedScanWithPreviewHistogramAnd3DView) {
   const std::string chromium = chromium_binary();
   if (chromium.empty()) GTEST_SKIP() << "chromium is not installed (setup.sh installs it)";
   if (!fs::exists(kWeb / "node_modules/three"))
@@ -152,14 +153,20 @@ TEST_F(DashboardChromium, ListsAFinishedScanWithPreviewHistogramAnd3DView) {
   daemon::Workers workers(store, ctx, "", metrics, 1);
   Api api(store, &workers, metrics, ctx, "");
   api.set_web_root(kWeb);
+  // fusiond with a token file: the page needs the read token, which a link hands it in its
+  // fragment (#token=...); previews and the GLB then go out with it as access_token.
+  const std::string write_token = "write-token-0123456789", read_token = "read-token-0123456789";
   ServerOptions o;
   o.port = 0;
+  o.tokens = std::make_shared<Tokens>(
+      Tokens::parse("write " + write_token + "\nread " + read_token + "\n", "tokens"));
   HttpServer server(api, o);
   server.bind();
   workers.start();
   std::thread serving([&] { server.serve(); });
   httplib::Client client("127.0.0.1", server.port());
   client.set_read_timeout(60, 0);
+  client.set_bearer_token_auth(write_token.c_str());
 
   // A finished scan: 6 synthetic frames, enhanced by global equalization (colour histograms).
   const auto k = test::small_intrinsics();
@@ -199,17 +206,27 @@ TEST_F(DashboardChromium, ListsAFinishedScanWithPreviewHistogramAnd3DView) {
 
   // The page in headless Chromium, no network beyond loopback; virtual time lets the polls and
   // the module imports finish before the DOM is dumped.
-  const fs::path profile = dir / "chromium-profile";
   const std::string url = "http://127.0.0.1:" + std::to_string(server.port()) + "/";
-  const auto t0 = Clock::now();
-  const std::string dom = capture(
-      "timeout 90 " + chromium +
-      " --headless --no-sandbox --disable-gpu --no-first-run --disable-extensions"
-      " --disable-background-networking --disable-sync --metrics-recording-only"
-      " --user-data-dir=" +
-      profile.string() + " --virtual-time-budget=15000 --dump-dom '" + url + "' 2>/dev/null");
-  const double chromium_s = std::chrono::duration<double>(Clock::now() - t0).count();
-  std::cout << "chromium --dump-dom took " << chromium_s << " s, " << dom.size() << " bytes\n";
+  auto dump_dom = [&](const std::string& page, const std::string& profile, int budget_ms) {
+    const auto t0 = Clock::now();
+    const std::string dom = capture(
+        "timeout 90 " + chromium +
+        " --headless --no-sandbox --disable-gpu --no-first-run --disable-extensions"
+        " --disable-background-networking --disable-sync --metrics-recording-only"
+        " --user-data-dir=" +
+        (dir / profile).string() + " --virtual-time-budget=" + std::to_string(budget_ms) +
+        " --dump-dom '" + page + "' 2>/dev/null");
+    std::cout << "chromium --dump-dom " << page << " took "
+              << std::chrono::duration<double>(Clock::now() - t0).count() << " s, " << dom.size()
+              << " bytes\n";
+    return dom;
+  };
+  // Without the token: the page says it needs one and lists nothing.
+  const std::string locked = dump_dom(url, "profile-locked", 3000);
+  EXPECT_EQ(attribute(locked, "id=\"health\"", "data-auth"), "needed") << locked.substr(0, 2000);
+  EXPECT_NE(locked.find("fusiond needs a token"), std::string::npos);
+  EXPECT_EQ(locked.find("data-id=\"" + id + "\""), std::string::npos);
+  const std::string dom = dump_dom(url + "#token=" + read_token, "profile", 15000);
   server.stop();
   serving.join();
   workers.stop();
