@@ -2,12 +2,12 @@
 // JSON error naming the problem, and leaves the store as it was.
 
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <filesystem>
 
 #include "server/http/api.hpp"
 #include "tests/server/scan_support.hpp"
+#include "tests/server/temp_dir.hpp"
 
 namespace fusion::http {
 namespace {
@@ -18,10 +18,7 @@ using nlohmann::json;
 class ApiTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    dir = fs::temp_directory_path() /
-          ("fusiond-api-test-" + std::to_string(::getpid()) + "-" +
-           ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    fs::remove_all(dir);
+    dir = test::fresh_temp_path("api-test");
     store = std::make_unique<store::Store>(dir);
     api = std::make_unique<Api>(*store, nullptr, metrics, nullptr, "no device in this test");
     k = test::small_intrinsics();

@@ -18,7 +18,9 @@
 
 #include "server/http/server.hpp"
 #include "server/http/static_files.hpp"
+#include "tests/server/loopback.hpp"
 #include "tests/server/scan_support.hpp"
+#include "tests/server/temp_dir.hpp"
 #include "tests/support/gpu_test.hpp"
 
 namespace fusion::http {
@@ -40,8 +42,7 @@ Request get(const std::string& path) {
 class StaticFiles : public ::testing::Test {
  protected:
   void SetUp() override {
-    dir = fs::temp_directory_path() / ("fusiond-static-" + std::to_string(::getpid()));
-    fs::remove_all(dir);
+    dir = test::fresh_temp_path("static");
     store = std::make_unique<store::Store>(dir / "data");
     api = std::make_unique<Api>(*store, nullptr, metrics, nullptr, "no device in this test");
     api->set_web_root(kWeb);
@@ -145,27 +146,19 @@ TEST_F(DashboardChromium, NeedsATokenThenListsAFinishedScanWithPreviewHistogramA
   if (chromium.empty()) GTEST_SKIP() << "chromium is not installed (setup.sh installs it)";
   if (!fs::exists(kWeb / "node_modules/three"))
     GTEST_SKIP() << "server/web/node_modules is missing: run setup.sh (npm ci)";
-  const fs::path dir =
-      fs::temp_directory_path() / ("fusiond-dashboard-" + std::to_string(::getpid()));
-  fs::remove_all(dir);
-  daemon::Metrics metrics;
-  store::Store store(dir / "data");
-  daemon::Workers workers(store, ctx, "", metrics, 1);
-  Api api(store, &workers, metrics, ctx, "");
-  api.set_web_root(kWeb);
+  // The daemon's data and the browser profiles, in one folder.
+  const fs::path dir = test::fresh_temp_path("dashboard");
+  test::LoopbackService fusiond;
+  fusiond.open(dir / "data", ctx);
+  fusiond.api->set_web_root(kWeb);
   // fusiond with a token file: the page needs the read token, which a link hands it in its
   // fragment (#token=...); previews and the GLB then go out with it as access_token.
   const std::string write_token = "write-token-0123456789", read_token = "read-token-0123456789";
   ServerOptions o;
-  o.port = 0;
   o.tokens = std::make_shared<Tokens>(
       Tokens::parse("write " + write_token + "\nread " + read_token + "\n", "tokens"));
-  HttpServer server(api, o);
-  server.bind();
-  workers.start();
-  std::thread serving([&] { server.serve(); });
-  httplib::Client client("127.0.0.1", server.port());
-  client.set_read_timeout(60, 0);
+  fusiond.start(o);
+  httplib::Client& client = *fusiond.client;
   client.set_bearer_token_auth(write_token.c_str());
 
   // A finished scan: 6 synthetic frames, enhanced by global equalization (colour histograms).
@@ -206,7 +199,7 @@ TEST_F(DashboardChromium, NeedsATokenThenListsAFinishedScanWithPreviewHistogramA
 
   // The page in headless Chromium, no network beyond loopback; virtual time lets the polls and
   // the module imports finish before the DOM is dumped.
-  const std::string url = "http://127.0.0.1:" + std::to_string(server.port()) + "/";
+  const std::string url = "http://127.0.0.1:" + std::to_string(fusiond.server->port()) + "/";
   auto dump_dom = [&](const std::string& page, const std::string& profile, int budget_ms) {
     const auto t0 = Clock::now();
     const std::string dom = capture(
@@ -227,9 +220,7 @@ TEST_F(DashboardChromium, NeedsATokenThenListsAFinishedScanWithPreviewHistogramA
   EXPECT_NE(locked.find("fusiond needs a token"), std::string::npos);
   EXPECT_EQ(locked.find("data-id=\"" + id + "\""), std::string::npos);
   const std::string dom = dump_dom(url + "#token=" + read_token, "profile", 15000);
-  server.stop();
-  serving.join();
-  workers.stop();
+  fusiond.stop();
   fs::remove_all(dir);
 
   ASSERT_NE(dom.find("<table id=\"scans\""), std::string::npos) << dom.substr(0, 2000);

@@ -19,7 +19,9 @@
 
 #include "mesh/io.hpp"
 #include "server/http/server.hpp"
+#include "tests/server/loopback.hpp"
 #include "tests/server/scan_support.hpp"
+#include "tests/server/temp_dir.hpp"
 #include "tests/support/gpu_test.hpp"
 
 namespace fusion::http {
@@ -28,14 +30,6 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
-
-fs::path temp_dir(const std::string& what) {
-  fs::path d =
-      fs::temp_directory_path() / ("fusiond-" + what + "-" + std::to_string(::getpid()) + "-" +
-                                   ::testing::UnitTest::GetInstance()->current_test_info()->name());
-  fs::remove_all(d);
-  return d;
-}
 
 httplib::Result post_frame(httplib::Client& c, const std::string& id, const test::UploadFrame& f,
                            bool with_pose = false) {
@@ -71,36 +65,19 @@ void expect_json_error(const httplib::Result& r, int status, const std::string& 
 }
 
 // The daemon in this process: store, one worker on the test GPU context, API and HTTP server.
-class HttpTest : public test::GpuTest {
+class HttpTest : public test::GpuTest, protected test::LoopbackService {
  protected:
   void SetUp() override {
     GpuTest::SetUp();
-    dir = temp_dir("http");
-    store = std::make_unique<store::Store>(dir);
-    workers = std::make_unique<daemon::Workers>(*store, ctx, "", metrics, 1);
-    api = std::make_unique<Api>(*store, workers.get(), metrics, ctx, "");
+    open(test::temp_path("http"), ctx);
     ServerOptions o;
-    o.port = 0;
     o.max_body_bytes = 4u << 20;
     o.threads = 16;
-    server = std::make_unique<HttpServer>(*api, o);
-    server->bind();
-    workers->start();
-    serving = std::thread([this] { server->serve(); });
-    client = std::make_unique<httplib::Client>("127.0.0.1", server->port());
-    client->set_read_timeout(60, 0);
+    start(o);
     k = test::small_intrinsics();
   }
   void TearDown() override {
-    server->stop();
-    serving.join();
-    workers->stop();
-    client.reset();
-    server.reset();
-    api.reset();
-    workers.reset();
-    store.reset();
-    fs::remove_all(dir);
+    stop();
     GpuTest::TearDown();
   }
   std::string create_scan(const json& extra = {}) {
@@ -110,14 +87,6 @@ class HttpTest : public test::GpuTest {
     return json::parse(r->body)["id"];
   }
 
-  fs::path dir;
-  daemon::Metrics metrics;
-  std::unique_ptr<store::Store> store;
-  std::unique_ptr<daemon::Workers> workers;
-  std::unique_ptr<Api> api;
-  std::unique_ptr<HttpServer> server;
-  std::thread serving;
-  std::unique_ptr<httplib::Client> client;
   proto::Intrinsics k;
 };
 
@@ -307,7 +276,7 @@ class Daemon {
 };
 
 TEST(FusiondProcess, KillNineDuringAJobThenRestartCompletesItWithEveryAcknowledgedFrame) {
-  const fs::path data = temp_dir("crash");
+  const fs::path data = test::fresh_temp_path("crash");
   const proto::Intrinsics k = test::small_intrinsics();
   constexpr int kFrames = 30;
   const auto frames = test::synthetic_scan(kFrames, k);

@@ -7,7 +7,6 @@
 
 #include <gtest/gtest.h>
 #include <httplib.h>
-#include <unistd.h>
 
 #include <chrono>
 #include <filesystem>
@@ -16,6 +15,8 @@
 #include "mesh/io.hpp"
 #include "server/http/server.hpp"
 #include "server/ingest/kinect/libusb_transport.hpp"
+#include "tests/server/loopback.hpp"
+#include "tests/server/temp_dir.hpp"
 #include "tests/support/gpu_test.hpp"
 #include "tests/support/kinect_synth.hpp"
 #include "tests/support/synthetic.hpp"
@@ -26,12 +27,6 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
-
-fs::path temp_path(const std::string& what) {
-  return fs::temp_directory_path() /
-         ("fusiond-live-" + what + "-" + std::to_string(::getpid()) + "-" +
-          ::testing::UnitTest::GetInstance()->current_test_info()->name());
-}
 
 // n (default 4) 640x480 frames of the room corner as a .kcap with video.
 fs::path write_room_capture(const fs::path& path, int n = 4) {
@@ -44,38 +39,17 @@ fs::path write_room_capture(const fs::path& path, int n = 4) {
   return path;
 }
 
-class LiveScanTest : public test::GpuTest {
+class LiveScanTest : public test::GpuTest, protected test::LoopbackService {
  protected:
+  // fusiond with a replay of `capture` as its Kinect.
   void start(const fs::path& capture) {
-    dir = temp_path("data");
-    fs::remove_all(dir);
-    store = std::make_unique<store::Store>(dir);
-    workers = std::make_unique<daemon::Workers>(*store, ctx, "", metrics, 1);
+    open(test::temp_path("live-data"), ctx);
     live = daemon::LiveScans::replay(*store, workers.get(), capture.string());
-    api = std::make_unique<Api>(*store, workers.get(), metrics, ctx, "");
     api->set_live_scans(live.get());
-    ServerOptions o;
-    o.port = 0;
-    server = std::make_unique<HttpServer>(*api, o);
-    server->bind();
-    workers->start();
-    serving = std::thread([this] { server->serve(); });
-    client = std::make_unique<httplib::Client>("127.0.0.1", server->port());
-    client->set_read_timeout(60, 0);
+    LoopbackService::start();
   }
   void TearDown() override {
-    if (server) {
-      server->stop();
-      serving.join();
-    }
-    live.reset();
-    if (workers) workers->stop();
-    client.reset();
-    server.reset();
-    api.reset();
-    workers.reset();
-    store.reset();
-    fs::remove_all(dir);
+    stop();
     for (const auto& f : files) fs::remove(f);
     GpuTest::TearDown();
   }
@@ -101,22 +75,13 @@ class LiveScanTest : public test::GpuTest {
     return j;
   }
 
-  fs::path dir;
-  std::vector<fs::path> files;
-  daemon::Metrics metrics;
-  std::unique_ptr<store::Store> store;
-  std::unique_ptr<daemon::Workers> workers;
-  std::unique_ptr<daemon::LiveScans> live;
-  std::unique_ptr<Api> api;
-  std::unique_ptr<HttpServer> server;
-  std::thread serving;
-  std::unique_ptr<httplib::Client> client;
+  std::vector<fs::path> files;  // captures, removed after the test
 };
 
 const json kOptions = {{"voxel_size_m", 0.02}, {"volume_size_m", 1.6}};
 
 TEST_F(LiveScanTest, AReplayedKinectScanFlowsThroughTheStoreAndPipelineToAMesh) {
-  files.push_back(write_room_capture(temp_path("room.kcap")));
+  files.push_back(write_room_capture(test::temp_path("live-room.kcap")));
   start(files.back());
   json devices = get("/v1/devices");
   ASSERT_EQ(devices["devices"].size(), 1u) << devices.dump();
@@ -163,10 +128,10 @@ TEST_F(LiveScanTest, AReplayedKinectScanFlowsThroughTheStoreAndPipelineToAMesh) 
 }
 
 TEST_F(LiveScanTest, UnpluggingMidScanEndsItFailedKeepingTheFramesBeforeTheBreak) {
-  const fs::path whole = write_room_capture(temp_path("whole.kcap"));
+  const fs::path whole = write_room_capture(test::temp_path("live-whole.kcap"));
   files.push_back(whole);
   // Cut the capture inside its last frame's records: replay fails there, as a camera unplugged.
-  const fs::path cut = temp_path("cut.kcap");
+  const fs::path cut = test::temp_path("live-cut.kcap");
   files.push_back(cut);
   fs::copy_file(whole, cut, fs::copy_options::overwrite_existing);
   fs::resize_file(cut, fs::file_size(whole) * 7 / 8 + 5);
@@ -189,7 +154,7 @@ TEST_F(LiveScanTest, UnpluggingMidScanEndsItFailedKeepingTheFramesBeforeTheBreak
 TEST_F(LiveScanTest, AReplayFasterThanTheStoreLosesNoFrameAndDoesNotHang) {
   // 12 frames arrive far faster than they are stored (more than the 8 waiting frames the inbox
   // holds): the replay waits for room, and the scan's error polling must not block on it.
-  files.push_back(write_room_capture(temp_path("twelve.kcap"), 12));
+  files.push_back(write_room_capture(test::temp_path("live-twelve.kcap"), 12));
   start(files.back());
   auto [status, rec] = post("/v1/devices/kinect/scans",
                             {{"seconds", 30}, {"max_frames", 12}, {"options", kOptions}});
@@ -201,9 +166,7 @@ TEST_F(LiveScanTest, AReplayFasterThanTheStoreLosesNoFrameAndDoesNotHang) {
 }
 
 TEST(LiveScanNoDevice, WithoutAKinectTheListIsEmptyAndAScanIs404) {
-  const fs::path dir =
-      fs::temp_directory_path() / ("fusiond-live-none-" + std::to_string(::getpid()));
-  fs::remove_all(dir);
+  const fs::path dir = test::fresh_temp_path("live-none");
   {
     store::Store store(dir);
     daemon::Metrics metrics;

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "server/store/store.hpp"
+#include "tests/server/temp_dir.hpp"
 
 namespace fusion::store {
 namespace {
@@ -27,12 +28,7 @@ nlohmann::json scan_spec() {
 
 class StoreTest : public ::testing::Test {
  protected:
-  void SetUp() override {
-    dir = fs::temp_directory_path() /
-          ("fusiond-store-test-" + std::to_string(::getpid()) + "-" +
-           ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    fs::remove_all(dir);
-  }
+  void SetUp() override { dir = test::fresh_temp_path("store-test"); }
   void TearDown() override { fs::remove_all(dir); }
 
   // Regular files under the scan's frames folder.

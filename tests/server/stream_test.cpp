@@ -23,7 +23,9 @@
 
 #include "server/http/server.hpp"
 #include "server/http/stream_writer.hpp"
+#include "tests/server/loopback.hpp"
 #include "tests/server/scan_support.hpp"
+#include "tests/server/temp_dir.hpp"
 #include "tests/support/gpu_test.hpp"
 
 namespace fusion::http {
@@ -76,46 +78,69 @@ json body_of(const httplib::Result& r) {
   return j;
 }
 
-class StreamTest : public test::GpuTest {
+// A stream that holds its scan and a stream slot until release(): a client of its own posts the
+// stream's first bytes (`first`: the preamble and a frame) at once, and the end marker only once
+// released, expecting 200. The destructor releases it too.
+class HeldStream {
+ public:
+  HeldStream(int port, const std::string& id, std::string first)
+      : first_(std::move(first)), thread_([this, port, id] { run(port, id); }) {}
+  ~HeldStream() { release(); }
+  HeldStream(const HeldStream&) = delete;
+  HeldStream& operator=(const HeldStream&) = delete;
+  // Lets the stream end, and waits for its answer.
+  void release() {
+    release_ = true;
+    if (thread_.joinable()) thread_.join();
+  }
+
+ private:
+  void run(int port, const std::string& id) {
+    httplib::Client c("127.0.0.1", port);
+    c.set_read_timeout(30, 0);
+    auto r = c.Post(("/v1/scans/" + id + "/stream").c_str(),
+                    [this](std::size_t offset, httplib::DataSink& sink) {
+                      if (offset == 0) {
+                        sink.write(first_.data(), first_.size());
+                        return true;
+                      }
+                      while (!release_) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+                      const std::string end = sw::end();
+                      sink.write(end.data(), end.size());
+                      sink.done();
+                      return true;
+                    },
+                    kType);
+    EXPECT_TRUE(r);
+    if (r) {
+      EXPECT_EQ(r->status, 200) << r->body;
+    }
+  }
+
+  const std::string first_;
+  std::atomic<bool> release_{false};
+  std::thread thread_;  // last: it starts once the members above are set
+};
+
+class StreamTest : public test::GpuTest, protected test::LoopbackService {
  protected:
   void SetUp() override {
     GpuTest::SetUp();
-    dir = fs::temp_directory_path() /
-          ("fusiond-stream-" + std::to_string(::getpid()) + "-" +
-           ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    fs::remove_all(dir);
-    store = std::make_unique<store::Store>(dir);
-    workers = std::make_unique<daemon::Workers>(*store, ctx, "", metrics, 1);
-    api = std::make_unique<Api>(*store, workers.get(), metrics, ctx, "");
+    open(test::temp_path("stream"), ctx);
     k = test::small_intrinsics();
-    options.port = 0;
     options.threads = 8;
     options.max_streams = 2;
     options.stream.max_frame_bytes = 1u << 20;
     options.stream.batch_frames = 4;
     options.stream.batch_ms = 60000;
   }
+  // Serves with `options` (a test may change them first); with tokens the client writes.
   void start() {
-    server = std::make_unique<HttpServer>(*api, options);
-    server->bind();
-    workers->start();
-    serving = std::thread([this] { server->serve(); });
-    client = std::make_unique<httplib::Client>("127.0.0.1", server->port());
-    client->set_read_timeout(60, 0);
+    LoopbackService::start(options);
     if (options.tokens) client->set_bearer_token_auth(kWrite.c_str());
   }
   void TearDown() override {
-    if (server) {
-      server->stop();
-      serving.join();
-    }
-    workers->stop();
-    client.reset();
-    server.reset();
-    api.reset();
-    workers.reset();
-    store.reset();
-    fs::remove_all(dir);
+    stop();
     GpuTest::TearDown();
   }
   std::string create_scan(const json& extra = {{"poses", "given"}}) {
@@ -129,15 +154,7 @@ class StreamTest : public test::GpuTest {
     return r && r->status == 200 ? json::parse(r->body)["frames"].get<std::int64_t>() : -1;
   }
 
-  fs::path dir;
-  daemon::Metrics metrics;
-  std::unique_ptr<store::Store> store;
-  std::unique_ptr<daemon::Workers> workers;
-  std::unique_ptr<Api> api;
   ServerOptions options;
-  std::unique_ptr<HttpServer> server;
-  std::thread serving;
-  std::unique_ptr<httplib::Client> client;
   proto::Intrinsics k;
 };
 
@@ -311,29 +328,7 @@ TEST_F(StreamTest, StreamsBeyondTheCapGet503WhilePollingGoesOn) {
   start();
   const auto frames = test::synthetic_scan(2, k);
   const std::string id = create_scan();
-  const std::string first = sw::preamble() + frames_bytes(frames, 1);
-  std::atomic<bool> release{false};
-  std::thread holder([&] {
-    httplib::Client c("127.0.0.1", server->port());
-    c.set_read_timeout(30, 0);
-    auto r = c.Post(("/v1/scans/" + id + "/stream").c_str(),
-                    [&](std::size_t offset, httplib::DataSink& sink) {
-                      if (offset == 0) {
-                        sink.write(first.data(), first.size());
-                        return true;
-                      }
-                      while (!release) std::this_thread::sleep_for(std::chrono::milliseconds(5));
-                      const std::string end = sw::end();
-                      sink.write(end.data(), end.size());
-                      sink.done();
-                      return true;
-                    },
-                    kType);
-    EXPECT_TRUE(r);
-    if (r) {
-      EXPECT_EQ(r->status, 200) << r->body;
-    }
-  });
+  HeldStream holder(server->port(), id, sw::preamble() + frames_bytes(frames, 1));
   // Once the first frame is committed the stream surely holds its slot.
   for (auto t0 = Clock::now(); Clock::now() - t0 < std::chrono::seconds(10);) {
     if (frame_count(id) == 1) break;
@@ -351,8 +346,7 @@ TEST_F(StreamTest, StreamsBeyondTheCapGet503WhilePollingGoesOn) {
     EXPECT_EQ(frame_count(id), 1);
     EXPECT_LT(std::chrono::duration<double>(Clock::now() - t).count(), 1.0);
   }
-  release = true;
-  holder.join();
+  holder.release();
   // The slot is free again.
   r = post_chunked(*client, id, sw::preamble() + frames_bytes(frames, 1) + sw::end());
   EXPECT_EQ(r->status, 200) << r->body;
@@ -372,29 +366,7 @@ TEST_F(StreamTest, OneStreamPerScanAndTheFirstFrameHeaderGuardsResumes) {
     return r && r->status == 200 && json::parse(r->body).value("streaming", false);
   };
   EXPECT_FALSE(streaming());
-  const std::string first = sw::preamble() + frames_bytes(frames, 1);
-  std::atomic<bool> release{false};
-  std::thread holder([&] {
-    httplib::Client c("127.0.0.1", server->port());
-    c.set_read_timeout(30, 0);
-    auto r = c.Post(("/v1/scans/" + id + "/stream").c_str(),
-                    [&](std::size_t offset, httplib::DataSink& sink) {
-                      if (offset == 0) {
-                        sink.write(first.data(), first.size());
-                        return true;
-                      }
-                      while (!release) std::this_thread::sleep_for(std::chrono::milliseconds(5));
-                      const std::string end = sw::end();
-                      sink.write(end.data(), end.size());
-                      sink.done();
-                      return true;
-                    },
-                    kType);
-    EXPECT_TRUE(r);
-    if (r) {
-      EXPECT_EQ(r->status, 200) << r->body;
-    }
-  });
+  HeldStream holder(server->port(), id, sw::preamble() + frames_bytes(frames, 1));
   for (auto t0 = Clock::now(); Clock::now() - t0 < std::chrono::seconds(10);) {
     if (frame_count(id) == 1) break;
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
@@ -405,8 +377,7 @@ TEST_F(StreamTest, OneStreamPerScanAndTheFirstFrameHeaderGuardsResumes) {
   json j = body_of(r);
   EXPECT_EQ(r->status, 409);
   EXPECT_EQ(j["error"]["code"], "stream_active") << j.dump();
-  release = true;
-  holder.join();
+  holder.release();
   EXPECT_FALSE(streaming());
   EXPECT_EQ(frame_count(id), 1);
 

@@ -1,0 +1,80 @@
+#pragma once
+// fusiond inside the test process, on loopback: a store in a fresh folder, one job worker on the
+// test's GPU context, the API and its HTTP server on a free port served from a thread, and a
+// client of it. The HTTP tests (http, stream, live scan, dashboard) share it, so that each sets
+// the daemon up and tears it down in the same order.
+
+#include <httplib.h>
+
+#include <filesystem>
+#include <memory>
+#include <thread>
+#include <utility>
+
+#include "server/http/server.hpp"
+
+namespace fusion::test {
+
+class LoopbackService {
+ public:
+  LoopbackService() = default;
+  LoopbackService(const LoopbackService&) = delete;
+  LoopbackService& operator=(const LoopbackService&) = delete;
+  ~LoopbackService() { stop(); }
+
+  /// The store in `data_dir` (emptied first; stop() removes it), one job worker on `ctx` (not
+  /// started yet) and the API over them, for a test to configure (set_web_root, set_live_scans
+  /// with `live`) before start().
+  void open(std::filesystem::path data_dir, std::shared_ptr<gpu::Context> ctx) {
+    dir = std::move(data_dir);
+    std::filesystem::remove_all(dir);
+    store = std::make_unique<store::Store>(dir);
+    workers = std::make_unique<daemon::Workers>(*store, ctx, "", metrics, 1);
+    api = std::make_unique<http::Api>(*store, workers.get(), metrics, std::move(ctx), "");
+  }
+
+  /// Binds the server to a free port of 127.0.0.1 (`options`' host and port are replaced),
+  /// starts the worker and the serving thread, and opens `client` on the server (60 s read
+  /// timeout).
+  void start(http::ServerOptions options = {}) {
+    options.host = "127.0.0.1";
+    options.port = 0;
+    server = std::make_unique<http::HttpServer>(*api, options);
+    server->bind();
+    workers->start();
+    serving = std::thread([this] { server->serve(); });
+    client = std::make_unique<httplib::Client>("127.0.0.1", server->port());
+    client->set_read_timeout(60, 0);
+  }
+
+  /// Stops serving, then the live scans (they queue jobs) and the worker, frees everything in the
+  /// reverse order of its making and removes the folder. Safe after a partial open() or start(),
+  /// and a second time (the destructor calls it).
+  void stop() {
+    if (serving.joinable()) {
+      server->stop();
+      serving.join();
+    }
+    live.reset();
+    if (workers) workers->stop();
+    client.reset();
+    server.reset();
+    api.reset();
+    workers.reset();
+    store.reset();
+    if (!dir.empty()) std::filesystem::remove_all(dir);
+    dir.clear();
+  }
+
+  std::filesystem::path dir;  // the store's folder
+  daemon::Metrics metrics;
+  std::unique_ptr<store::Store> store;
+  std::unique_ptr<daemon::Workers> workers;
+  std::unique_ptr<daemon::LiveScans> live;  // optional: what the API's /v1/devices serves
+  std::unique_ptr<http::Api> api;
+  std::unique_ptr<http::HttpServer> server;
+  std::thread serving;
+  std::unique_ptr<httplib::Client> client;
+};
+
+}  // namespace fusion::test
