@@ -94,8 +94,12 @@ struct FitOptions {
   // Anisotropic mode only:
   double crease_angle_deg = 45;  // dihedral angle of a crease (filtered normals), (0, 180)
   double aniso_radius = 4;       // distance scale of D(), mean edge lengths, > 0
-  int normal_filter_passes = 3;  // bilateral normal filtering passes, 0..20
-  double normal_sigma_deg = 20;  // its range sigma as an angle, (0, 180)
+  // Bilateral normal filtering: passes (0..20) and range sigma as an angle, (0, 180). 4 passes
+  // at 25 deg measured best on both tests/bench/fit inputs together (noisy bunny mean distance
+  // 0.1235 -> 0.1049 edges, cube p95 normal error 5.93 -> 5.69 deg, against 3 at 20): noise of
+  // 0.4 edges left false creases at 20 deg; 30 deg blurs the cube's edges (p95 7.5 deg).
+  int normal_filter_passes = 4;
+  double normal_sigma_deg = 25;
   unsigned threads = 0;          // worker threads; 0 = the hardware's (at most 16)
 };
 
