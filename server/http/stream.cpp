@@ -133,16 +133,21 @@ StreamUpload::StreamUpload(Api& api, const std::string& scan_id, const StreamLim
     throw store::Conflict("scan " + id_ + " is " + rec.state + ", not receiving frames");
   spec_ = daemon::parse_scan_spec(rec.spec);
   api_.claim_stream(id_);
-  claimed_ = true;
-  // The count again under the claim: no other stream can change it now.
-  total_ = api_.store().get(store::Kind::Scan, id_).frames;
-  if (first_frame && *first_frame != total_) {
-    failed_ = true;
-    error_ = error_response(409, "frame_count_mismatch",
-                            "the stream starts at frame " + std::to_string(*first_frame) +
-                                " but scan " + id_ + " holds " + std::to_string(total_) +
-                                " frames; resume from frame " + std::to_string(total_));
+  try {
+    // The count again under the claim: no other stream can change it now.
+    total_ = api_.store().get(store::Kind::Scan, id_).frames;
+    if (first_frame && *first_frame != total_) {
+      failed_ = true;
+      error_ = error_response(409, "frame_count_mismatch",
+                              "the stream starts at frame " + std::to_string(*first_frame) +
+                                  " but scan " + id_ + " holds " + std::to_string(total_) +
+                                  " frames; resume from frame " + std::to_string(total_));
+    }
+  } catch (...) {
+    api_.release_stream(id_);  // no destructor runs for a constructor that throws
+    throw;
   }
+  claimed_ = true;
 }
 
 StreamUpload::~StreamUpload() {
