@@ -114,14 +114,17 @@ void SurfaceFitter::step(std::span<const float> in, std::span<float> out,
   put(in_, push.in_lo, push.in_hi);
   put(out_, push.out_lo, push.out_hi);
   put(status_, push.status_lo, push.status_hi);
+  // Pipelines are compiled on first use (most meshes need two or three of the four), all before
+  // anything is recorded, so that a failed compilation leaves no half-recorded step behind.
+  for (std::size_t p = 0; p < kPassCount; ++p)
+    if (count_[p] > 0 && !kernels_[p])
+      kernels_[p].emplace(ctx_, "fit", sizeof(shader::FitPush),
+                          std::vector<SpecConstant>{SpecConstant::boolean(0, kPasses[p].feature),
+                                                    SpecConstant::u32(1, kPasses[p].ring_slots)});
   // The passes write disjoint vertices, so they need no barriers between them.
   const std::uint64_t lists = lists_->device_address();
   for (std::size_t p = 0; p < kPassCount; ++p) {
     if (count_[p] == 0) continue;
-    if (!kernels_[p])  // compiled on first use: most meshes need two or three of the four
-      kernels_[p].emplace(ctx_, "fit", sizeof(shader::FitPush),
-                          std::vector<SpecConstant>{SpecConstant::boolean(0, kPasses[p].feature),
-                                                    SpecConstant::u32(1, kPasses[p].ring_slots)});
     const std::uint64_t a = lists + std::uint64_t(list_offset_[p]) * sizeof(std::uint32_t);
     push.list_lo = static_cast<shader::uint>(a), push.list_hi = static_cast<shader::uint>(a >> 32);
     push.list_count = count_[p];

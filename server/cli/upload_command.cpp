@@ -208,28 +208,31 @@ int upload(int argc, char** argv) {
   std::size_t stored = 0;
   Progress upload("upload");
   // After a break: the scan's frame count once the server has noticed the break and committed
-  // what it received (it holds the scan's stream claim until then).
-  auto count_after_break = [&](const httplib::Result& broken, std::size_t sent) -> std::size_t {
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+  // what it received (it holds the scan's stream claim until then, which takes up to its
+  // --read-timeout when the connection is half open).
+  const double wait_s = timeout_s ? *timeout_s : 600;
+  auto count_after_break = [&](const std::string& why, std::size_t sent) -> std::size_t {
+    const auto deadline = std::chrono::steady_clock::now() +
+                          std::chrono::milliseconds(static_cast<std::int64_t>(wait_s * 1000));
     for (int misses = 0;;) {
       auto g = client.Get(("/v1/scans/" + id).c_str());
       if (g && g->status == 200) {
         const json j = json::parse(g->body);
         if (!j.value("streaming", false)) return j["frames"].get<std::size_t>();
       } else if (g) {
-        fail("streaming frames broke (" + httplib::to_string(broken.error()) + "), and then scan " +
-             id + ": " + server_error(g));
+        fail("streaming frames stopped (" + why + "), and then scan " + id + ": " +
+             server_error(g));
       } else if (++misses >= 10) {
-        gone(broken, "while streaming frames (" + std::to_string(sent) + " of " +
-                         std::to_string(total) + " sent; it does not answer either)");
+        gone(g, "while streaming frames (" + why + "; " + std::to_string(sent) + " of " +
+                    std::to_string(total) + " sent)");
       }
       if (std::chrono::steady_clock::now() > deadline)
-        fail("the stream broke and the server still reads it after 120 s; scan " + id +
+        fail("the stream stopped (" + why + ") and the server still reads it after " +
+             std::to_string(static_cast<int>(wait_s)) + " s; scan " + id +
              " holds what it received, upload the rest later");
       std::this_thread::sleep_for(std::chrono::milliseconds(250));
     }
   };
-  int breaks = 0;
   for (int attempt = 0;; ++attempt) {
     std::size_t next = stored;
     const httplib::Headers headers = {{"Fusiond-First-Frame", std::to_string(stored)}};
@@ -268,23 +271,34 @@ int upload(int argc, char** argv) {
     if (s && (s->status == 503 || code == "stream_active") && attempt < 120) {
       // Too many streams, or the old request of this scan not yet over: wait for it.
       std::this_thread::sleep_for(std::chrono::seconds(1));
-      if (code == "stream_active") stored = count_after_break(s, next);
+      if (code == "stream_active") stored = count_after_break("another stream held the scan", next);
       continue;
     }
     if (s && code == "frame_count_mismatch" && attempt < 120) {
       stored = err["frames"].get<std::size_t>();
       if (stored > total) fail("scan " + id + " holds more frames than were sent");
+      std::this_thread::sleep_for(std::chrono::milliseconds(250));
       continue;
     }
     if (s) fail("streaming frames: " + server_error(s));
-    // The connection broke: the server keeps the frames it received whole; go on after them.
-    if (++breaks > 5)
-      gone(s, "while streaming frames, " + std::to_string(breaks) + " times (" +
-                  std::to_string(next) + " of " + std::to_string(total) + " sent)");
-    stored = count_after_break(s, next);
-    std::cerr << "\nfusion upload: the stream broke (" << httplib::to_string(s.error())
-              << "); the server holds " << stored << " frames, resuming\n";
+    // The connection broke, or the server refused the stream before reading it all (a refusal
+    // of a body longer than the server drains reaches the client as a failed write). Either
+    // way the server keeps the frames it received whole: go on after them. Every try either
+    // stores a frame or counts against the limit, so this ends.
+    const std::size_t before = stored;
+    const std::string why = "the stream broke: " + httplib::to_string(s.error());
+    stored = count_after_break(why, next);
     if (stored > total) fail("the server holds more frames than were sent");
+    if (stored == before) {
+      if (attempt >= 120)
+        gone(s, "while streaming frames: 120 tries stored no frame after frame " +
+                    std::to_string(stored));
+      std::cerr << "\nfusion upload: " << why << " before a frame was stored; retrying\n";
+      std::this_thread::sleep_for(std::chrono::seconds(1));
+      continue;
+    }
+    std::cerr << "\nfusion upload: " << why << "; the server holds " << stored
+              << " frames, resuming\n";
   }
   upload.done();
   if (stored != total)

@@ -5,6 +5,8 @@
 #include <condition_variable>
 #include <deque>
 #include <iostream>
+#include <mutex>
+#include <system_error>
 #include <thread>
 #include <vector>
 
@@ -52,6 +54,7 @@ struct Inbox {
   std::shared_ptr<const std::vector<std::uint8_t>> latest_video;
   std::deque<Pending> pending;
   std::uint64_t dropped = 0;  // frames the store could not keep up with
+  std::uint64_t waited = 0;   // times a replay waited for room
 };
 
 // About half a second of camera frames: room for a group commit's latency.
@@ -81,24 +84,27 @@ std::vector<store::Store::FrameInput> encode_frames(const std::deque<Pending>& b
   };
   const std::size_t threads =
       std::min<std::size_t>(count, std::max(1u, std::thread::hardware_concurrency()));
-  std::vector<std::thread> helpers;
   std::exception_ptr error;
   std::mutex error_mutex;
-  for (std::size_t t = 1; t < threads; ++t)
-    helpers.emplace_back([&, t] {
-      try {
-        work(t, threads);
-      } catch (...) {
-        std::lock_guard lock(error_mutex);
-        error = std::current_exception();
-      }
-    });
-  try {
-    work(0, std::max<std::size_t>(threads, 1));
-  } catch (...) {
-    std::lock_guard lock(error_mutex);
-    error = std::current_exception();
+  auto guarded = [&](std::size_t first, std::size_t step) {
+    try {
+      work(first, step);
+    } catch (...) {
+      std::lock_guard lock(error_mutex);
+      error = std::current_exception();
+    }
+  };
+  std::vector<std::thread> helpers;
+  std::size_t started = 1;  // shares run by a helper: 1 .. started-1
+  for (; started < threads; ++started) {
+    try {
+      helpers.emplace_back(guarded, started, threads);
+    } catch (const std::system_error&) {
+      break;  // no thread to be had: this one runs the rest
+    }
   }
+  guarded(0, std::max<std::size_t>(threads, 1));
+  for (std::size_t t = started; t < threads; ++t) guarded(t, threads);
   for (auto& h : helpers) h.join();
   if (error) std::rethrow_exception(error);
   return out;
@@ -216,7 +222,7 @@ store::Record LiveScans::start(const json& body) {
 
 void LiveScans::run(Session& s) {
   auto inbox = std::make_shared<Inbox>();
-  std::string failure;
+  std::string failure, storing_error;
   std::int64_t stored = 0;
   try {
     const kinect::DepthDecoder decoder(s.calibration, s.calibration.registration.has_value());
@@ -225,9 +231,11 @@ void LiveScans::run(Session& s) {
       std::unique_lock lock(inbox->mutex);
       if (ep == kinect::kEndpointDepth) {
         if (!inbox->depth.push(packet, host_ns)) return;
-        if (inbox->wait_when_full)
+        if (inbox->wait_when_full && inbox->pending.size() >= kMaxPending) {
+          ++inbox->waited;
           inbox->room.wait(lock,
                            [&] { return inbox->pending.size() < kMaxPending || inbox->stopping; });
+        }
         if (inbox->pending.size() >= kMaxPending) {
           ++inbox->dropped;
           return;
@@ -258,17 +266,18 @@ void LiveScans::run(Session& s) {
       std::size_t take = batch.size();
       if (s.max_frames) take = std::min<std::size_t>(take, s.max_frames - stored);
       if (take > 0) {
-        const auto frames = encode_frames(batch, take, decoder);
         try {
-          store_->add_frames(s.id, frames);
+          store_->add_frames(s.id, encode_frames(batch, take, decoder));
           stored += static_cast<std::int64_t>(take);
         } catch (const store::Conflict&) {
           cancelled = true;  // cancelled or deleted through the API
         } catch (const store::NotFound&) {
           cancelled = true;
+        } catch (const std::exception& e) {
+          storing_error = e.what();  // the camera is stopped below, as on any other end
         }
       }
-      if (cancelled || (s.max_frames && stored >= s.max_frames)) break;
+      if (cancelled || !storing_error.empty() || (s.max_frames && stored >= s.max_frames)) break;
       if (const std::string e = s.transport->error(); !e.empty()) {
         // Store what arrived intact before the break (one more pass), then end.
         if (failure.empty()) {
@@ -310,7 +319,10 @@ void LiveScans::run(Session& s) {
     s.transport->stop_stream(kinect::kEndpointVideo);
     s.transport->stop_stream(kinect::kEndpointDepth);
     if (!cancelled) {
-      if (!failure.empty())
+      if (!storing_error.empty())
+        store_->fail(s.id, "storing the live scan's frames failed (" + std::to_string(stored) +
+                               " frames stored): " + storing_error);
+      else if (!failure.empty())
         store_->fail(s.id, "the Kinect stopped during the live scan (" + std::to_string(stored) +
                                " frames stored): " + failure);
       else if (stored == 0)
@@ -329,14 +341,17 @@ void LiveScans::run(Session& s) {
                 << "\n";
     }
   }
-  std::uint64_t dropped = 0;
+  std::uint64_t dropped = 0, waited = 0;
   {
     std::lock_guard lock(inbox->mutex);
     dropped = inbox->dropped;
+    waited = inbox->waited;
   }
   std::cerr << "fusiond: live scan " << s.id << " ended, " << stored << " frames stored, "
             << dropped << " dropped (storing fell behind the camera)"
-            << (failure.empty() ? "" : ": " + failure) << "\n";
+            << (waited ? ", the replay waited " + std::to_string(waited) + " times for room" : "")
+            << (failure.empty() ? "" : ": " + failure)
+            << (storing_error.empty() ? "" : ": " + storing_error) << "\n";
   s.finished = true;
 }
 

@@ -306,8 +306,11 @@ Response Api::route(const Request& r) {
     if (p.size() == 3) {
       if (m == "GET") {
         only_params(r, {});
+        // The claim before the record: a claim seen released was released after its stream's
+        // last commit, so the count read next is final.
+        const bool is_streaming = kind == store::Kind::Scan && streaming(id);
         json j = record_json(store_.get(kind, id));
-        if (kind == store::Kind::Scan) j["streaming"] = streaming(id);
+        if (kind == store::Kind::Scan) j["streaming"] = is_streaming;
         return json_response(200, j);
       }
       if (m == "DELETE") return remove(kind, id);

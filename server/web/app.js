@@ -22,8 +22,16 @@ let token = localStorage.getItem('fusiond-token') || '';
   const parts = location.hash.replace(/^#/, '').split('&');
   const given = parts.find((p) => p.startsWith('token='));
   if (given) {
-    token = decodeURIComponent(given.slice('token='.length)).trim();
-    localStorage.setItem('fusiond-token', token);
+    let value = '';
+    try {
+      value = decodeURIComponent(given.slice('token='.length)).trim();
+    } catch (e) {
+      value = '';  // a mangled link (bad % escape): keep the token this browser has
+    }
+    if (value) {
+      token = value;
+      localStorage.setItem('fusiond-token', token);
+    }
     const rest = parts.filter((p) => p !== given).join('&');
     history.replaceState(null, '', location.pathname + location.search + (rest ? `#${rest}` : ''));
   }

@@ -605,7 +605,9 @@ TEST(FitSmooth, NoisyPlaneBecomesFlatItsBoundaryToo) {
   const FitReport pinned_rep = smooth_cpu(pinned, fix);
   EXPECT_EQ(pinned_rep.fixed_vertices, 156u);
   for (std::size_t v = 0; v < noisy.positions.size(); ++v)
-    if (!interior[v]) EXPECT_EQ(pinned.positions[v], noisy.positions[v]) << "boundary vertex " << v;
+    if (!interior[v]) {
+      EXPECT_EQ(pinned.positions[v], noisy.positions[v]) << "boundary vertex " << v;
+    }
   EXPECT_LE(rms(pinned), before / 3);
   EXPECT_TRUE(all_finite(two));
   EXPECT_TRUE(all_finite(three));
@@ -684,7 +686,9 @@ TEST(FitSmooth, OpenCapImprovesInsideAndAlongItsBoundary) {
   fix.fix_boundary = true;
   smooth_cpu(pinned, fix);
   for (std::size_t v = 0; v < pinned.positions.size(); ++v)
-    if (!interior[v]) EXPECT_EQ(pinned.positions[v], noisy.positions[v]) << "boundary vertex " << v;
+    if (!interior[v]) {
+      EXPECT_EQ(pinned.positions[v], noisy.positions[v]) << "boundary vertex " << v;
+    }
 }
 
 // Per-face normal error against the cube's true face normals, split by distance from the edges.

@@ -152,16 +152,17 @@ TEST_F(LiveScanTest, UnpluggingMidScanEndsItFailedKeepingTheFramesBeforeTheBreak
 }
 
 TEST_F(LiveScanTest, AReplayFasterThanTheStoreLosesNoFrameAndDoesNotHang) {
-  // 12 frames arrive far faster than they are stored (more than the 8 waiting frames the inbox
-  // holds): the replay waits for room, and the scan's error polling must not block on it.
-  files.push_back(write_room_capture(test::temp_path("live-twelve.kcap"), 12));
+  // 40 frames arrive far faster than they are stored (2.5 times the 16 waiting frames the inbox
+  // holds, kMaxPending in live_scans.cpp): the replay waits for room, and the scan's error
+  // polling must not block on it.
+  files.push_back(write_room_capture(test::temp_path("live-forty.kcap"), 40));
   start(files.back());
   auto [status, rec] = post("/v1/devices/kinect/scans",
-                            {{"seconds", 30}, {"max_frames", 12}, {"options", kOptions}});
+                            {{"seconds", 30}, {"max_frames", 40}, {"options", kOptions}});
   ASSERT_EQ(status, 201) << rec.dump();
-  json queued = wait_for(rec["id"], {"queued", "running", "done", "failed"}, 20);
+  json queued = wait_for(rec["id"], {"queued", "running", "done", "failed"}, 30);
   EXPECT_NE(queued["state"], "failed") << queued.dump();
-  EXPECT_EQ(queued["frames"], 12);
+  EXPECT_EQ(queued["frames"], 40);
   client->Delete(("/v1/scans/" + rec["id"].get<std::string>()).c_str());
 }
 

@@ -649,42 +649,52 @@ class CuttingProxy {
 };
 
 // The connection breaks mid-stream: `fusion upload` asks the server how many frames it kept and
-// streams the rest; the scan ends with every frame exactly once, in order.
+// streams the rest; the scan ends with every frame exactly once, in order. Cut about three and
+// a half frames in (the server keeps 3), and cut before the first frame is whole (it keeps
+// none: the client retries from frame 0, as it must when a refusal reaches it as a broken
+// write).
 TEST_F(StreamTest, FusionUploadResumesAfterTheStreamBreaks) {
   start();
   const fs::path tum = dir.string() + "-tum";
   fs::remove_all(tum);
   const auto frames = test::synthetic_scan(8, k);
   write_tum(tum, frames);
-  // About three and a half frames into the stream (PNG depth and colour, as the client sends).
-  std::size_t cut = 400 + 8;
+  // Bytes of the request before the frames: HTTP headers (about 400), the preamble.
+  const std::size_t head = 400 + 8;
+  std::size_t three_and_a_half = head;
   for (int i = 0; i < 3; ++i)
-    cut +=
+    three_and_a_half +=
         sw::frame("png", frames[i].depth_png, "png", frames[i].color_png, 0, std::nullopt).size();
-  cut += frames[3].depth_png.size() / 2;
-  CuttingProxy proxy(server->port(), cut);
-  const fs::path out = tum / "room.ply";
-  const std::string cmd = std::string(FUSION_BINARY) + " upload " + tum.string() +
-                          " --intrinsics 131.25,131.25,79.5,59.5 --voxel-size 0.025" +
-                          " --volume-size 1.6 --no-enhance --timeout 120 --server " +
-                          "http://127.0.0.1:" + std::to_string(proxy.port()) + " -o " +
-                          out.string() + " >" + (tum / "stdout").string() + " 2>" +
-                          (tum / "stderr").string();
-  const int rc = std::system(cmd.c_str());
-  const std::string err = slurp(tum / "stderr");
-  ASSERT_EQ(rc, 0) << err;
-  EXPECT_EQ(proxy.cuts(), 1);
-  EXPECT_NE(err.find("the stream broke"), std::string::npos) << err;
-  EXPECT_NE(err.find("resuming"), std::string::npos) << err;
-  if (const auto at = err.find("fusion upload: the stream broke"); at != std::string::npos)
-    std::printf("%s\n", err.substr(at, err.find('\n', at) - at).c_str());
-  const json summary = json::parse(slurp(tum / "stdout"));
-  EXPECT_EQ(summary["frames"], 8);
-  const auto stored = store->frames(summary["id"]);
-  ASSERT_EQ(stored.size(), 8u);
-  for (std::size_t i = 0; i < stored.size(); ++i)
-    EXPECT_NEAR(stored[i].timestamp, 1000 + 0.1 * static_cast<double>(i), 1e-6) << i;
-  EXPECT_GT(fs::file_size(out), 1000u);
+  three_and_a_half += frames[3].depth_png.size() / 2;
+  for (const auto& [cut, said] : {std::pair{three_and_a_half, std::string("resuming")},
+                                  std::pair{head + frames[0].depth_png.size() / 2,
+                                            std::string("before a frame was stored; retrying")}}) {
+    SCOPED_TRACE("cut after " + std::to_string(cut) + " bytes");
+    CuttingProxy proxy(server->port(), cut);
+    const fs::path out = tum / "room.ply";
+    const std::string cmd = std::string(FUSION_BINARY) + " upload " + tum.string() +
+                            " --intrinsics 131.25,131.25,79.5,59.5 --voxel-size 0.025" +
+                            " --volume-size 1.6 --no-enhance --timeout 120 --server " +
+                            "http://127.0.0.1:" + std::to_string(proxy.port()) + " -o " +
+                            out.string() + " >" + (tum / "stdout").string() + " 2>" +
+                            (tum / "stderr").string();
+    const int rc = std::system(cmd.c_str());
+    const std::string err = slurp(tum / "stderr");
+    ASSERT_EQ(rc, 0) << err;
+    EXPECT_EQ(proxy.cuts(), 1);
+    EXPECT_NE(err.find("the stream broke"), std::string::npos) << err;
+    EXPECT_NE(err.find(said), std::string::npos) << err;
+    if (const auto at = err.find("fusion upload: the stream broke"); at != std::string::npos)
+      std::printf("%s\n", err.substr(at, err.find('\n', at) - at).c_str());
+    const json summary = json::parse(slurp(tum / "stdout"));
+    EXPECT_EQ(summary["frames"], 8);
+    const auto stored = store->frames(summary["id"]);
+    ASSERT_EQ(stored.size(), 8u);
+    for (std::size_t i = 0; i < stored.size(); ++i)
+      EXPECT_NEAR(stored[i].timestamp, 1000 + 0.1 * static_cast<double>(i), 1e-6) << i;
+    EXPECT_GT(fs::file_size(out), 1000u);
+    fs::remove(out);
+  }
   fs::remove_all(tum);
 }
 
