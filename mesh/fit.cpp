@@ -758,8 +758,7 @@ FitReport smooth(Arrays& mesh, const FitOptions& options, const FitStep& step) {
   for (const FitVertex& fv : in.vertices) {
     if (fv.flags & fitk::kFlagCrease) ++report.crease_vertices;
     if (fv.flags & fitk::kFlagCorner) ++report.corner_vertices;
-    const std::uint32_t min_ring = (fv.flags & fitk::kFlagBoundary) != 0 ? 2 : 3;
-    if ((fv.flags & fitk::kFlagFixedMask) != 0 || fv.ring_count < min_ring) ++report.fixed_vertices;
+    if (fitk::kernel_fixed(fv)) ++report.fixed_vertices;
   }
   if (report.iterations == 0) return report;
   const std::vector<Vec3f> world = from_fit_space(in, cur);

@@ -533,6 +533,14 @@ inline uint fit_feature(const FitVertex& V, const FitFeature& F, const uint* rin
 // One Jacobi update of vertex v: reads `pos` (fit space, xyz per vertex), writes its new position
 // to out[0..2] (the old one where it stays) and returns kStatus* bits. `features` may be null
 // when no vertex has a feature.
+// Whether fit_vertex() leaves V where it is (kStatusFixed): flagged fixed, or a fan too small to
+// fit (an open one needs 2 neighbours, a closed one 3), or a ring over kMaxRing.
+inline bool kernel_fixed(const FitVertex& V) {
+  const bool open = (V.flags & kFlagBoundary) != 0u;
+  return (V.flags & kFlagFixedMask) != 0u || V.ring_count < (open ? 2u : 3u) ||
+         V.ring_count > kMaxRing;
+}
+
 inline uint fit_vertex(uint v, const FitParams& params, const FitVertex* vertices, const uint* ring,
                        const uint* fit, const FitFeature* features, const float* pos,
                        float out[3]) {
@@ -541,10 +549,8 @@ inline uint fit_vertex(uint v, const FitParams& params, const FitVertex* vertice
   out[0] = p[0];
   out[1] = p[1];
   out[2] = p[2];
+  if (kernel_fixed(V)) return kStatusFixed;
   const bool open = (V.flags & kFlagBoundary) != 0u;
-  if ((V.flags & kFlagFixedMask) != 0u || V.ring_count < (open ? 2u : 3u) ||
-      V.ring_count > kMaxRing)
-    return kStatusFixed;
   const uint k = V.ring_count;
 
   // 1. Local scale.

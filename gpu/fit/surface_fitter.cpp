@@ -71,14 +71,11 @@ void SurfaceFitter::set_inputs(const shader::FitParams& params,
   upload(ensure(features_, features.size_bytes(), "fit features"), features);
   // Every vertex in exactly one pass's list, the lists one after another in one buffer; each
   // list in vertex order, so that neighbouring invocations read neighbouring data.
-  std::array<std::uint32_t, kPassCount> count{};
-  for (const shader::FitVertex& V : vertices) ++count[pass_of(V)];
-  std::array<std::uint32_t, kPassCount> next{};
-  for (std::size_t p = 0; p < kPassCount; ++p) {
-    list_offset_[p] = p == 0 ? 0 : list_offset_[p - 1] + count_[p - 1];
-    count_[p] = count[p];
-    next[p] = list_offset_[p];
-  }
+  count_.fill(0);
+  for (const shader::FitVertex& V : vertices) ++count_[pass_of(V)];
+  for (std::size_t p = 1; p < kPassCount; ++p)
+    list_offset_[p] = list_offset_[p - 1] + count_[p - 1];
+  std::array<std::uint32_t, kPassCount> next = list_offset_;
   std::vector<std::uint32_t> lists(vertices.size());
   for (std::size_t v = 0; v < vertices.size(); ++v)
     lists[next[pass_of(vertices[v])]++] = static_cast<std::uint32_t>(v);

@@ -103,7 +103,7 @@ std::vector<store::Store::FrameInput> encode_frames(const std::deque<Pending>& b
       break;  // no thread to be had: this one runs the rest
     }
   }
-  guarded(0, std::max<std::size_t>(threads, 1));
+  guarded(0, threads);  // threads >= 1: count > 0
   for (std::size_t t = started; t < threads; ++t) guarded(t, threads);
   for (auto& h : helpers) h.join();
   if (error) std::rethrow_exception(error);

@@ -147,7 +147,6 @@ StreamUpload::StreamUpload(Api& api, const std::string& scan_id, const StreamLim
     api_.release_stream(id_);  // no destructor runs for a constructor that throws
     throw;
   }
-  claimed_ = true;
 }
 
 StreamUpload::~StreamUpload() {
@@ -156,7 +155,7 @@ StreamUpload::~StreamUpload() {
     if (in_flight_.valid()) in_flight_.wait();
   } catch (...) {
   }
-  if (claimed_) api_.release_stream(id_);
+  api_.release_stream(id_);  // a constructed upload always holds the claim
 }
 
 // Checks one parsed frame against the scan and queues it for the next batch.

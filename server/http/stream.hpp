@@ -109,7 +109,6 @@ class StreamUpload {
 
   Api& api_;
   std::string id_;
-  bool claimed_ = false;
   StreamLimits limits_;
   daemon::ScanSpec spec_;
   FrameStreamParser parser_;

@@ -70,6 +70,15 @@ httplib::Result post_chunked(httplib::Client& c, const std::string& id, const st
                 kType);
 }
 
+// 127.0.0.1:port (0: any free port, for bind()).
+sockaddr_in loopback(int port = 0) {
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  a.sin_port = htons(static_cast<std::uint16_t>(port));
+  return a;
+}
+
 json body_of(const httplib::Result& r) {
   EXPECT_TRUE(r) << httplib::to_string(r.error());
   if (!r) return {};
@@ -537,9 +546,7 @@ TEST_F(StreamTest, FusionUploadStreamsATumFolderAndDownloadsTheEnhancedMesh) {
   int port = 0;
   {
     const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    sockaddr_in a = loopback();
     socklen_t len = sizeof a;
     ASSERT_EQ(::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
     ASSERT_EQ(::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len), 0);
@@ -562,9 +569,7 @@ class CuttingProxy {
   CuttingProxy(int upstream_port, std::size_t cut_after)
       : upstream_port_(upstream_port), cut_after_(cut_after) {
     listen_fd_ = ::socket(AF_INET, SOCK_STREAM, 0);
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    sockaddr_in a = loopback();
     socklen_t len = sizeof a;
     if (::bind(listen_fd_, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 ||
         ::listen(listen_fd_, 16) != 0 ||
@@ -593,11 +598,8 @@ class CuttingProxy {
   }
   void relay(int down) {
     const int up = ::socket(AF_INET, SOCK_STREAM, 0);
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    a.sin_port = htons(static_cast<std::uint16_t>(upstream_port_));
-    if (::connect(up, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
+    const sockaddr_in a = loopback(upstream_port_);
+    if (::connect(up, reinterpret_cast<const sockaddr*>(&a), sizeof a) != 0) {
       ::close(up), ::close(down);
       return;
     }
