@@ -11,7 +11,11 @@ target_link_libraries(fusion_vk PUBLIC Vulkan::Vulkan PRIVATE fusion_shaders)
 # gpu/fusion: KinectFusion's kernels: depth preprocessing, the TSDF volume, marching cubes.
 add_library(fusion_gpu_fusion STATIC
   fusion/preprocess.cpp
+  fusion/volume.cpp
   fusion/tsdf_volume.cpp
+  fusion/block_table.cpp
+  fusion/hashed_volume.cpp
+  fusion/hashed_volume_mesh.cpp
   fusion/marching_cubes_table.cpp
   fusion/tracker.cpp)
 target_link_libraries(fusion_gpu_fusion PUBLIC fusion_vk fusion_proto PRIVATE Eigen3::Eigen)

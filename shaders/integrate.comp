@@ -68,25 +68,12 @@ void main() {
     if (d <= 0.0) continue;
     float sdf = d - cam.z;
     if (sdf < -v.truncation) continue;  // far behind the surface: occluded, leave it alone
-    float tsdf = min(1.0, sdf / v.truncation);
-
     uvec2 vox = data.voxels[index];
-    uint weight = voxel_weight(vox);
     bool colour = p.has_color != 0u && abs(sdf) < p.color_band;
-    // Free space already certain: nothing would change, so spare the write.
-    if (!colour && weight == p.max_weight && tsdf == 1.0 && voxel_tsdf(vox) == 1.0) continue;
-    float fused = (voxel_tsdf(vox) * float(weight) + tsdf) / float(weight + 1u);
-    uint new_weight = min(weight + 1u, p.max_weight);
-    vec3 rgb = voxel_rgb(vox);
-    uint cw = voxel_color_weight(vox);
-    if (colour) {
-      uint c = rgba[pix];
-      vec3 sample_rgb = vec3(float(c & 0xFFu), float((c >> 8) & 0xFFu), float((c >> 16) & 0xFFu));
-      rgb = (rgb * float(cw) + sample_rgb) / float(cw + 1u);
-      cw = min(cw + 1u, 255u);
-    }
-    data.voxels[index] = pack_voxel(fused, new_weight, rgb, cw);
-    if (fused < 1.0) {
+    uint c = colour ? rgba[pix] : 0u;
+    if (!fuse_voxel(vox, sdf, v.truncation, p.max_weight, colour, c)) continue;
+    data.voxels[index] = vox;
+    if (voxel_tsdf(vox) < 1.0) {
       uint b = brick_index(v, ivec3(vi.xy, int(p.box_min_z + k)));
       if (bricks[b] == 0u) atomicOr(bricks[b], 1u);
     }

@@ -137,6 +137,125 @@ struct RaycastParams {
   uint with_colors;  // 0: leave the colour map 0 (tracking needs only vertices and normals)
 };
 
+// ---- Hashed TSDF volume (gpu/fusion/hashed_volume.cpp) ----
+// Voxels live in blocks of FUSION_BLOCK^3 (x fastest inside a block), the same two words per
+// voxel as the dense grid. Voxel (x, y, z) is centred at (x + 0.5, y + 0.5, z + 0.5) * voxel_size
+// in the world and lies in block floor((x, y, z) / FUSION_BLOCK). A block pool holds the voxels of
+// the resident blocks, FUSION_BLOCK_VOXELS per slot, reached through a buffer device address. An
+// open-addressing hash table (linear probing, a power-of-two size) maps block coordinates to slots:
+// each entry is { uint64 key, uint slot, uint stamp }; key packs (x, y, z) + 2^20 into 21 bits each
+// (x lowest), an empty entry's key is all ones. A key present in the table lies at most
+// FUSION_HASH_MAX_PROBE entries past its home, so lookups stop there.
+#define FUSION_BLOCK 8
+#define FUSION_BLOCK_VOXELS 512
+#define FUSION_BLOCK_COORD_LIMIT 1048576
+#define FUSION_HASH_MAX_PROBE 128
+// Entry slots that are no pool slot: a miss, a block just inserted (the host assigns its slot), a
+// block swapped out to host memory, and one swapped out that this frame asked for again.
+#define FUSION_SLOT_NONE 0xFFFFFFFFu
+#define FUSION_SLOT_PENDING 0xFFFFFFFEu
+#define FUSION_SLOT_HOST 0xFFFFFFFDu
+#define FUSION_SLOT_WANTED 0xFFFFFFFCu
+#define FUSION_SLOT_FIRST_SPECIAL 0xFFFFFFF0u
+
+struct HashVolumeParams {
+  uint pool_lo;     // buffer device address of the block pool
+  uint pool_hi;
+  uint table_mask;  // table entries - 1
+  uint stamp;       // the current frame's number (1, 2, ...), marks entries touched this frame
+  float voxel_size;
+  float truncation;  // metres
+  // Optional bounds in voxels, [min, max): voxels outside are not fused.
+  int bound_min_x;
+  int bound_min_y;
+  int bound_min_z;
+  int bound_max_x;
+  int bound_max_y;
+  int bound_max_z;
+};
+
+// hash_alloc.comp: every depth pixel inserts the blocks its truncation band touches and lists the
+// entries touched this frame (once each) and those it inserted.
+struct HashAllocParams {
+  HashVolumeParams volume;
+  // T_world_camera, row-major 3x4.
+  float r00, r01, r02, t0;
+  float r10, r11, r12, t1;
+  float r20, r21, r22, t2;
+  float fx, fy, cx, cy;
+  uint width;
+  uint height;
+  uint new_capacity;      // entries the list of inserted entries holds
+  uint touched_capacity;  // entries the list of touched entries holds
+};
+// Counters of hash_alloc.comp, in a host-visible buffer of 4 uints.
+#define FUSION_ALLOC_NEW 0
+#define FUSION_ALLOC_TOUCHED 1
+#define FUSION_ALLOC_OVERFLOW 2  // nonzero: a key found no entry within FUSION_HASH_MAX_PROBE
+#define FUSION_ALLOC_OUTSIDE 3   // blocks beyond FUSION_BLOCK_COORD_LIMIT, not inserted
+
+// hash_integrate.comp: one workgroup per listed block { x, y, z, slot }.
+struct HashIntegrateParams {
+  HashVolumeParams volume;
+  // T_camera_world, row-major 3x4: camera = R * world + t.
+  float r00, r01, r02, t0;
+  float r10, r11, r12, t1;
+  float r20, r21, r22, t2;
+  float fx, fy, cx, cy;
+  uint width;
+  uint height;
+  uint has_color;
+  uint max_weight;
+  float color_band;
+  float near_m;
+  float far_m;
+  uint block_count;
+};
+
+// hash_raycast.comp: as RaycastParams, over the hashed volume.
+struct HashRaycastParams {
+  HashVolumeParams volume;
+  float r00, r01, r02, t0;
+  float r10, r11, r12, t1;
+  float r20, r21, r22, t2;
+  float fx, fy, cx, cy;
+  uint width;
+  uint height;
+  float near_m;
+  float far_m;
+  float fine_step;
+  float coarse_step;
+  float band_step;
+  uint with_colors;
+};
+
+// hash_mc_*.comp: marching cubes over listed blocks; a cube belongs to the block of its lowest
+// corner. Edge ids are 3 * (block id * FUSION_BLOCK_VOXELS + voxel in block) + axis of the
+// edge's lower voxel, with the host's block ids (slot_block[] maps a slot to its block id).
+struct HashMarchParams {
+  HashVolumeParams volume;
+  uint capacity;  // entries the output list holds
+  uint count;     // entries of the input list
+  uint pad0;
+  uint pad1;
+};
+
+// hash_blocks.comp: per listed pool slot, mode 0 clears the block (weight 0), 1 copies it from
+// the staging area (swapped back in), 2 copies it to the staging area (swapped out).
+struct HashBlockOpParams {
+  uint pool_lo;
+  uint pool_hi;
+  uint staging_lo;
+  uint staging_hi;
+  uint count;
+  uint mode;
+};
+
+// hash_table_write.comp: entries[index].slot = slot for each listed (index, slot).
+struct HashTableWriteParams {
+  uint count;
+};
+
 // Words per case of the marching-cubes table (gpu/fusion/marching_cubes_table.hpp).
 #define FUSION_MC_WORDS_PER_CASE 37
 
@@ -180,6 +299,7 @@ struct IcpParams {
 
 #ifdef __cplusplus
 static_assert(sizeof(VolumeParams) == 40);
+static_assert(sizeof(HashVolumeParams) == 48);
 }  // namespace fusion::shader
 #endif
 

@@ -3,6 +3,8 @@
 #ifndef FUSION_VOLUME_GLSL
 #define FUSION_VOLUME_GLSL
 
+#include "tsdf_voxel.glsl"
+
 layout(buffer_reference, std430, buffer_reference_align = 8) buffer VoxelData { uvec2 voxels[]; };
 
 VoxelData volume_data(VolumeParams v) { return VoxelData(uvec2(v.address_lo, v.address_hi)); }
@@ -14,20 +16,6 @@ uint voxel_index(VolumeParams v, ivec3 p) {
 bool in_volume(VolumeParams v, ivec3 p) {
   return all(greaterThanEqual(p, ivec3(0))) && p.x < int(v.res_x) && p.y < int(v.res_y) &&
          p.z < int(v.res_z);
-}
-
-float voxel_tsdf(uvec2 vox) { return float(int(vox.x << 16) >> 16) / 32767.0; }
-uint voxel_weight(uvec2 vox) { return vox.x >> 16; }
-vec3 voxel_rgb(uvec2 vox) {
-  return vec3(float(vox.y & 0xFFu), float((vox.y >> 8) & 0xFFu), float((vox.y >> 16) & 0xFFu));
-}
-uint voxel_color_weight(uvec2 vox) { return vox.y >> 24; }
-
-uvec2 pack_voxel(float tsdf, uint weight, vec3 rgb, uint color_weight) {
-  int t = int(round(clamp(tsdf, -1.0, 1.0) * 32767.0));
-  uvec3 c = uvec3(clamp(round(rgb), 0.0, 255.0));
-  return uvec2((uint(t) & 0xFFFFu) | (weight << 16),
-               c.r | (c.g << 8) | (c.b << 16) | (color_weight << 24));
 }
 
 // The occupancy brick of voxel p (see FUSION_BRICK) and the brick grid's size.

@@ -7,7 +7,7 @@ fusion_add_shader_library(fusion_test_shaders
   INCLUDE_DIRS ${PROJECT_SOURCE_DIR}/shaders)
 
 # CPU references of the GPU kernels: the tests' oracle and the benchmarks' baseline.
-add_library(fusion_reference STATIC reference/preprocess_ref.cpp)
+add_library(fusion_reference STATIC reference/preprocess_ref.cpp reference/fusion_ref.cpp)
 target_link_libraries(fusion_reference PUBLIC fusion_gpu_fusion)
 
 add_library(fusion_test_support STATIC support/gpu_test.cpp)
@@ -23,7 +23,7 @@ gtest_discover_tests(synthetic_tests DISCOVERY_MODE PRE_TEST)
 
 add_executable(gpu_tests gpu/vk_runtime_test.cpp gpu/preprocess_test.cpp gpu/tsdf_test.cpp
                          gpu/fusion_test.cpp gpu/icp_test.cpp gpu/pipeline_test.cpp
-                         gpu/fit_test.cpp)
+                         gpu/fit_test.cpp gpu/hashed_volume_test.cpp)
 target_link_libraries(gpu_tests PRIVATE fusion_test_support fusion_reference fusion_shaders fusion_mesh
                                         fusion_synthetic fusion_pipeline fusion_mesh_gpu
                                         GTest::gtest_main)

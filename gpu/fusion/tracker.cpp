@@ -140,7 +140,7 @@ TrackResult Tracker::track(const DepthPreprocessor& current, Volume& volume,
   // part of tracking, and point-to-plane residuals use the model's points and tangent planes, not
   // its pixel grid, so a coarser current level only samples it more sparsely.
   volume.raycast(previous, model_, options_.near_m, options_.far_m, false);
-  raycast_ms_ = volume.timings().empty() ? 0 : volume.timings()[0].ms;
+  raycast_ms_ = ms_of(volume.timings(), "raycast");
   for (int l = 2; l >= 0; --l) {
     if (options_.iterations[l] <= 0) continue;
     const PyramidLevel& level = current.level(l);

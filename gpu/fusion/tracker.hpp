@@ -12,7 +12,7 @@
 #include <vector>
 
 #include "gpu/fusion/preprocess.hpp"
-#include "gpu/fusion/tsdf_volume.hpp"
+#include "gpu/fusion/volume.hpp"
 #include "gpu/vk/buffer.hpp"
 #include "gpu/vk/kernel.hpp"
 #include "gpu/vk/sequence.hpp"

@@ -15,39 +15,6 @@ namespace {
 
 static_assert(FUSION_MC_WORDS_PER_CASE == marching_cubes::kWordsPerCase);
 
-using Mat34 = std::array<double, 12>;  // row-major 3x4 [R | t]
-
-Mat34 rigid(const proto::Pose& T) {
-  return {T[0], T[1], T[2], T[3], T[4], T[5], T[6], T[7], T[8], T[9], T[10], T[11]};
-}
-
-Mat34 inverse_rigid(const proto::Pose& T) {
-  // [R t]^-1 = [R^T, -R^T t]
-  Mat34 m{};
-  for (int r = 0; r < 3; ++r)
-    for (int c = 0; c < 3; ++c) m[r * 4 + c] = T[c * 4 + r];
-  for (int r = 0; r < 3; ++r)
-    m[r * 4 + 3] = -(m[r * 4 + 0] * T[3] + m[r * 4 + 1] * T[7] + m[r * 4 + 2] * T[11]);
-  return m;
-}
-
-void check_pose(const proto::Pose& T) {
-  for (double v : T)
-    if (!std::isfinite(v)) throw std::invalid_argument("pose has a non-finite entry");
-  if (T[12] != 0 || T[13] != 0 || T[14] != 0 || T[15] != 1)
-    throw std::invalid_argument("pose's last row is not 0 0 0 1");
-  const double det = T[0] * (T[5] * T[10] - T[6] * T[9]) - T[1] * (T[4] * T[10] - T[6] * T[8]) +
-                     T[2] * (T[4] * T[9] - T[5] * T[8]);
-  if (det < 0) throw std::invalid_argument("pose is a reflection (det R < 0), not a rotation");
-  // Rows of R must be orthonormal (a rigid transform).
-  for (int a = 0; a < 3; ++a)
-    for (int b = 0; b < 3; ++b) {
-      double d = T[a * 4] * T[b * 4] + T[a * 4 + 1] * T[b * 4 + 1] + T[a * 4 + 2] * T[b * 4 + 2];
-      if (std::abs(d - (a == b ? 1.0 : 0.0)) > 1e-3)
-        throw std::invalid_argument("pose is not a rigid transform (rotation not orthonormal)");
-    }
-}
-
 shader::VolumeParams volume_params(const Buffer& voxels, const VolumeConfig& c) {
   std::uint64_t a = voxels.device_address();
   return {static_cast<std::uint32_t>(a),
@@ -95,19 +62,7 @@ const VolumeConfig& validated(const VolumeConfig& c) {
   return c;
 }
 
-template <class T>
-void write_params(Buffer& params, const T& value) {
-  std::memcpy(params.mapped().data(), &value, sizeof(T));
-}
-
 }  // namespace
-
-ModelMaps::ModelMaps(std::shared_ptr<Context> ctx, const proto::Intrinsics& k)
-    : intrinsics(k),
-      vertices(ctx, std::uint64_t(k.width) * k.height * 16, Memory::DeviceLocal, "model vertices"),
-      normals(ctx, std::uint64_t(k.width) * k.height * 16, Memory::DeviceLocal, "model normals"),
-      depth_m(ctx, std::uint64_t(k.width) * k.height * 4, Memory::DeviceLocal, "model depth"),
-      colors(ctx, std::uint64_t(k.width) * k.height * 4, Memory::DeviceLocal, "model colours") {}
 
 TsdfVolume::TsdfVolume(std::shared_ptr<Context> ctx, const VolumeConfig& config)
     : ctx_(ctx),
@@ -132,6 +87,14 @@ void TsdfVolume::reset() {
   seq_.fill(voxels_, 0);  // weight 0 everywhere: nothing observed
   seq_.fill(bricks_, 0);  // and no brick holds a surface
   seq_.submit();
+}
+
+VolumeStats TsdfVolume::stats() const {
+  VolumeStats s;
+  s.kind = "dense";
+  s.voxels = voxel_count();
+  s.device_bytes = s.peak_device_bytes = voxels_.size() + bricks_.size();
+  return s;
 }
 
 std::uint64_t TsdfVolume::voxel_count() const {
@@ -345,13 +308,7 @@ std::vector<Voxel> TsdfVolume::download() const {
   std::vector<std::array<std::uint32_t, 2>> raw(voxel_count());
   voxels_.read_bytes(raw.data(), raw.size() * 8);
   std::vector<Voxel> out(raw.size());
-  for (std::size_t i = 0; i < raw.size(); ++i) {
-    Voxel& v = out[i];
-    v.tsdf = float(static_cast<std::int16_t>(raw[i][0] & 0xFFFF)) / 32767.0f;
-    v.weight = raw[i][0] >> 16;
-    v.rgb = {std::uint8_t(raw[i][1]), std::uint8_t(raw[i][1] >> 8), std::uint8_t(raw[i][1] >> 16)};
-    v.color_weight = raw[i][1] >> 24;
-  }
+  for (std::size_t i = 0; i < raw.size(); ++i) out[i] = unpack_voxel(raw[i]);
   return out;
 }
 
@@ -364,13 +321,7 @@ void TsdfVolume::upload(std::span<const Voxel> voxels) {
     throw std::invalid_argument("volume upload: " + std::to_string(voxels.size()) +
                                 " voxels, expected " + std::to_string(voxel_count()));
   std::vector<std::array<std::uint32_t, 2>> raw(voxels.size());
-  for (std::size_t i = 0; i < voxels.size(); ++i) {
-    const Voxel& v = voxels[i];
-    auto t = static_cast<std::int16_t>(std::lround(std::clamp(v.tsdf, -1.0f, 1.0f) * 32767.0f));
-    raw[i] = {std::uint32_t(std::uint16_t(t)) | std::min<std::uint32_t>(v.weight, 65535) << 16,
-              v.rgb[0] | std::uint32_t(v.rgb[1]) << 8 | std::uint32_t(v.rgb[2]) << 16 |
-                  std::min<std::uint32_t>(v.color_weight, 255) << 24};
-  }
+  for (std::size_t i = 0; i < voxels.size(); ++i) raw[i] = pack_voxel(voxels[i]);
   voxels_.write_bytes(raw.data(), raw.size() * 8);
   // The occupancy the integrations would have left: bricks with an observed value below 1.
   const auto& res = config_.resolution;

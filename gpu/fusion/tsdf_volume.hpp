@@ -1,9 +1,9 @@
 #pragma once
-// The TSDF volume of KinectFusion on the GPU: integration of depth and colour at a pose, raycast
-// model maps, and marching cubes into a welded, coloured mesh. The dense grid lives in one buffer
-// reached through its device address, so a 512^3 volume (1 GiB) is not bound by the 128 MiB
-// binding range lavapipe has; callers see only the Volume interface, so a block-sparse volume can
-// replace the dense one later.
+// The dense TSDF volume of KinectFusion on the GPU (`--volume dense`): integration of depth and
+// colour at a pose, raycast model maps, and marching cubes into a welded, coloured mesh. The grid
+// lives in one buffer reached through its device address, so a 512^3 volume (1 GiB) is not bound
+// by the 128 MiB binding range lavapipe has. The block-hashed volume (hashed_volume.hpp) is the
+// default; both sit behind the Volume interface (volume.hpp).
 
 #include <array>
 #include <cstdint>
@@ -12,6 +12,7 @@
 #include <span>
 #include <vector>
 
+#include "gpu/fusion/volume.hpp"
 #include "gpu/vk/buffer.hpp"
 #include "gpu/vk/kernel.hpp"
 #include "gpu/vk/sequence.hpp"
@@ -30,47 +31,6 @@ struct VolumeConfig {
   float max_depth_m = 5.0f;                // deepest measurement integrated: bounds the frustum box
 };
 
-/// Raycast output at one camera, all device buffers of width * height items.
-struct ModelMaps {
-  ModelMaps(std::shared_ptr<Context> ctx, const proto::Intrinsics& intrinsics);
-  proto::Intrinsics intrinsics;
-  Buffer vertices;  // vec4 world position, w = 1 where a ray hit the surface
-  Buffer normals;   // vec4 world normal (unit, out of the surface), w = 1 where valid
-  Buffer depth_m;   // float camera depth of the hit, 0 for none
-  Buffer colors;    // RGBA8 (alpha 255 where the surface has colour)
-};
-
-/// One voxel as the host sees it (tests, debugging).
-struct Voxel {
-  float tsdf = 0;            // [-1, 1]
-  std::uint32_t weight = 0;  // 0: never observed
-  std::array<std::uint8_t, 3> rgb{};
-  std::uint32_t color_weight = 0;
-};
-
-/// What every volume implementation offers.
-class Volume {
- public:
-  virtual ~Volume() = default;
-  /// Fuses metric depth (device buffer of intrinsics.width * height floats, 0 = invalid, e.g.
-  /// DepthPreprocessor::raw_depth_m()) and optional RGB8 colour registered to it, seen from
-  /// T_world_camera (row-major camera-to-world).
-  virtual void integrate(const Buffer& depth_m, std::span<const std::uint8_t> rgb,
-                         const proto::Intrinsics& intrinsics,
-                         const proto::Pose& T_world_camera) = 0;
-  /// Model maps seen from T_world_camera with rays between near_m and far_m camera depth.
-  /// Without `with_colors` the colour map is left 0 (tracking needs only vertices and normals).
-  virtual void raycast(const proto::Pose& T_world_camera, ModelMaps& maps, float near_m,
-                       float far_m, bool with_colors = true) = 0;
-  /// The zero level set as a welded, indexed mesh with normals and colours; empty when nothing
-  /// was observed.
-  virtual proto::MeshArrays extract_mesh() = 0;
-  virtual std::uint64_t memory_bytes() const = 0;
-  virtual void reset() = 0;
-  /// GPU milliseconds of the last integrate() or raycast().
-  virtual const std::vector<Timing>& timings() const = 0;
-};
-
 class TsdfVolume : public Volume {
  public:
   /// Throws gpu::Error when the device lacks buffer device addresses or memory, and
@@ -82,16 +42,18 @@ class TsdfVolume : public Volume {
   void raycast(const proto::Pose& T_world_camera, ModelMaps& maps, float near_m, float far_m,
                bool with_colors = true) override;
   proto::MeshArrays extract_mesh() override;
-  std::uint64_t memory_bytes() const override { return voxels_.size(); }
   void reset() override;
+  VolumeStats stats() const override;
+  float voxel_size_m() const override { return config_.voxel_size_m; }
+  float truncation_m() const override { return config_.truncation_m; }
 
   const VolumeConfig& config() const { return config_; }
   std::uint64_t voxel_count() const;
   /// Voxels integrated by the last integrate() call (the frustum box), for throughput figures.
-  std::uint64_t last_integrated_voxels() const { return last_box_voxels_; }
+  std::uint64_t last_integrated_voxels() const override { return last_box_voxels_; }
   const std::vector<Timing>& timings() const override { return seq_.timings(); }
   /// GPU milliseconds of the last extract_mesh()'s passes.
-  const std::vector<Timing>& extract_timings() const { return extract_timings_; }
+  const std::vector<Timing>& extract_timings() const override { return extract_timings_; }
 
   /// All voxels in storage order (x fastest), and their replacement (tests: analytic SDFs).
   std::vector<Voxel> download() const;

@@ -322,6 +322,17 @@ void Context::create_device() {
   VkPhysicalDevice16BitStorageFeatures storage16{
       VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_16BIT_STORAGE_FEATURES};
   if (bda_core || bda_ext) storage16.pNext = &bda;
+  // 64-bit buffer atomics (core in 1.2, VK_KHR_shader_atomic_int64 before): the hashed volume
+  // claims its table's 64-bit keys with compare-and-swap.
+  const bool atomic64_ext =
+      !bda_core && has_extension(physical_, VK_KHR_SHADER_ATOMIC_INT64_EXTENSION_NAME);
+  VkPhysicalDeviceShaderAtomicInt64Features atomic64{
+      VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_SHADER_ATOMIC_INT64_FEATURES};
+  const bool query_atomic64 = bda_core || atomic64_ext;
+  if (query_atomic64) {
+    atomic64.pNext = storage16.pNext;
+    storage16.pNext = &atomic64;
+  }
   VkPhysicalDeviceFeatures2 supported{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_FEATURES_2};
   supported.pNext = &storage16;
   vkGetPhysicalDeviceFeatures2(physical_, &supported);
@@ -332,6 +343,8 @@ void Context::create_device() {
   features_.buffer_device_address = (bda_core || bda_ext) && bda.bufferDeviceAddress;
   features_.shader_atomic_float =
       has_extension(physical_, VK_EXT_SHADER_ATOMIC_FLOAT_EXTENSION_NAME);
+  features_.shader_buffer_int64_atomics =
+      query_atomic64 && supported.features.shaderInt64 && atomic64.shaderBufferInt64Atomics;
 
   VkPhysicalDeviceBufferDeviceAddressFeatures enable_bda{
       VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_BUFFER_DEVICE_ADDRESS_FEATURES};
@@ -340,6 +353,13 @@ void Context::create_device() {
       VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_16BIT_STORAGE_FEATURES};
   enable16.storageBuffer16BitAccess = storage16.storageBuffer16BitAccess;
   if (features_.buffer_device_address) enable16.pNext = &enable_bda;
+  VkPhysicalDeviceShaderAtomicInt64Features enable_atomic64{
+      VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_SHADER_ATOMIC_INT64_FEATURES};
+  enable_atomic64.shaderBufferInt64Atomics = features_.shader_buffer_int64_atomics;
+  if (features_.shader_buffer_int64_atomics) {
+    enable_atomic64.pNext = enable16.pNext;
+    enable16.pNext = &enable_atomic64;
+  }
   VkPhysicalDeviceFeatures2 enabled{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_FEATURES_2};
   enabled.pNext = &enable16;
   enabled.features.shaderFloat64 = supported.features.shaderFloat64;
@@ -348,6 +368,8 @@ void Context::create_device() {
   std::vector<const char*> device_extensions;
   if (bda_ext && features_.buffer_device_address)
     device_extensions.push_back(VK_KHR_BUFFER_DEVICE_ADDRESS_EXTENSION_NAME);
+  if (atomic64_ext && features_.shader_buffer_int64_atomics)
+    device_extensions.push_back(VK_KHR_SHADER_ATOMIC_INT64_EXTENSION_NAME);
 
   float priority = 1.0f;
   VkDeviceQueueCreateInfo queue{VK_STRUCTURE_TYPE_DEVICE_QUEUE_CREATE_INFO};

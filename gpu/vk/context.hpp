@@ -58,6 +58,7 @@ struct DeviceFeatures {
   bool subgroup_arithmetic = false;    // reported
   bool buffer_device_address = false;  // reported
   bool shader_atomic_float = false;    // reported (VK_EXT_shader_atomic_float)
+  bool shader_buffer_int64_atomics = false;  // enabled (hashed volume's table)
 };
 
 struct ContextOptions {

@@ -50,7 +50,8 @@ nlohmann::json device_report(const gpu::Context& ctx) {
                         {"storage_buffer_16bit", f.storage_buffer_16bit},
                         {"subgroup_arithmetic", f.subgroup_arithmetic},
                         {"buffer_device_address", f.buffer_device_address},
-                        {"shader_atomic_float", f.shader_atomic_float}};
+                        {"shader_atomic_float", f.shader_atomic_float},
+                        {"shader_buffer_int64_atomics", f.shader_buffer_int64_atomics}};
   nlohmann::json all = nlohmann::json::array();
   for (const auto& d : ctx.devices()) all.push_back(device_json(d));
   return {{"device", device}, {"validation", ctx.validation_enabled()}, {"devices", all}};

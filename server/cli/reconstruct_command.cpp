@@ -27,9 +27,16 @@ const std::string kUsage =
         "fuse\n"
         "                          at the dataset's poses (groundtruth.txt, frame-*.pose.txt)\n"
         "  --voxel-size M          voxel edge in metres (default 0.01)\n"
-        "  --volume-size M         side of the cubic volume in metres (default 3)\n"
+        "  --volume hashed|dense   block-hashed volume, unbounded, memory following the\n"
+        "                          surface (default), or one dense grid\n"
+        "  --volume-size M         side of a cube: optional bounds of the hashed volume (voxels\n"
+        "                          outside are not fused), the dense grid's size (default 3)\n"
         "  --volume-origin X,Y,Z   world position of its minimum corner (default: in front of\n"
         "                          the first camera)\n"
+        "  --max-gpu-memory-mb N   device memory for the hashed volume (default: half the\n"
+        "                          device's); past it, far blocks are swapped to host memory\n"
+        "  --max-host-memory-mb N  host memory for swapped blocks (default 4096); the job\n"
+        "                          fails, naming the budget, only when both are full\n"
         "  --truncation M          TSDF truncation in metres (default 4 voxels)\n"
         "  --min-depth M, --max-depth M   depth range used (default 0.2, 4)\n"
         "  --max-frames N          use the first N frames only\n"
@@ -40,6 +47,14 @@ const std::string kUsage =
         "  --enhance            the thesis's chain: --subdivide 1 --smooth isotropic --equalize\n"
         "                       global (the options below change single stages)\n") +
     kEnhanceOptionsHelp;
+
+std::uint64_t parse_megabytes(const std::string& flag, const std::string& text) {
+  std::uint64_t n = 0;
+  auto [p, ec] = std::from_chars(text.data(), text.data() + text.size(), n);
+  if (ec != std::errc() || p != text.data() + text.size() || n > (1ull << 22))
+    throw std::invalid_argument(flag + ": '" + text + "' is not a whole number of MiB (0..4194304)");
+  return n;
+}
 
 // A progress bar on a terminal, a line per tenth of the frames otherwise.
 class ProgressReport {
@@ -108,6 +123,18 @@ int run_reconstruct(int argc, char** argv) {
       options.volume_size_m = parse_float(a, value());
     else if (a == "--volume-origin")
       options.volume_origin_m = parse_vec3(a, value());
+    else if (a == "--volume") {
+      std::string v = value();
+      if (v == "hashed")
+        options.volume = pipeline::ReconstructOptions::VolumeKind::Hashed;
+      else if (v == "dense")
+        options.volume = pipeline::ReconstructOptions::VolumeKind::Dense;
+      else
+        throw std::invalid_argument("--volume: '" + v + "' is not hashed or dense");
+    } else if (a == "--max-gpu-memory-mb")
+      options.max_gpu_memory_mb = parse_megabytes(a, value());
+    else if (a == "--max-host-memory-mb")
+      options.max_host_memory_mb = parse_megabytes(a, value());
     else if (a == "--truncation")
       options.truncation_m = parse_float(a, value());
     else if (a == "--min-depth")

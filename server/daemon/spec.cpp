@@ -119,12 +119,41 @@ ScanSpec parse_scan_spec(const json& body) {
   if (body.contains("options")) {
     const json& o = body["options"];
     only_known(o, "options",
-               {"voxel_size_m", "volume_size_m", "truncation_m", "min_depth_m", "max_depth_m",
-                "poses", "enhance"});
+               {"voxel_size_m", "volume_size_m", "volume_origin_m", "volume", "truncation_m",
+                "min_depth_m", "max_depth_m", "max_gpu_memory_mb", "max_host_memory_mb", "poses",
+                "enhance"});
     if (o.contains("voxel_size_m"))
       r.voxel_size_m = static_cast<float>(number(o, "options", "voxel_size_m", 0.0005, 0.5));
     if (o.contains("volume_size_m"))
       r.volume_size_m = static_cast<float>(number(o, "options", "volume_size_m", 0.01, 100));
+    if (o.contains("volume_origin_m")) {
+      const json& v = o["volume_origin_m"];
+      if (!v.is_array() || v.size() != 3)
+        invalid("options.volume_origin_m", "must be an array of three numbers (metres)");
+      std::array<float, 3> origin{};
+      for (int a = 0; a < 3; ++a) {
+        if (!v[a].is_number() || !std::isfinite(v[a].get<double>()) ||
+            std::abs(v[a].get<double>()) > 1e4)
+          invalid("options.volume_origin_m", "must be three finite numbers within 10 km");
+        origin[a] = v[a].get<float>();
+      }
+      r.volume_origin_m = origin;
+    }
+    if (o.contains("volume")) {
+      std::string v = text(o, "options", "volume");
+      if (v == "hashed")
+        r.volume = pipeline::ReconstructOptions::VolumeKind::Hashed;
+      else if (v == "dense")
+        r.volume = pipeline::ReconstructOptions::VolumeKind::Dense;
+      else
+        invalid("options.volume", "'" + v + "' is not hashed or dense");
+    }
+    if (o.contains("max_gpu_memory_mb"))
+      r.max_gpu_memory_mb =
+          static_cast<std::uint64_t>(integer(o, "options", "max_gpu_memory_mb", 0, 1 << 20));
+    if (o.contains("max_host_memory_mb"))
+      r.max_host_memory_mb =
+          static_cast<std::uint64_t>(integer(o, "options", "max_host_memory_mb", 0, 1 << 22));
     if (o.contains("truncation_m"))
       r.truncation_m = static_cast<float>(number(o, "options", "truncation_m", 0, 2));
     if (o.contains("min_depth_m"))
@@ -142,11 +171,14 @@ ScanSpec parse_scan_spec(const json& body) {
     }
     if (o.contains("enhance")) s.enhance = parse_enhance(o["enhance"], "options.enhance");
   }
-  if (r.volume_size_m < 4 * r.voxel_size_m)
+  const bool dense = r.volume == pipeline::ReconstructOptions::VolumeKind::Dense;
+  const float side = r.volume_size_m.value_or(3.0f);
+  if ((r.volume_size_m || dense) && side < 4 * r.voxel_size_m)
     invalid("options.volume_size_m", "must span at least four voxels");
-  if (r.volume_size_m / r.voxel_size_m > kMaxVoxelsPerAxis)
+  if (dense && side / r.voxel_size_m > kMaxVoxelsPerAxis)
     invalid("options.volume_size_m", "volume_size_m / voxel_size_m exceeds " +
-                                         json(kMaxVoxelsPerAxis).dump() + " voxels per axis");
+                                         json(kMaxVoxelsPerAxis).dump() +
+                                         " voxels per axis (the dense volume's limit)");
   if (r.truncation_m > 0 && r.truncation_m < 2 * r.voxel_size_m)
     invalid("options.truncation_m", "must be 0 (four voxels) or at least two voxels");
   if (!(r.max_depth_m > r.min_depth_m)) invalid("options.max_depth_m", "must be above min_depth_m");

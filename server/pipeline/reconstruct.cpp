@@ -9,6 +9,7 @@
 #include "mesh/check.hpp"
 #include "mesh/io.hpp"
 #include "mesh/repair.hpp"
+#include "server/pipeline/fusion.hpp"
 
 namespace fusion::pipeline {
 namespace {
@@ -19,21 +20,32 @@ double ms_since(Clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
 }
 
+}  // namespace
+
 void validate(const ReconstructOptions& o) {
   auto bad = [](const std::string& m) { throw std::invalid_argument(m); };
   if (!(o.voxel_size_m >= 0.0005f && o.voxel_size_m <= 0.5f))
     bad("--voxel-size must be between 0.0005 and 0.5 m");
-  if (!(o.volume_size_m > o.voxel_size_m * 4) || !std::isfinite(o.volume_size_m))
-    bad("--volume-size must span at least four voxels");
-  if (o.volume_size_m / o.voxel_size_m > 1024)
-    bad("--volume-size / --voxel-size gives more than 1024 voxels per axis");
+  const bool dense = o.volume == ReconstructOptions::VolumeKind::Dense;
+  const float side = o.volume_size_m.value_or(3.0f);
+  if (o.volume_size_m || dense) {
+    if (!(side > o.voxel_size_m * 4) || !std::isfinite(side))
+      bad("--volume-size must span at least four voxels");
+    if (dense && side / o.voxel_size_m > 1024)
+      bad("--volume-size / --voxel-size gives more than 1024 voxels per axis (the dense volume's "
+          "limit; the hashed volume has none)");
+  }
+  if (o.volume_origin_m)
+    for (float v : *o.volume_origin_m)
+      if (!std::isfinite(v)) bad("--volume-origin must be finite");
   if (o.truncation_m < 0 || (o.truncation_m > 0 && o.truncation_m < 2 * o.voxel_size_m))
     bad("--truncation must be at least two voxels");
   if (!(o.min_depth_m >= 0) || !(o.max_depth_m > o.min_depth_m))
     bad("need 0 <= min depth < max depth");
+  if (o.max_gpu_memory_mb != 0 && (o.max_gpu_memory_mb < 1 || o.max_gpu_memory_mb > (1u << 20)))
+    bad("--max-gpu-memory-mb must be 1..1048576 (0: half the device's memory)");
+  if (o.max_host_memory_mb > (1u << 22)) bad("--max-host-memory-mb must be at most 4194304");
 }
-
-}  // namespace
 
 nlohmann::json intrinsics_json(const proto::Intrinsics& k) {
   return {{"width", k.width}, {"height", k.height}, {"fx", k.fx},
@@ -42,7 +54,7 @@ nlohmann::json intrinsics_json(const proto::Intrinsics& k) {
 
 gpu::VolumeConfig volume_config(const ReconstructOptions& o, const proto::Pose& T) {
   gpu::VolumeConfig c;
-  auto n = static_cast<std::uint32_t>(std::ceil(o.volume_size_m / o.voxel_size_m));
+  auto n = static_cast<std::uint32_t>(std::ceil(o.volume_size_m.value_or(3.0f) / o.voxel_size_m));
   c.resolution = {n, n, n};
   c.voxel_size_m = o.voxel_size_m;
   c.truncation_m = o.truncation_m > 0 ? o.truncation_m : 4 * o.voxel_size_m;
@@ -98,86 +110,36 @@ ReconstructResult reconstruct(const std::shared_ptr<gpu::Context>& ctx,
       options.max_frames ? std::min(options.max_frames, source.size()) : source.size();
   if (total == 0) throw std::invalid_argument(source.name() + ": the dataset has no frames");
   const proto::Intrinsics& k = source.intrinsics();
-
   const bool icp = options.poses == ReconstructOptions::Poses::Icp;
-  gpu::PreprocessOptions pre_options;
-  pre_options.min_depth_m = options.min_depth_m;
-  pre_options.max_depth_m = options.max_depth_m;
-  if (!icp) {
-    pre_options.levels = 1;  // given poses: integration uses the raw metric depth only
-    pre_options.filter = false;
-  }
-  gpu::DepthPreprocessor pre(ctx, k, pre_options);
-  std::optional<gpu::Tracker> tracker;
-  if (icp) tracker.emplace(ctx, k, options.tracker);
 
-  std::optional<gpu::TsdfVolume> volume;
+  Fusion fusion(ctx, k, options);
   ReconstructResult result;
-  double decode_ms = 0, preprocess_gpu_ms = 0, integrate_gpu_ms = 0, icp_gpu_ms = 0,
-         track_raycast_gpu_ms = 0, track_wall_ms = 0, frame_wall_ms = 0;
-  std::uint64_t integrated_voxels = 0;
-  std::size_t integrated = 0, skipped = 0, lost = 0;
-  nlohmann::json lost_frames = nlohmann::json::array();
+  double decode_ms = 0;
   std::vector<StampedPose> truth;
-  proto::Pose last_pose{};
-  const proto::Pose identity = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
   for (std::size_t i = 0; i < total; ++i) {
     auto t0 = Clock::now();
     proto::Frame f = source.frame(i);
     decode_ms += ms_since(t0);
     if (f.T_world_camera) truth.push_back({f.timestamp, *f.T_world_camera});
-    if (!icp && !f.T_world_camera) {
-      ++skipped;
-      if (progress) progress(i + 1, total);
-      continue;
-    }
-    auto t1 = Clock::now();
-    pre.run(f.depth, f.depth_scale);
-    for (const auto& t : pre.stage_timings()) preprocess_gpu_ms += t.ms;
-    proto::Pose pose = icp ? identity : *f.T_world_camera;
-    if (icp && volume) {
-      auto tt = Clock::now();
-      gpu::TrackResult r = tracker->track(pre, *volume, last_pose, last_pose);
-      track_wall_ms += ms_since(tt);
-      icp_gpu_ms += tracker->icp_ms();
-      track_raycast_gpu_ms += tracker->raycast_ms();
-      if (!r.tracked) {
-        ++lost;
-        if (lost_frames.size() < 50)
-          lost_frames.push_back({{"frame", i}, {"status", r.status}, {"inliers", r.inliers}});
-        frame_wall_ms += ms_since(t1);
-        if (progress) progress(i + 1, total);
-        continue;  // keep the last good pose; the next frame tries to re-acquire from it
-      }
-      pose = r.T_world_camera;
-    }
-    if (!volume) volume.emplace(ctx, volume_config(options, pose));
-    volume->integrate(pre.raw_depth_m(), f.color, k, pose);
-    integrate_gpu_ms += volume->timings().empty() ? 0 : volume->timings()[0].ms;
-    integrated_voxels += volume->last_integrated_voxels();
-    frame_wall_ms += ms_since(t1);
-    last_pose = pose;
-    result.trajectory.push_back({f.timestamp, pose});
-    ++integrated;
+    fusion.add_frame(f);
     if (progress) progress(i + 1, total);
   }
-  if (!volume)
+  if (!fusion.has_model())
     throw std::invalid_argument(source.name() +
                                 ": no frame has a pose; --poses given needs them (TUM "
                                 "groundtruth.txt or 7-Scenes frame-*.pose.txt)");
+  result.trajectory = fusion.trajectory();
 
   auto t2 = Clock::now();
-  gpu::ModelMaps maps(ctx, k);
-  volume->raycast(last_pose, maps, options.min_depth_m, options.max_depth_m + 1.0f);
-  double raycast_gpu_ms = volume->timings().empty() ? 0 : volume->timings()[0].ms;
-  render_previews(maps, last_pose, result.preview_normals, result.preview_color);
+  fusion.preview(fusion.last_pose(), result.preview_normals, result.preview_color);
+  const double raycast_gpu_ms = gpu::ms_of(fusion.volume()->timings(), "raycast");
   double raycast_wall_ms = ms_since(t2);
 
   auto t3 = Clock::now();
-  result.mesh = volume->extract_mesh();
+  result.mesh = fusion.mesh();
   double mc_wall_ms = ms_since(t3);
   nlohmann::json mc_gpu = nlohmann::json::object();
-  for (const auto& t : volume->extract_timings())
+  for (const auto& t : fusion.volume()->extract_timings())
     mc_gpu[t.label] = mc_gpu.value(t.label, 0.0) + t.ms;
 
   // Skipped cubes (unobserved corners) can leave two sheets touching at one vertex; the mesh
@@ -188,9 +150,12 @@ ReconstructResult reconstruct(const std::shared_ptr<gpu::Context>& ctx,
     result.mesh = mesh::repair(result.mesh, &repair, {.outward = false});
   mesh::CheckReport check = repair.changed() ? mesh::check(result.mesh) : raw_check;
   result.warnings = source.warnings();
-  if (skipped)
-    result.warnings.push_back(std::to_string(skipped) + " frames without a pose skipped");
-  if (lost) result.warnings.push_back(std::to_string(lost) + " frames lost by tracking, not fused");
+  if (fusion.frames_skipped())
+    result.warnings.push_back(std::to_string(fusion.frames_skipped()) +
+                              " frames without a pose skipped");
+  if (fusion.frames_lost())
+    result.warnings.push_back(std::to_string(fusion.frames_lost()) +
+                              " frames lost by tracking, not fused");
   nlohmann::json ate = nullptr;
   if (icp && truth.size() >= 3 && result.trajectory.size() >= 3) {
     AteResult a = absolute_trajectory_error(result.trajectory, truth);
@@ -200,38 +165,23 @@ ReconstructResult reconstruct(const std::shared_ptr<gpu::Context>& ctx,
            {"max_m", a.max_m},
            {"matched", a.matched}};
   }
-  const gpu::VolumeConfig& vc = volume->config();
+  nlohmann::json fs = fusion.stats();
+  nlohmann::json ms = fs["ms"];
+  ms.update({{"decode", decode_ms},
+             {"raycast_gpu", raycast_gpu_ms},
+             {"raycast_and_previews_wall", raycast_wall_ms},
+             {"marching_cubes_gpu", mc_gpu},
+             {"marching_cubes_wall", mc_wall_ms},
+             {"total_wall", ms_since(t_start)}});
+  fs["frames"]["total"] = total;
   result.stats = {{"dataset", source.name()},
                   {"device", ctx->info().name},
                   {"poses", icp ? "icp" : "given"},
-                  {"frames",
-                   {{"total", total},
-                    {"integrated", integrated},
-                    {"skipped_no_pose", skipped},
-                    {"lost", lost}}},
-                  {"tracking", {{"lost_frames", lost_frames}, {"ate_vs_ground_truth", ate}}},
+                  {"frames", fs["frames"]},
+                  {"tracking", {{"lost_frames", fs["lost_frames"]}, {"ate_vs_ground_truth", ate}}},
                   {"image", intrinsics_json(k)},
-                  {"volume",
-                   {{"resolution", vc.resolution},
-                    {"voxel_size_m", vc.voxel_size_m},
-                    {"truncation_m", vc.truncation_m},
-                    {"origin_m", vc.origin_m},
-                    {"voxels", volume->voxel_count()},
-                    {"memory_bytes", volume->memory_bytes()},
-                    {"integrated_voxels", integrated_voxels}}},
-                  {"ms",
-                   {{"decode", decode_ms},
-                    {"preprocess_gpu", preprocess_gpu_ms},
-                    {"integrate_gpu", integrate_gpu_ms},
-                    {"icp_gpu", icp_gpu_ms},
-                    {"tracking_raycast_gpu", track_raycast_gpu_ms},
-                    {"tracking_wall", track_wall_ms},
-                    {"frames_wall", frame_wall_ms},
-                    {"raycast_gpu", raycast_gpu_ms},
-                    {"raycast_and_previews_wall", raycast_wall_ms},
-                    {"marching_cubes_gpu", mc_gpu},
-                    {"marching_cubes_wall", mc_wall_ms},
-                    {"total_wall", ms_since(t_start)}}},
+                  {"volume", fs["volume"]},
+                  {"ms", ms},
                   {"mesh",
                    {{"vertices", result.mesh.vertex_count()},
                     {"faces", result.mesh.face_count()},

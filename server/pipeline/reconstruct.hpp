@@ -16,6 +16,7 @@
 #include "gpu/fusion/preprocess.hpp"
 #include "gpu/fusion/tracker.hpp"
 #include "gpu/fusion/tsdf_volume.hpp"
+#include "gpu/fusion/volume.hpp"
 #include "proto/frame.hpp"
 #include "proto/mesh.hpp"
 #include "server/ingest/frame_source.hpp"
@@ -30,10 +31,19 @@ struct ReconstructOptions {
   enum class Poses { Given, Icp } poses = Poses::Icp;
   gpu::TrackerOptions tracker;
   float voxel_size_m = 0.01f;
-  float volume_size_m = 3.0f;  // cube side
-  /// World position of the volume's minimum corner; unset: centred laterally on the first
+  /// Hashed (default): blocks of voxels in a GPU hash table, unbounded, memory following the
+  /// surface. Dense: one grid of volume_size_m^3 (default 3 m).
+  enum class VolumeKind { Hashed, Dense } volume = VolumeKind::Hashed;
+  /// Cube side: the dense grid's extent, or optional bounds of the hashed volume (voxels
+  /// outside are not fused); unset: hashed unbounded, dense 3 m.
+  std::optional<float> volume_size_m;
+  /// World position of that cube's minimum corner; unset: centred laterally on the first
   /// camera's optical axis, its near face 0.4 m in front of that camera.
   std::optional<std::array<float, 3>> volume_origin_m;
+  /// Hashed volume budgets: device memory for blocks and table (0: half the device's), host
+  /// memory for blocks swapped out of it.
+  std::uint64_t max_gpu_memory_mb = 0;
+  std::uint64_t max_host_memory_mb = 4096;
   float truncation_m = 0;  // 0: four voxels
   float min_depth_m = 0.2f, max_depth_m = 4.0f;
   std::size_t max_frames = 0;  // 0: all
@@ -54,8 +64,11 @@ struct ReconstructResult {
 /// {"width", "height", "fx", "fy", "cx", "cy"} of an intrinsics, as stats.json writes it.
 nlohmann::json intrinsics_json(const proto::Intrinsics& k);
 
-/// The volume placement the options give for a first camera pose.
+/// The dense volume placement the options give for a first camera pose.
 gpu::VolumeConfig volume_config(const ReconstructOptions& options, const proto::Pose& first_pose);
+
+/// Throws std::invalid_argument naming the option when `options` are out of range.
+void validate(const ReconstructOptions& options);
 
 /// Given poses: fuses every frame that has a pose (T_world_camera) at that pose and skips the
 /// others (counted and warned about); throws std::invalid_argument when no frame has one. ICP:

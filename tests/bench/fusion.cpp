@@ -1,12 +1,14 @@
-// tests/bench/fusion: TSDF integration throughput (Mvoxel/s, GB/s against this machine's memory
-// bandwidth measured here), raycast and marching-cubes times on ../shared/data/tum_fr1_xyz_37 with
-// the ground-truth poses, and Open3D 0.16's UniformTSDFVolume and ScalableTSDFVolume integrating
-// the same frames at the same poses and voxel size (python3-open3d, /usr/bin/python3), as ratios.
+// tests/bench/fusion: TSDF integration throughput of the hashed and the dense volume (ms/frame,
+// Mvoxel/s, device bytes per m^2 of surface), raycast and marching-cubes times on
+// ../shared/data/tum_fr1_xyz_37 with the ground-truth poses, and Open3D 0.16's UniformTSDFVolume
+// and ScalableTSDFVolume integrating the same frames at the same poses and voxel size
+// (python3-open3d, /usr/bin/python3), as ratios, all in one run.
 //
 //   bench/bench_fusion [--dataset DIR] [--voxel-size M] [--volume-size M] [--frames N]
 // Prints JSON lines.
 
 #include <algorithm>
+#include <cmath>
 #include <chrono>
 #include <cstdio>
 #include <cstring>
@@ -24,6 +26,7 @@
 #include "gpu/fusion/tsdf_volume.hpp"
 #include "server/ingest/image.hpp"
 #include "server/ingest/open_dataset.hpp"
+#include "server/pipeline/fusion.hpp"
 #include "server/pipeline/reconstruct.hpp"
 
 using namespace fusion;
@@ -110,59 +113,84 @@ int main(int argc, char** argv) {
     }
     if (fs.empty()) throw std::runtime_error("no frame with colour and pose");
     gpu::VolumeConfig vc = pipeline::volume_config(o, *fs[0].T_world_camera);
-    gpu::TsdfVolume volume(ctx, vc);
-
-    std::vector<double> gpu_ms, wall_ms;
-    std::uint64_t voxels = 0;
-    for (const auto& f : fs) {
-      pre.run(f.depth, f.depth_scale);
-      auto t = Clock::now();
-      volume.integrate(pre.raw_depth_m(), f.color, k, *f.T_world_camera);
-      wall_ms.push_back(ms_since(t));
-      gpu_ms.push_back(volume.timings().empty() ? 0 : volume.timings()[0].ms);
-      voxels += volume.last_integrated_voxels();
-    }
-    gpu::ModelMaps maps(ctx, k);
-    std::vector<double> raycast_ms;
-    for (int r = 0; r < 3; ++r) {
-      volume.raycast(*fs.back().T_world_camera, maps, o.min_depth_m, o.max_depth_m + 1);
-      raycast_ms.push_back(volume.timings()[0].ms);
-    }
-    auto t_mc = Clock::now();
-    proto::MeshArrays mesh = volume.extract_mesh();
-    double mc_wall = ms_since(t_mc);
-    double mc_gpu = 0;
-    for (const auto& t : volume.extract_timings()) mc_gpu += t.ms;
-
-    const double per_frame_voxels = double(voxels) / fs.size();
-    const double gpu_med = median(gpu_ms);
-    const double mvox = per_frame_voxels / (gpu_med * 1e3);
-    // Each voxel update reads and writes its 8 bytes.
-    const double gbps = per_frame_voxels * 16 / (gpu_med * 1e6);
     const double host_gbps = memcpy_gbps();
     nlohmann::json base = {{"bench", "fusion"},
                            {"device", ctx->info().name},
                            {"frames", fs.size()},
                            {"image", std::to_string(k.width) + "x" + std::to_string(k.height)},
-                           {"resolution", vc.resolution[0]},
                            {"voxel_size_m", vc.voxel_size_m}};
-    nlohmann::json integ = base;
-    integ.update({{"op", "integrate"},
-                  {"gpu_median_ms", gpu_med},
-                  {"wall_median_ms", median(wall_ms)},
-                  {"voxels_per_frame", per_frame_voxels},
-                  {"mvoxel_per_s", mvox},
-                  {"gb_per_s", gbps},
-                  {"host_memcpy_gb_per_s", host_gbps},
-                  {"fraction_of_memcpy_bandwidth", gbps / host_gbps}});
-    nlohmann::json ray = base;
-    ray.update({{"op", "raycast"}, {"gpu_median_ms", median(raycast_ms)}});
-    nlohmann::json mc = base;
-    mc.update({{"op", "marching_cubes"},
-               {"gpu_ms", mc_gpu},
-               {"wall_ms", mc_wall},
-               {"vertices", mesh.vertex_count()},
-               {"faces", mesh.face_count()}});
+    // Both volumes over the same frames in this process: hashed (the default, unbounded) and the
+    // dense grid of --volume-size.
+    std::vector<nlohmann::json> lines;
+    nlohmann::json integ_hashed, mc_hashed;
+    for (auto kind : {pipeline::ReconstructOptions::VolumeKind::Hashed,
+                      pipeline::ReconstructOptions::VolumeKind::Dense}) {
+      pipeline::ReconstructOptions ko = o;
+      ko.volume = kind;
+      if (kind == pipeline::ReconstructOptions::VolumeKind::Hashed) ko.volume_size_m.reset();
+      auto volume = pipeline::make_volume(ctx, ko, *fs[0].T_world_camera);
+      std::vector<double> gpu_ms, wall_ms;
+      std::uint64_t voxels = 0;
+      for (const auto& f : fs) {
+        pre.run(f.depth, f.depth_scale);
+        auto t = Clock::now();
+        volume->integrate(pre.raw_depth_m(), f.color, k, *f.T_world_camera);
+        wall_ms.push_back(ms_since(t));
+        double g = 0;
+        for (const auto& tm : volume->timings()) g += tm.ms;  // allocation included
+        gpu_ms.push_back(g);
+        voxels += volume->last_integrated_voxels();
+      }
+      gpu::ModelMaps maps(ctx, k);
+      std::vector<double> raycast_ms;
+      for (int r = 0; r < 3; ++r) {
+        volume->raycast(*fs.back().T_world_camera, maps, o.min_depth_m, o.max_depth_m + 1);
+        raycast_ms.push_back(gpu::ms_of(volume->timings(), "raycast"));
+      }
+      auto t_mc = Clock::now();
+      proto::MeshArrays mesh = volume->extract_mesh();
+      double mc_wall = ms_since(t_mc);
+      double mc_gpu = 0;
+      for (const auto& t : volume->extract_timings()) mc_gpu += t.ms;
+      double area = 0;
+      for (const auto& f : mesh.faces) {
+        const auto &p0 = mesh.positions[f[0]], &p1 = mesh.positions[f[1]], &p2 = mesh.positions[f[2]];
+        double u[3], v[3];
+        for (int a = 0; a < 3; ++a) u[a] = p1[a] - p0[a], v[a] = p2[a] - p0[a];
+        double c[3] = {u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2],
+                       u[0] * v[1] - u[1] * v[0]};
+        area += 0.5 * std::sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
+      }
+      const gpu::VolumeStats st = volume->stats();
+      const double per_frame_voxels = double(voxels) / fs.size();
+      const double gpu_med = median(gpu_ms);
+      nlohmann::json integ = base;
+      integ.update({{"op", "integrate"},
+                    {"volume", st.kind},
+                    {"gpu_median_ms", gpu_med},
+                    {"wall_median_ms", median(wall_ms)},
+                    {"voxels_per_frame", per_frame_voxels},
+                    {"mvoxel_per_s", per_frame_voxels / (gpu_med * 1e3)},
+                    {"gb_per_s", per_frame_voxels * 16 / (gpu_med * 1e6)},
+                    {"host_memcpy_gb_per_s", host_gbps},
+                    {"device_bytes", st.peak_device_bytes},
+                    {"blocks", st.blocks_allocated},
+                    {"mesh_area_m2", area},
+                    {"device_bytes_per_m2", area > 0 ? st.peak_device_bytes / area : 0.0}});
+      if (st.kind == "dense") integ["resolution"] = vc.resolution[0];
+      nlohmann::json ray = base;
+      ray.update({{"op", "raycast"}, {"volume", st.kind}, {"gpu_median_ms", median(raycast_ms)}});
+      nlohmann::json mc = base;
+      mc.update({{"op", "marching_cubes"},
+                 {"volume", st.kind},
+                 {"gpu_ms", mc_gpu},
+                 {"wall_ms", mc_wall},
+                 {"vertices", mesh.vertex_count()},
+                 {"faces", mesh.face_count()}});
+      lines.push_back(integ);
+      lines.push_back(ray);
+      lines.push_back(mc);
+    }
 
     nlohmann::json manifest = {{"intrinsics", pipeline::intrinsics_json(k)},
                                {"depth_scale", fs[0].depth_scale},
@@ -180,23 +208,27 @@ int main(int argc, char** argv) {
                            "/fusion_open3d.py " + (tmp / "manifest.json").string() +
                            " 2>/dev/null"),
         nullptr, false);
-    if (peer.is_object() && peer.contains("uniform")) {
+    // Open3D's times beside each volume's, as peer / fusiond (above 1: fusiond is faster).
+    for (auto& line : lines) {
+      const std::string op = line["op"];
+      if (op == "raycast") continue;
+      if (!(peer.is_object() && peer.contains("uniform"))) {
+        line["open3d"] = peer.is_object() && peer.contains("error")
+                             ? peer["error"]
+                             : nlohmann::json("Open3D run failed");
+        continue;
+      }
+      const char* ours = op == "integrate" ? "wall_median_ms" : "wall_ms";
+      const char* theirs = op == "integrate" ? "integrate_median_ms" : "extract_ms";
       for (const char* kind : {"uniform", "scalable"}) {
         const auto& p = peer[kind];
-        integ[std::string("open3d_") + kind + "_median_ms"] = p["integrate_median_ms"];
-        integ[std::string("open3d_") + kind + "_over_fusiond_wall"] =
-            p["integrate_median_ms"].get<double>() / median(wall_ms);
-        mc[std::string("open3d_") + kind + "_extract_ms"] = p["extract_ms"];
-        mc[std::string("open3d_") + kind + "_over_fusiond_wall"] =
-            p["extract_ms"].get<double>() / mc_wall;
+        line[std::string("open3d_") + kind + "_ms"] = p[theirs];
+        line[std::string("open3d_") + kind + "_over_fusiond_wall"] =
+            p[theirs].get<double>() / line[ours].get<double>();
       }
-      integ["open3d_version"] = peer["version"];
-    } else {
-      integ["open3d"] = peer.is_object() && peer.contains("error")
-                            ? peer["error"]
-                            : nlohmann::json("Open3D run failed");
+      line["open3d_version"] = peer["version"];
     }
-    std::cout << integ.dump() << "\n" << ray.dump() << "\n" << mc.dump() << "\n";
+    for (const auto& line : lines) std::cout << line.dump() << "\n";
     std::filesystem::remove_all(tmp);
   } catch (const std::exception& e) {
     std::cerr << "bench_fusion: " << e.what() << "\n";

@@ -4,7 +4,8 @@
 // (hybrid term) + ScalableTSDFVolume on the same frames at the same voxel size, as ratios.
 //
 //   bench/bench_reconstruct [--dataset DIR] [--intrinsics FX,FY,CX,CY] [--voxel-size M]
-//                           [--volume-size M] [--frames N]
+//                           [--volume-size M] [--volume hashed|dense] [--poses-given] [--frames N]
+// (--poses-given: fusiond fuses at the ground-truth poses; Open3D still runs its odometry.)
 // Prints JSON lines.
 
 #include <sys/resource.h>
@@ -30,7 +31,6 @@ int main(int argc, char** argv) {
   std::string intrinsics = "517.3,516.5,318.6,255.3";  // TUM fr1
   pipeline::ReconstructOptions o;
   o.voxel_size_m = 0.02f;
-  o.volume_size_m = 4.0f;
   ingest::DatasetOptions dopt;
   for (int i = 1; i < argc; ++i) {
     std::string a = argv[i];
@@ -45,9 +45,14 @@ int main(int argc, char** argv) {
       o.volume_size_m = std::stof(next());
     else if (a == "--frames")
       dopt.max_frames = std::stoul(next());
+    else if (a == "--volume" && next() == "dense")
+      o.volume = pipeline::ReconstructOptions::VolumeKind::Dense;
+    else if (a == "--poses-given")
+      o.poses = pipeline::ReconstructOptions::Poses::Given;
     else {
       std::cerr << "usage: bench_reconstruct [--dataset DIR] [--intrinsics FX,FY,CX,CY] "
-                   "[--voxel-size M] [--volume-size M] [--frames N]\n";
+                   "[--voxel-size M] [--volume-size M] [--volume hashed|dense] [--poses-given] "
+                   "[--frames N]\n";
       return 2;
     }
   }
@@ -105,7 +110,10 @@ int main(int argc, char** argv) {
                         {"device", ctx->info().name},
                         {"frames", source->size()},
                         {"voxel_size_m", o.voxel_size_m},
-                        {"volume_size_m", o.volume_size_m},
+                        {"volume_size_m", o.volume_size_m ? nlohmann::json(*o.volume_size_m)
+                                                          : nlohmann::json(nullptr)},
+                        {"poses", r.stats["poses"]},
+                        {"volume", r.stats["volume"]},
                         {"fusiond_total_s", ours_s},
                         {"fusiond_frames_per_s", source->size() / ours_s},
                         {"fusiond_lost", r.stats["frames"]["lost"]},

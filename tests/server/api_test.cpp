@@ -98,7 +98,13 @@ TEST_F(ApiTest, ScanCreationRefusesBadJsonUnknownFieldsAndOutOfRangeValues) {
   expect_error(call("POST", "/v1/scans", body.dump()), 400, "unknown_field");
   body = test::scan_request(k, {{"voxel_size_m", -1}});
   expect_error(call("POST", "/v1/scans", body.dump()), 400, "invalid_field");
-  body = test::scan_request(k, {{"voxel_size_m", 0.001}, {"volume_size_m", 4}});  // 4000^3
+  body = test::scan_request(k, {{"voxel_size_m", 0.001}, {"volume_size_m", 4}, {"volume", "dense"}});
+  expect_error(call("POST", "/v1/scans", body.dump()), 400, "invalid_field");  // 4000^3 dense
+  body = test::scan_request(k, {{"volume", "sparse"}});
+  expect_error(call("POST", "/v1/scans", body.dump()), 400, "invalid_field");
+  body = test::scan_request(k, {{"max_gpu_memory_mb", -1}});
+  expect_error(call("POST", "/v1/scans", body.dump()), 400, "invalid_field");
+  body = test::scan_request(k, {{"volume_origin_m", {0, 1}}});
   expect_error(call("POST", "/v1/scans", body.dump()), 400, "invalid_field");
   body = test::scan_request(k, {{"poses", "magic"}});
   expect_error(call("POST", "/v1/scans", body.dump()), 400, "invalid_field");
