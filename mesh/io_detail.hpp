@@ -18,17 +18,40 @@ namespace fusion::mesh::detail {
   throw FormatError(name + ": " + what);
 }
 
-/// A token for an error message, quoted and cut to 40 characters (a corrupt file can hold
-/// megabytes in one "token").
+/// Bytes from a file for an error message, quoted, at most about 40 characters (a corrupt file
+/// can hold megabytes in one "token"), with anything but printable ASCII written as \xNN so
+/// binary garbage never reaches a terminal raw.
 inline std::string quote(std::string_view tok) {
+  constexpr std::size_t kShown = 40;
+  static constexpr char kHex[] = "0123456789abcdef";
   // Appended piece by piece: GCC 12 warns falsely (-Wrestrict) on "'" + std::string(...).
   std::string out;
-  out.reserve(46);
+  out.reserve(kShown + 8);
   out += '\'';
-  out.append(tok.substr(0, 40));
-  if (tok.size() > 40) out += "...";
+  std::size_t i = 0;
+  for (; i < tok.size() && out.size() <= kShown; ++i) {
+    const auto c = static_cast<unsigned char>(tok[i]);
+    if (c >= 0x20 && c < 0x7f && c != '\\') {
+      out += static_cast<char>(c);
+    } else {
+      out += "\\x";
+      out += kHex[c >> 4];
+      out += kHex[c & 15];
+    }
+  }
+  if (i < tok.size()) out += "...";
   out += '\'';
   return out;
+}
+
+/// A number read from a file, for a message: whole numbers as integers ("4294967295", not
+/// "4294967295.000000"), others in their shortest form ("0.5", "-nan").
+inline std::string number_text(double v) {
+  if (std::isfinite(v) && v == std::floor(v) && std::fabs(v) < 9.007199254740992e15)
+    return std::to_string(static_cast<long long>(v));
+  char buf[32];
+  auto [p, ec] = std::to_chars(buf, buf + sizeof buf, v);
+  return std::string(buf, p);
 }
 
 inline bool is_space(char c) {

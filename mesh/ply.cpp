@@ -140,7 +140,7 @@ std::uint64_t list_length(double n, const std::string& file, const std::string& 
                           std::uint64_t index) {
   if (!(n >= 0 && n <= 1e6) || n != std::floor(n))
     fail(file,
-         what + " " + std::to_string(index) + " has an invalid list length " + std::to_string(n));
+         what + " " + std::to_string(index) + " has an invalid list length " + number_text(n));
   return static_cast<std::uint64_t>(n);
 }
 
@@ -268,7 +268,7 @@ ReadResult read_ply(std::string_view data, const std::string& name) {
     for (const Property& p : e.props)
       min_bytes += *enc == Encoding::Ascii ? 1 : size_of(p.list ? p.count_type : p.type);
     if (min_bytes && e.count > (src.remaining() + 1) / min_bytes)
-      fail(name, "truncated: the header declares " + std::to_string(e.count) + " " + ename +
+      fail(name, "truncated: the header declares " + std::to_string(e.count) + " " + quote(ename) +
                      " elements but the file ends before them");
     // An element without properties holds no data, whatever its count: nothing to loop over.
     if (e.props.empty() && ename != "vertex" && ename != "face") continue;
@@ -279,7 +279,7 @@ ReadResult read_ply(std::string_view data, const std::string& name) {
       std::array<bool, 10> has{};
       for (const Property& p : e.props) {
         int s = p.list ? -1 : vertex_slot(p.name);
-        if (s >= 0 && has[s]) fail(name, "vertex property '" + p.name + "' appears twice");
+        if (s >= 0 && has[s]) fail(name, "vertex property " + quote(p.name) + " appears twice");
         if (s >= 0) has[s] = true;
         slots.push_back(s);
       }
@@ -334,7 +334,7 @@ ReadResult read_ply(std::string_view data, const std::string& name) {
             double idx = src.next(p.type, "face", i);
             if (int(k) != list_index) continue;
             if (idx < 0 || idx != std::floor(idx) || idx > 4294967295.0)
-              fail(name, "face " + std::to_string(i) + ": index " + std::to_string(idx) +
+              fail(name, "face " + std::to_string(i) + ": index " + number_text(idx) +
                              " is not a vertex index");
             poly.push_back(static_cast<std::uint32_t>(idx));
           }
@@ -348,14 +348,16 @@ ReadResult read_ply(std::string_view data, const std::string& name) {
         }
       }
     } else {
-      // Unknown element (edges, materials, camera...): read past it.
+      // Unknown element (edges, materials, camera...): read past it. Its name, from the file,
+      // is quoted in messages.
+      const std::string what = quote(ename);
       for (std::uint64_t i = 0; i < e.count; ++i)
         for (const Property& p : e.props) {
           if (p.list) {
-            auto n = list_length(src.next(p.count_type, ename.c_str(), i), name, ename, i);
-            for (std::uint64_t j = 0; j < n; ++j) src.next(p.type, ename.c_str(), i);
+            auto n = list_length(src.next(p.count_type, what.c_str(), i), name, what, i);
+            for (std::uint64_t j = 0; j < n; ++j) src.next(p.type, what.c_str(), i);
           } else {
-            src.next(p.type, ename.c_str(), i);
+            src.next(p.type, what.c_str(), i);
           }
         }
     }
