@@ -1,7 +1,8 @@
 // PLY: ascii, binary_little_endian and binary_big_endian; any scalar type for any property;
 // vertex x/y/z, red/green/blue[/alpha] (integer types scaled by their maximum, floats as is),
-// nx/ny/nz; face lists named vertex_indices or vertex_index; other elements and properties
-// skipped. A file with vertices and no faces (KinectFusion's point export) reads as points.
+// nx/ny/nz; face lists named vertex_indices or vertex_index, and triangle strips (element
+// tristrips, -1 restarting a strip); other elements and properties skipped. A file with vertices
+// and no faces (KinectFusion's point export) reads as points.
 
 #include <algorithm>
 #include <array>
@@ -135,13 +136,36 @@ int vertex_slot(const std::string& n) {
   return -1;
 }
 
-// A list's length as read; anything but a whole number in 0..1e6 is a corrupt file.
+// A list's length as read; anything but a whole number in 0..max is a corrupt file.
 std::uint64_t list_length(double n, const std::string& file, const std::string& what,
-                          std::uint64_t index) {
-  if (!(n >= 0 && n <= 1e6) || n != std::floor(n))
+                          std::uint64_t index, double max = 1e6) {
+  if (!(n >= 0 && n <= max) || n != std::floor(n))
     fail(file,
          what + " " + std::to_string(index) + " has an invalid list length " + number_text(n));
   return static_cast<std::uint64_t>(n);
+}
+
+// Marks a strip restart (-1, or its unsigned 32-bit image) among a strip's indices; never a
+// vertex index, since a file holds at most 2^32 - 1 vertices.
+constexpr std::uint32_t kRestart = 0xffffffffu;
+
+// Appends the triangles of the strips in `idx` (restarts between them): triangle k of a strip
+// v0 v1 v2 ... is (v_k, v_k+1, v_k+2) for even k and (v_k+1, v_k, v_k+2) for odd k, so that all
+// face the same way. Triangles with a repeated corner, which strips use to join, are skipped.
+void add_strips(Arrays& m, const std::vector<std::uint32_t>& idx) {
+  std::size_t run = 0;  // vertices so far in the current strip
+  for (std::size_t j = 0; j < idx.size(); ++j) {
+    if (idx[j] == kRestart) {
+      run = 0;
+      continue;
+    }
+    if (run >= 2) {
+      std::uint32_t a = idx[j - 2], b = idx[j - 1], c = idx[j];
+      if (run % 2) std::swap(a, b);
+      if (a != b && b != c && a != c) m.faces.push_back({a, b, c});
+    }
+    ++run;
+  }
 }
 
 // Values of an element in file order, from either encoding.
@@ -310,35 +334,48 @@ ReadResult read_ply(std::string_view data, const std::string& name) {
         if (colours) m.colors[i] = {float(v[3]), float(v[4]), float(v[5])};
         if (normals) m.normals[i] = {float(v[7]), float(v[8]), float(v[9])};
       }
-    } else if (ename == "face") {
+    } else if (ename == "face" || ename == "tristrips") {
+      const bool strips = ename == "tristrips";
       int list_index = -1;
       for (std::size_t k = 0; k < e.props.size(); ++k)
         if (e.props[k].list &&
             (e.props[k].name == "vertex_indices" || e.props[k].name == "vertex_index"))
           list_index = int(k);
       if (list_index < 0 && e.count > 0)
-        fail(name, "face element has no vertex_indices (or vertex_index) list");
-      m.faces.reserve(m.faces.size() + e.count);
+        fail(name, ename + " element has no vertex_indices (or vertex_index) list");
+      if (!strips) m.faces.reserve(m.faces.size() + e.count);
+      const char* what = strips ? "tristrips" : "face";
       std::vector<std::uint32_t> poly;
       for (std::uint64_t i = 0; i < e.count; ++i) {
         for (std::size_t k = 0; k < e.props.size(); ++k) {
           const Property& p = e.props[k];
           if (!p.list) {
-            src.next(p.type, "face", i);
+            src.next(p.type, what, i);
             continue;
           }
+          const bool indices = int(k) == list_index;
+          // One strip can hold a whole scan; it is bounded by the bytes left, not by 1e6.
+          const double max = strips && indices ? double(src.remaining()) : 1e6;
           auto n = static_cast<std::size_t>(
-              list_length(src.next(p.count_type, "face", i), name, "face", i));
+              list_length(src.next(p.count_type, what, i), name, what, i, max));
           poly.clear();
           for (std::size_t j = 0; j < n; ++j) {
-            double idx = src.next(p.type, "face", i);
-            if (int(k) != list_index) continue;
-            if (idx < 0 || idx != std::floor(idx) || idx > 4294967295.0)
-              fail(name, "face " + std::to_string(i) + ": index " + number_text(idx) +
-                             " is not a vertex index");
+            double idx = src.next(p.type, what, i);
+            if (!indices) continue;
+            if (strips && (idx == -1 || idx == 4294967295.0)) {
+              poly.push_back(kRestart);
+              continue;
+            }
+            if (idx < 0 || idx != std::floor(idx) || idx >= 4294967295.0)
+              fail(name, std::string(what) + " " + std::to_string(i) + ": index " +
+                             number_text(idx) + " is not a vertex index");
             poly.push_back(static_cast<std::uint32_t>(idx));
           }
-          if (int(k) != list_index) continue;
+          if (!indices) continue;
+          if (strips) {
+            add_strips(m, poly);
+            continue;
+          }
           if (n < 3) {
             ++dropped_small;
             continue;

@@ -67,6 +67,11 @@ grep -q "face 0 refers to vertex 9" "$dir/err.txt" || fail "bad index message: $
 [[ $rc -eq 1 ]] && grep -q "cannot open" "$dir/err.txt" || fail "missing file: exit $rc"
 "$fusion" convert "$dir/bowtie.off" "$dir/out.xyz" 2>/dev/null && fail "unknown extension accepted"
 
+# A tristrip PLY converts with its faces (it used to read as a point cloud and write 0 faces).
+printf 'ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\nelement tristrips 1\nproperty list int int vertex_indices\nend_header\n0 0 0\n0 1 0\n1 0 0\n1 1 0\n4 0 1 2 3\n' >"$dir/strips.ply"
+"$fusion" convert "$dir/strips.ply" "$dir/strips.off" 2>"$dir/err.txt" || fail "convert strips: $(cat "$dir/err.txt")"
+"$fusion" mesh-info "$dir/strips.off" | grep -q "4 vertices, 2 faces" || fail "strips lost their faces"
+
 # The Stanford bunny from shared data, when it is there.
 bunny="$(dirname "$0")/../../../shared/data/meshes/stanford-bunny.obj"
 if [[ -f "$bunny" ]]; then

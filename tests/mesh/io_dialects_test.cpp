@@ -50,6 +50,109 @@ std::string error_of(const std::string& data, std::optional<Format> f, const std
   return "(accepted)";
 }
 
+// z of the (unnormalised) normal of face f: the sign says which way it winds seen from +z.
+float winding_z(const Arrays& m, const Triangle& f) {
+  const Vec3f &a = m.positions[f[0]], &b = m.positions[f[1]], &c = m.positions[f[2]];
+  return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
+}
+
+// Six vertices in two rows in the z = 0 plane: 0 (0,0) 1 (0,1) 2 (1,0) 3 (1,1) 4 (2,0) 5 (2,1).
+const char* kStripVertices = "0 0 0\n0 1 0\n1 0 0\n1 1 0\n2 0 0\n2 1 0\n";
+
+std::string strip_header(const char* format, const char* index_type, std::size_t vertices) {
+  return std::string("ply\nformat ") + format + " 1.0\nelement vertex " + std::to_string(vertices) +
+         "\nproperty float x\nproperty float y\nproperty float z\n"
+         "element tristrips 1\nproperty list int " +
+         index_type + " vertex_indices\nend_header\n";
+}
+
+TEST(PlyDialects, AsciiTristripsRestartAlternateAndSkipDegenerates) {
+  // Strip 0 1 2 3, a restart, then 2 3 4 4 5 whose last two triangles repeat vertex 4.
+  std::string f = strip_header("ascii", "int", 6) + kStripVertices + "10 0 1 2 3 -1 2 3 4 4 5\n";
+  ReadResult r = read_mesh(f, std::nullopt, "strips.ply");
+  EXPECT_EQ(r.mesh.faces, (std::vector<Triangle>{{0, 1, 2}, {2, 1, 3}, {2, 3, 4}}));
+  // One strip over all six vertices: four triangles, all wound the same way.
+  std::string g = strip_header("ascii", "int", 6) + kStripVertices + "6 0 1 2 3 4 5\n";
+  ReadResult s = read_mesh(g, std::nullopt, "strip.ply");
+  ASSERT_EQ(s.mesh.faces.size(), 4u);
+  for (const Triangle& t : s.mesh.faces) EXPECT_LT(winding_z(s.mesh, t), 0.0f);
+}
+
+TEST(PlyDialects, BinaryTristripsInBothByteOrders) {
+  for (bool big : {false, true}) {
+    Bytes b{big, strip_header(big ? "binary_big_endian" : "binary_little_endian", "uint", 6)};
+    const float xy[6][2] = {{0, 0}, {0, 1}, {1, 0}, {1, 1}, {2, 0}, {2, 1}};
+    for (const auto& p : xy) b.put(p[0]).put(p[1]).put(0.0f);
+    // An unsigned index type writes the restart -1 as 4294967295.
+    const std::uint32_t idx[] = {0, 1, 2, 3, 0xffffffffu, 2, 3, 4, 5};
+    b.put(std::int32_t(9));
+    for (std::uint32_t i : idx) b.put(i);
+    ReadResult r = read_mesh(b.s, std::nullopt, big ? "be.ply" : "le.ply");
+    EXPECT_EQ(r.mesh.faces, (std::vector<Triangle>{{0, 1, 2}, {2, 1, 3}, {2, 3, 4}, {4, 3, 5}}))
+        << (big ? "big endian" : "little endian");
+  }
+}
+
+TEST(PlyDialects, OneLongStripLikeAScan) {
+  // A 2 x 20000 grid as one strip of 40000 indices (a scan's strip far exceeds the 1e6-free
+  // list lengths of faces): 39998 triangles.
+  const std::uint32_t columns = 20000;
+  Bytes b{false, strip_header("binary_little_endian", "int", 2 * columns)};
+  for (std::uint32_t c = 0; c < columns; ++c)
+    for (float y : {0.0f, 1.0f}) b.put(float(c)).put(y).put(0.0f);
+  b.put(std::int32_t(2 * columns));
+  for (std::uint32_t i = 0; i < 2 * columns; ++i) b.put(std::int32_t(i));
+  ReadResult r = read_mesh(b.s, std::nullopt, "scan.ply");
+  EXPECT_EQ(r.mesh.positions.size(), 40000u);
+  EXPECT_EQ(r.mesh.faces.size(), 39998u);
+}
+
+TEST(PlyDialects, VertexIndexOrIndicesAndColourTypes) {
+  // uchar, ushort and float colours; face lists named either way; big-endian ushort colours.
+  const std::string head =
+      "ply\nformat ascii 1.0\nelement vertex 3\n"
+      "property float x\nproperty float y\nproperty float z\n";
+  const std::string tail = "element face 1\nproperty list uchar int ";
+  struct Case {
+    const char* type;
+    const char* list_name;
+    const char* values;
+    float expected_red;
+  } cases[] = {{"uchar", "vertex_indices", "51", 0.2f},
+               {"ushort", "vertex_index", "32768", 32768.0f / 65535.0f},
+               {"float", "vertex_indices", "0.25", 0.25f}};
+  for (const Case& c : cases) {
+    std::string t = std::string(c.type);
+    std::string f = head + "property " + t + " red\nproperty " + t + " green\nproperty " + t +
+                    " blue\n" + tail + c.list_name + "\nend_header\n";
+    for (int i = 0; i < 3; ++i)
+      f += std::to_string(i) + " " + std::to_string(i == 2) + " 0 " + c.values + " 0 0\n";
+    f += "3 0 1 2\n";
+    ReadResult r = read_mesh(f, std::nullopt, "colours.ply");
+    ASSERT_EQ(r.mesh.faces.size(), 1u) << c.type << " " << c.list_name;
+    ASSERT_TRUE(r.mesh.has_colors()) << c.type;
+    EXPECT_FLOAT_EQ(r.mesh.colors[2][0], c.expected_red) << c.type;
+  }
+  Bytes b{true,
+          "ply\nformat binary_big_endian 1.0\nelement vertex 3\nproperty float x\n"
+          "property float y\nproperty float z\nproperty ushort red\nproperty ushort green\n"
+          "property ushort blue\nelement face 1\nproperty list uchar int vertex_index\n"
+          "end_header\n"};
+  for (int i = 0; i < 3; ++i)
+    b.put(float(i))
+        .put(float(i == 2))
+        .put(0.0f)
+        .put(std::uint16_t(65535))
+        .put(std::uint16_t(0))
+        .put(std::uint16_t(13107));
+  b.s += char(3);
+  b.put(std::int32_t(0)).put(std::int32_t(1)).put(std::int32_t(2));
+  ReadResult r = read_mesh(b.s, std::nullopt, "be16.ply");
+  EXPECT_EQ(r.mesh.faces, (std::vector<Triangle>{{0, 1, 2}}));
+  EXPECT_FLOAT_EQ(r.mesh.colors[1][0], 1.0f);
+  EXPECT_FLOAT_EQ(r.mesh.colors[1][2], 0.2f);
+}
+
 TEST(MessageText, IntegersAsIntegersAndGarbageEscaped) {
   // A binary face list whose uint count reads 4294967295.
   Bytes b{false,
