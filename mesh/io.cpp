@@ -39,15 +39,33 @@ std::optional<Format> format_from_extension(const std::filesystem::path& path) {
   return std::nullopt;
 }
 
+namespace {
+
+// Binary STL has no magic: its size, 84 + 50 bytes per triangle counted at byte 80, tells it.
+bool binary_stl_size(std::string_view data) {
+  if (data.size() < 84) return false;
+  std::uint32_t n;
+  std::memcpy(&n, data.data() + 80, 4);
+  return 84 + 50ull * n == data.size();
+}
+
+// The text without a leading UTF-8 byte order mark; a binary STL (whose 80-byte header may start
+// with anything) is left whole.
+std::string_view without_bom(std::string_view data) {
+  if (data.substr(0, detail::kUtf8Bom.size()) == detail::kUtf8Bom && !binary_stl_size(data))
+    data.remove_prefix(detail::kUtf8Bom.size());
+  return data;
+}
+
+}  // namespace
+
 std::optional<Format> sniff_format(std::string_view head) {
+  const std::string_view raw = head;
+  head = without_bom(head);
   auto starts = [&](std::string_view s) { return head.substr(0, s.size()) == s; };
   if (starts("ply\n") || starts("ply\r\n")) return Format::Ply;
   if (starts("glTF")) return Format::Glb;
-  if (head.size() >= 84) {
-    std::uint32_t n;
-    std::memcpy(&n, head.data() + 80, 4);
-    if (84 + 50ull * n == head.size()) return Format::Stl;
-  }
+  if (binary_stl_size(raw)) return Format::Stl;
   // First token of the first non-comment line.
   detail::Lines lines(head.substr(0, 4096), "");
   std::string_view line, tok;
@@ -103,6 +121,7 @@ void validate(const Arrays& m, const std::string& name) {
 
 ReadResult read_mesh(std::string_view data, std::optional<Format> format, const std::string& name) {
   if (data.empty()) detail::fail(name, "empty file");
+  data = without_bom(data);
   if (!format) format = sniff_format(data);
   if (!format) detail::fail(name, "unrecognised mesh format (expected PLY, OFF, OBJ or STL)");
   ReadResult r;

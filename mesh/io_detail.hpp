@@ -54,6 +54,9 @@ inline std::string number_text(double v) {
   return std::string(buf, p);
 }
 
+/// The UTF-8 byte order mark some Windows tools put before text.
+inline constexpr std::string_view kUtf8Bom = "\xEF\xBB\xBF";
+
 inline bool is_space(char c) {
   return c == ' ' || c == '\t' || c == '\r' || c == '\n' || c == '\f' || c == '\v';
 }

@@ -27,6 +27,8 @@ namespace {
 
 namespace fs = std::filesystem;
 
+const std::string kBom = "\xEF\xBB\xBF";
+
 // Binary values in either byte order.
 struct Bytes {
   bool big = false;
@@ -151,6 +153,44 @@ TEST(PlyDialects, VertexIndexOrIndicesAndColourTypes) {
   EXPECT_EQ(r.mesh.faces, (std::vector<Triangle>{{0, 1, 2}}));
   EXPECT_FLOAT_EQ(r.mesh.colors[1][0], 1.0f);
   EXPECT_FLOAT_EQ(r.mesh.colors[1][2], 0.2f);
+}
+
+TEST(StlDialects, BinaryTwoTrianglesWelded) {
+  Bytes b{false, std::string(80, ' ')};
+  b.s.replace(0, 3, kBom);  // a header that starts like a BOM is still a binary header
+  b.put(std::uint32_t(2));
+  const float tris[2][9] = {{0, 0, 0, 1, 0, 0, 0, 1, 0}, {1, 0, 0, 1, 1, 0, 0, 1, 0}};
+  for (const auto& t : tris) {
+    b.put(0.0f).put(0.0f).put(1.0f);
+    for (float v : t) b.put(v);
+    b.put(std::uint16_t(0));
+  }
+  ReadResult r = read_mesh(b.s, std::nullopt, "two.stl");
+  EXPECT_EQ(r.mesh.positions.size(), 4u);
+  EXPECT_EQ(r.mesh.faces, (std::vector<Triangle>{{0, 1, 2}, {1, 3, 2}}));
+}
+
+TEST(BomDialects, EveryTextFormatSkipsIt) {
+  const std::string obj = "v 5 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n";
+  ReadResult o = read_mesh(kBom + obj, std::nullopt, "bom.obj");
+  ASSERT_EQ(o.mesh.positions.size(), 3u);
+  EXPECT_EQ(o.mesh.positions[0], (Vec3f{5, 0, 0}));
+  EXPECT_EQ(o.mesh.faces, (std::vector<Triangle>{{0, 1, 2}}));
+  const std::string off = "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
+  const std::string stl =
+      "solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex 0 1 0\n"
+      "endloop\nendfacet\nendsolid x\n";
+  const std::string ply =
+      "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+      "property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
+      "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
+  for (const std::string* text : {&off, &stl, &ply}) {
+    for (std::optional<Format> f : {std::optional<Format>(), sniff_format(*text)}) {
+      ReadResult r = read_mesh(kBom + *text, f, "bom");
+      EXPECT_EQ(r.mesh.positions.size(), 3u) << text->substr(0, 5);
+      EXPECT_EQ(r.mesh.faces.size(), 1u) << text->substr(0, 5);
+    }
+  }
 }
 
 TEST(MessageText, IntegersAsIntegersAndGarbageEscaped) {
