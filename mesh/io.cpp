@@ -57,6 +57,19 @@ std::string_view without_bom(std::string_view data) {
   return data;
 }
 
+// OFF without its optional keyword starts with "vertices faces [edges]".
+bool counts_line(std::string_view line) {
+  detail::Tokens t(line);
+  std::string_view tok;
+  int n = 0;
+  std::uint64_t v;
+  while (t.next(tok)) {
+    if (!detail::parse(tok, v)) return false;
+    ++n;
+  }
+  return n == 2 || n == 3;
+}
+
 }  // namespace
 
 std::optional<Format> sniff_format(std::string_view head) {
@@ -78,7 +91,7 @@ std::optional<Format> sniff_format(std::string_view head) {
     if (k.substr(0, 2) == "ST") k.remove_prefix(2);
     if (!k.empty() && k.front() == 'C') k.remove_prefix(1);
     if (!k.empty() && k.front() == 'N') k.remove_prefix(1);
-    if (k == "OFF") return Format::Off;
+    if (k == "OFF" || counts_line(line)) return Format::Off;
     if (tok == "v" || tok == "vn" || tok == "vt" || tok == "f" || tok == "o" || tok == "g" ||
         tok == "mtllib" || tok == "usemtl" || tok == "s")
       return Format::Obj;

@@ -1,6 +1,7 @@
 // OFF and its variants with the header keyword [ST][C][N]OFF: per-vertex normals (N) and colours
 // (C: r g b [a], integers 0-255 or floats 0-1). Polygons are triangulated; face colours are
-// ignored. COFF is what the thesis's tools write.
+// ignored. COFF is what the thesis's tools write. The keyword is optional: a file may start
+// with the counts line directly (plain OFF then).
 
 #include <algorithm>
 #include <vector>
@@ -29,19 +30,22 @@ ReadResult read_off(std::string_view data, const std::string& name) {
   std::string_view line;
   if (!content_line(lines, line)) fail(name, "empty file");
   Tokens head(line);
-  std::string_view kw;
+  std::string_view kw, tok;
   head.next(kw);
-  std::string_view k = kw;
-  if (k.size() >= 2 && k.substr(0, 2) == "ST") k.remove_prefix(2);
+  std::uint64_t first_count;
+  const bool keyword = !parse(kw, first_count);
   bool colours = false, normals = false;
-  if (!k.empty() && k.front() == 'C') colours = true, k.remove_prefix(1);
-  if (!k.empty() && k.front() == 'N') normals = true, k.remove_prefix(1);
-  if (k != "OFF") fail(name, "not an OFF file (first keyword " + quote(kw) + ")");
+  if (keyword) {
+    std::string_view k = kw;
+    if (k.size() >= 2 && k.substr(0, 2) == "ST") k.remove_prefix(2);
+    if (!k.empty() && k.front() == 'C') colours = true, k.remove_prefix(1);
+    if (!k.empty() && k.front() == 'N') normals = true, k.remove_prefix(1);
+    if (k != "OFF") fail(name, "not an OFF file (first keyword " + quote(kw) + ")");
+  }
 
-  // Counts may follow the keyword on the same line.
-  std::string_view counts_text = head.rest();
+  // Counts may follow the keyword on the same line, or be the first line themselves.
+  std::string_view counts_text = keyword ? head.rest() : line;
   Tokens probe(counts_text);
-  std::string_view tok;
   if (!probe.next(tok)) {
     if (!content_line(lines, line)) fail(name, "truncated: no vertex and face counts");
     counts_text = line;

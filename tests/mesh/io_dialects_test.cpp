@@ -170,6 +170,26 @@ TEST(StlDialects, BinaryTwoTrianglesWelded) {
   EXPECT_EQ(r.mesh.faces, (std::vector<Triangle>{{0, 1, 2}, {1, 3, 2}}));
 }
 
+TEST(OffDialects, CoffWithAlphaAndOffWithoutKeyword) {
+  ReadResult coff =
+      read_mesh("COFF\n3 1 0\n0 0 0 255 0 0 128\n1 0 0 0 255 0 0\n0 1 0 0 0 51 255\n3 0 1 2\n",
+                std::nullopt, "alpha.coff");
+  ASSERT_TRUE(coff.mesh.has_colors());
+  EXPECT_FLOAT_EQ(coff.mesh.colors[0][0], 1.0f);
+  EXPECT_FLOAT_EQ(coff.mesh.colors[2][2], 0.2f);
+  const std::string bare = "4 2 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n3 0 1 2\n3 0 2 3\n";
+  for (std::optional<Format> f : {std::optional<Format>(), std::optional<Format>(Format::Off)}) {
+    ReadResult r = read_mesh(bare, f, "bare.off");
+    EXPECT_EQ(r.format, Format::Off);
+    EXPECT_EQ(r.mesh.positions.size(), 4u);
+    EXPECT_EQ(r.mesh.faces, (std::vector<Triangle>{{0, 1, 2}, {0, 2, 3}}));
+  }
+  // Two counts only (no edge count), after a comment.
+  EXPECT_EQ(read_mesh("# tool\n3 1\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n", Format::Off, "two.off")
+                .mesh.faces.size(),
+            1u);
+}
+
 TEST(BomDialects, EveryTextFormatSkipsIt) {
   const std::string obj = "v 5 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n";
   ReadResult o = read_mesh(kBom + obj, std::nullopt, "bom.obj");
