@@ -1,5 +1,7 @@
 // STL, ascii and binary. STL stores each triangle with its own three corners; the reader welds
 // corners at bit-identical positions (+0 and -0 are one) so the mesh is indexed and connected.
+// An ascii file may hold several "solid ... endsolid" blocks (one per part, as CAD tools export
+// assemblies): all are read into one mesh.
 
 #include <cstring>
 #include <unordered_map>
@@ -88,11 +90,20 @@ ReadResult read_stl(std::string_view data, const std::string& name) {
   Welder weld(m, 1024);
   std::uint32_t corners[3];
   int corner = 0;
-  bool in_facet = false, ended = false;
+  bool in_solid = true, in_facet = false;
+  std::size_t solids = 1;
   while (lines.next(line)) {
     Tokens t(line);
     if (!t.next(tok)) continue;
-    if (tok == "facet") {
+    if (!in_solid) {
+      if (tok != "solid") {
+        out.warnings.push_back("text after the last 'endsolid' ignored (line " +
+                               std::to_string(lines.number()) + ": " + quote(line) + ")");
+        break;
+      }
+      in_solid = true;
+      ++solids;
+    } else if (tok == "facet") {
       if (in_facet) lines.fail("'facet' inside a facet");
       in_facet = true;
       corner = 0;
@@ -110,15 +121,15 @@ ReadResult read_stl(std::string_view data, const std::string& name) {
       m.faces.push_back({corners[0], corners[1], corners[2]});
       in_facet = false;
     } else if (tok == "endsolid") {
-      ended = true;
-      break;
+      if (in_facet) lines.fail("'endsolid' inside a facet");
+      in_solid = false;
     } else if (tok != "outer" && tok != "endloop") {
       lines.fail("unexpected " + quote(tok));
     }
   }
-  if (in_facet || !ended)
-    fail(name,
-         "truncated: no 'endsolid' (facet " + std::to_string(m.faces.size()) + " incomplete)");
+  if (in_solid)
+    fail(name, "truncated: no 'endsolid' (solid " + std::to_string(solids) + ", facet " +
+                   std::to_string(m.faces.size()) + (in_facet ? " incomplete)" : ")"));
   return out;
 }
 

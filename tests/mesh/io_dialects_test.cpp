@@ -155,6 +155,24 @@ TEST(PlyDialects, VertexIndexOrIndicesAndColourTypes) {
   EXPECT_FLOAT_EQ(r.mesh.colors[1][2], 0.2f);
 }
 
+TEST(StlDialects, SeveralSolidsAreAllRead) {
+  const std::string facet = "facet normal 0 0 1\n outer loop\n";
+  std::string f = "solid part_a\n" + facet +
+                  "  vertex 0 0 0\n  vertex 1 0 0\n  vertex 0 1 0\n endloop\nendfacet\n"
+                  "endsolid part_a\n\nsolid part_b\n" +
+                  facet + "  vertex 1 0 0\n  vertex 1 1 0\n  vertex 0 1 0\n endloop\nendfacet\n" +
+                  facet +
+                  "  vertex 5 5 5\n  vertex 6 5 5\n  vertex 5 6 5\n endloop\nendfacet\n"
+                  "endsolid part_b\n";
+  ReadResult r = read_mesh(f, std::nullopt, "assembly.stl");
+  EXPECT_EQ(r.mesh.faces.size(), 3u);
+  EXPECT_EQ(r.mesh.positions.size(), 7u);  // the first two solids share an edge: welded
+  EXPECT_TRUE(r.warnings.empty());
+  // A second solid left open is a truncated file, named as such.
+  EXPECT_NE(error_of(f + "solid part_c\n" + facet, std::nullopt, "open.stl").find("solid 3"),
+            std::string::npos);
+}
+
 TEST(StlDialects, BinaryTwoTrianglesWelded) {
   Bytes b{false, std::string(80, ' ')};
   b.s.replace(0, 3, kBom);  // a header that starts like a BOM is still a binary header
