@@ -1,6 +1,7 @@
 // Wavefront OBJ: v x y z [w] or v x y z r g b (the common colour extension), vn, f with v, v/vt,
-// v//vn or v/vt/vn corners and negative (relative) indices; polygons triangulated; groups,
-// materials, texture coordinates, lines and points ignored.
+// v//vn or v/vt/vn corners and negative (relative) indices; polygons triangulated, faces with
+// fewer than 3 corners skipped with a warning (as PLY and OFF do); a line ending in '\' goes on
+// on the next; groups, materials, texture coordinates, lines and points ignored.
 
 #include <vector>
 
@@ -15,10 +16,22 @@ ReadResult read_obj(std::string_view data, const std::string& name) {
   Arrays& m = out.mesh;
   std::vector<Vec3f> colours, vn;
   std::vector<std::int64_t> normal_of;  // vn index per vertex, -1 unset
-  std::size_t coloured = 0, triangulated = 0, skipped_elements = 0;
+  std::size_t coloured = 0, too_small = 0, triangulated = 0, skipped_elements = 0;
   std::vector<std::uint32_t> poly;
+  std::string joined;  // a statement continued over several lines
   std::string_view line, kw, tok;
   while (lines.next(line)) {
+    if (!line.empty() && line.back() == '\\') {
+      joined.clear();
+      bool more = true;
+      while (more) {
+        more = !line.empty() && line.back() == '\\';
+        joined.append(line.substr(0, line.size() - (more ? 1 : 0)));
+        joined += ' ';
+        if (more && !lines.next(line)) break;
+      }
+      line = joined;
+    }
     Tokens t(line);
     if (!t.next(kw) || kw.front() == '#') continue;
     if (kw == "v") {
@@ -66,7 +79,10 @@ ReadResult read_obj(std::string_view data, const std::string& name) {
           }
         }
       }
-      if (poly.size() < 3) lines.fail("face with fewer than 3 vertices");
+      if (poly.size() < 3) {
+        ++too_small;
+        continue;
+      }
       if (poly.size() > 3) ++triangulated;
       add_polygon(m, poly.data(), poly.size());
     } else if (kw == "l" || kw == "p") {
@@ -89,7 +105,7 @@ ReadResult read_obj(std::string_view data, const std::string& name) {
       for (std::size_t i = 0; i < m.positions.size(); ++i) m.normals[i] = vn[normal_of[i]];
     }
   }
-  polygon_warnings(out, 0, triangulated);
+  polygon_warnings(out, too_small, triangulated);
   if (skipped_elements)
     out.warnings.push_back(std::to_string(skipped_elements) + " line/point elements skipped");
   return out;

@@ -52,6 +52,11 @@ std::string error_of(const std::string& data, std::optional<Format> f, const std
   return "(accepted)";
 }
 
+bool has_warning(const ReadResult& r, const std::string& needle) {
+  return std::any_of(r.warnings.begin(), r.warnings.end(),
+                     [&](const std::string& w) { return w.find(needle) != std::string::npos; });
+}
+
 // z of the (unnormalised) normal of face f: the sign says which way it winds seen from +z.
 float winding_z(const Arrays& m, const Triangle& f) {
   const Vec3f &a = m.positions[f[0]], &b = m.positions[f[1]], &c = m.positions[f[2]];
@@ -153,6 +158,37 @@ TEST(PlyDialects, VertexIndexOrIndicesAndColourTypes) {
   EXPECT_EQ(r.mesh.faces, (std::vector<Triangle>{{0, 1, 2}}));
   EXPECT_FLOAT_EQ(r.mesh.colors[1][0], 1.0f);
   EXPECT_FLOAT_EQ(r.mesh.colors[1][2], 0.2f);
+}
+
+TEST(ObjDialects, MaterialsGroupsNegativeIndicesAndContinuations) {
+  const std::string f =
+      "mtllib scan.mtl\ng part1\nusemtl red\nv 0 0 0\nv 1 0 0\nv 1 1 0\nvt 0 0\nvt 1 0\n"
+      "vt 1 1\nvn 0 0 1\ns 1\nf 1/1/1 2/2/1 3/3/1\ng part2\nusemtl blue\nv 0 1 0\n"
+      "f -4/1 -2/3 -1/1\no other\nv 2 0 0 \\\n  \nf 2 5 \\\n 3\n";
+  ReadResult r = read_mesh(f, std::nullopt, "parts.obj");
+  EXPECT_EQ(r.mesh.positions.size(), 5u);
+  EXPECT_EQ(r.mesh.faces, (std::vector<Triangle>{{0, 1, 2}, {0, 2, 3}, {1, 4, 2}}));
+  EXPECT_EQ(r.mesh.positions[4], (Vec3f{2, 0, 0}));
+  // A continuation inside a vertex: "v 1 \\\n 2 3" is one vertex at (1, 2, 3).
+  ReadResult c = read_mesh("v 1 \\\n2 3\nv 0 0 0\nv 0 1 0\nf 1 2 3\n", Format::Obj, "cont.obj");
+  ASSERT_EQ(c.mesh.positions.size(), 3u);
+  EXPECT_EQ(c.mesh.positions[0], (Vec3f{1, 2, 3}));
+}
+
+TEST(ObjDialects, FacesWithTwoCornersAreSkippedLikePlyAndOff) {
+  const std::string expected = "1 faces with fewer than 3 vertices skipped";
+  ReadResult obj = read_mesh("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2\nf 1 2 3\n", Format::Obj, "a.obj");
+  ReadResult off =
+      read_mesh("OFF\n3 2 0\n0 0 0\n1 0 0\n0 1 0\n2 0 1\n3 0 1 2\n", std::nullopt, "a.off");
+  ReadResult ply = read_mesh(
+      "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+      "property float z\nelement face 2\nproperty list uchar int vertex_indices\nend_header\n"
+      "0 0 0\n1 0 0\n0 1 0\n2 0 1\n3 0 1 2\n",
+      std::nullopt, "a.ply");
+  for (const ReadResult* r : {&obj, &off, &ply}) {
+    EXPECT_EQ(r->mesh.faces, (std::vector<Triangle>{{0, 1, 2}})) << format_name(r->format);
+    EXPECT_TRUE(has_warning(*r, expected)) << format_name(r->format);
+  }
 }
 
 TEST(StlDialects, SeveralSolidsAreAllRead) {
