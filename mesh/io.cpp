@@ -1,5 +1,7 @@
 #include "mesh/io.hpp"
 
+#include <fcntl.h>
+#include <sys/stat.h>
 #include <unistd.h>
 #include <cctype>
 #include <cmath>
@@ -159,12 +161,61 @@ ReadResult read_mesh(std::string_view data, std::optional<Format> format, const 
   return r;
 }
 
+namespace {
+
+const char* file_kind(mode_t mode) {
+  if (S_ISDIR(mode)) return "a directory";
+  if (S_ISFIFO(mode)) return "a named pipe (FIFO)";
+  if (S_ISCHR(mode)) return "a character device";
+  if (S_ISBLK(mode)) return "a block device";
+  if (S_ISSOCK(mode)) return "a socket";
+  return "not a regular file";
+}
+
+// Closes a file descriptor on every path out.
+struct Fd {
+  int fd = -1;
+  ~Fd() {
+    if (fd >= 0) ::close(fd);
+  }
+};
+
+// The whole of a regular file of at most kMaxMeshFileBytes. The file is opened without blocking
+// (a FIFO would wait for a writer forever) and checked through its descriptor, so what is read is
+// what was checked.
+std::string read_regular_file(const std::filesystem::path& path) {
+  const std::string name = path.string();
+  Fd f;
+  f.fd = ::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_CLOEXEC);
+  if (f.fd < 0) detail::fail(name, "cannot open: " + std::string(std::strerror(errno)));
+  struct stat st {};
+  if (::fstat(f.fd, &st) != 0)
+    detail::fail(name, "cannot stat: " + std::string(std::strerror(errno)));
+  if (!S_ISREG(st.st_mode))
+    detail::fail(name, std::string("is ") + file_kind(st.st_mode) + ", not a mesh file");
+  const auto size = static_cast<std::uint64_t>(st.st_size);
+  if (size > kMaxMeshFileBytes)
+    detail::fail(name, "is " + std::to_string(size) + " bytes, more than the " +
+                           std::to_string(kMaxMeshFileBytes >> 30) + " GiB a mesh file may have");
+  ::fcntl(f.fd, F_SETFL, ::fcntl(f.fd, F_GETFL) & ~O_NONBLOCK);
+  std::string data(static_cast<std::size_t>(size), '\0');
+  std::size_t got = 0;
+  while (got < data.size()) {
+    const ssize_t n = ::read(f.fd, data.data() + got, data.size() - got);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) detail::fail(name, "read error: " + std::string(std::strerror(errno)));
+    if (n == 0) break;  // shrank while being read: what is there is read, and checked as usual
+    got += static_cast<std::size_t>(n);
+  }
+  data.resize(got);
+  return data;
+}
+
+}  // namespace
+
 ReadResult read_mesh(const std::filesystem::path& path) {
   const std::string name = path.string();
-  std::ifstream in(path, std::ios::binary);
-  if (!in) detail::fail(name, "cannot open: " + std::string(std::strerror(errno)));
-  std::string data((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  if (in.bad()) detail::fail(name, "read error");
+  const std::string data = read_regular_file(path);
   auto ext = format_from_extension(path);
   if (ext && *ext != Format::Glb) {
     // A wrong extension is common (an OFF saved as .ply); trust the content when it is clear.

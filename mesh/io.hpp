@@ -42,7 +42,13 @@ struct ReadResult {
 /// Reads `data` (the whole file) in `format`, or in the sniffed format when unset. `name` is used
 /// in messages.
 ReadResult read_mesh(std::string_view data, std::optional<Format> format, const std::string& name);
-/// Reads a file; the format comes from the extension, else from the content.
+/// Largest mesh file read_mesh reads (4 GiB); bigger ones are refused before reading.
+inline constexpr std::uint64_t kMaxMeshFileBytes = std::uint64_t{4} << 30;
+
+/// Reads a file; the format comes from the extension, else from the content. Anything but a
+/// regular file (a directory, a FIFO, a device such as /dev/zero) is refused by name, before
+/// reading; so is a file over kMaxMeshFileBytes. A leading UTF-8 byte order mark is skipped, here
+/// and in the overload above.
 ReadResult read_mesh(const std::filesystem::path& path);
 
 struct WriteOptions {

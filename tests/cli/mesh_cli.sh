@@ -67,6 +67,19 @@ grep -q "face 0 refers to vertex 9" "$dir/err.txt" || fail "bad index message: $
 [[ $rc -eq 1 ]] && grep -q "cannot open" "$dir/err.txt" || fail "missing file: exit $rc"
 "$fusion" convert "$dir/bowtie.off" "$dir/out.xyz" 2>/dev/null && fail "unknown extension accepted"
 
+# Paths that are not mesh files are refused by name and at once: a directory, a FIFO (which
+# used to block forever), a device (/dev/zero used to run out of memory).
+mkdir "$dir/adir.ply"
+"$fusion" mesh-info "$dir/adir.ply" 2>"$dir/err.txt"; rc=$?
+[[ $rc -eq 1 ]] && grep -q "adir.ply: is a directory" "$dir/err.txt" || fail "directory: exit $rc $(cat "$dir/err.txt")"
+mkfifo "$dir/pipe.obj"
+timeout 10 "$fusion" mesh-info "$dir/pipe.obj" 2>"$dir/err.txt"; rc=$?
+[[ $rc -eq 1 ]] && grep -q "pipe.obj: is a named pipe (FIFO)" "$dir/err.txt" || fail "fifo: exit $rc $(cat "$dir/err.txt")"
+if [[ -c /dev/zero ]]; then
+  timeout 10 "$fusion" convert /dev/zero "$dir/zero.ply" 2>"$dir/err.txt"; rc=$?
+  [[ $rc -eq 1 ]] && grep -q "/dev/zero: is a character device" "$dir/err.txt" || fail "/dev/zero: exit $rc $(cat "$dir/err.txt")"
+fi
+
 # A tristrip PLY converts with its faces (it used to read as a point cloud and write 0 faces).
 printf 'ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\nelement tristrips 1\nproperty list int int vertex_indices\nend_header\n0 0 0\n0 1 0\n1 0 0\n1 1 0\n4 0 1 2 3\n' >"$dir/strips.ply"
 "$fusion" convert "$dir/strips.ply" "$dir/strips.off" 2>"$dir/err.txt" || fail "convert strips: $(cat "$dir/err.txt")"

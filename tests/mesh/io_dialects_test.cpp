@@ -294,5 +294,58 @@ TEST(MessageText, IntegersAsIntegersAndGarbageEscaped) {
   EXPECT_TRUE(std::all_of(g.begin(), g.end(), [](char c) { return c >= 0x20 && c < 0x7f; }));
 }
 
+class PathChecks : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir = fs::temp_directory_path() / ("fusion-dialects-" + std::to_string(::getpid()));
+    fs::create_directories(dir);
+  }
+  void TearDown() override { fs::remove_all(dir); }
+  std::string error_of_path(const fs::path& p) {
+    try {
+      read_mesh(p);
+    } catch (const FormatError& e) {
+      return e.what();
+    }
+    return "(accepted)";
+  }
+  fs::path dir;
+};
+
+TEST_F(PathChecks, DirectoryFifoDeviceAndHugeFileAreRefusedByName) {
+  fs::create_directory(dir / "dir.ply");
+  std::string d = error_of_path(dir / "dir.ply");
+  EXPECT_NE(d.find((dir / "dir.ply").string() + ": is a directory"), std::string::npos) << d;
+
+  // A FIFO with no writer: refused at once, not waited on. Should the read block, a writer
+  // opening and closing it after 3 s lets it end, so the test fails instead of hanging.
+  const fs::path fifo = dir / "pipe.obj";
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  std::atomic<bool> done{false};
+  std::thread unblock([&] {
+    for (int i = 0; i < 30 && !done; ++i)
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    if (!done) ::close(::open(fifo.c_str(), O_RDWR));
+  });
+  auto t0 = std::chrono::steady_clock::now();
+  std::string p = error_of_path(fifo);
+  done = true;
+  unblock.join();
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 1.0);
+  EXPECT_NE(p.find("is a named pipe (FIFO)"), std::string::npos) << p;
+
+  if (fs::exists("/dev/zero")) {
+    std::string z = error_of_path("/dev/zero");
+    EXPECT_NE(z.find("/dev/zero: is a character device"), std::string::npos) << z;
+  }
+
+  // A sparse file one byte over the limit: refused from its size, nothing read.
+  const fs::path huge = dir / "huge.ply";
+  { std::ofstream(huge).put('p'); }
+  fs::resize_file(huge, kMaxMeshFileBytes + 1);
+  std::string h = error_of_path(huge);
+  EXPECT_NE(h.find("is 4294967297 bytes, more than the 4 GiB"), std::string::npos) << h;
+}
+
 }  // namespace
 }  // namespace fusion::mesh
