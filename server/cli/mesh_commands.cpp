@@ -146,9 +146,15 @@ int run_convert(int argc, char** argv) {
   if (a.has("--repair")) {
     if (m.faces.empty()) throw std::invalid_argument(in + ": a point cloud has nothing to repair");
     mesh::RepairReport rep;
+    const std::size_t faces_read = m.faces.size();
     m = mesh::repair(m, &rep);
     for (const auto& c : rep.changes()) std::cerr << "repair: " << c << "\n";
     if (!rep.changed()) std::cerr << "repair: nothing to change\n";
+    // Every face degenerate or duplicate: an empty file would look like a successful repair.
+    if (m.faces.empty())
+      throw std::invalid_argument(
+          in + ": --repair left no faces (all " + std::to_string(faces_read) +
+          " were degenerate, duplicates or unfixable); " + out + " not written");
   } else if (!report.clean() && !m.faces.empty()) {
     if (a.has("--strict")) {
       std::string msg = in + " is not clean (--strict):";

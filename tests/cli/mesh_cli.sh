@@ -80,6 +80,12 @@ if [[ -c /dev/zero ]]; then
   [[ $rc -eq 1 ]] && grep -q "/dev/zero: is a character device" "$dir/err.txt" || fail "/dev/zero: exit $rc $(cat "$dir/err.txt")"
 fi
 
+# --repair that leaves no faces refuses instead of writing an empty mesh with exit 0.
+printf 'OFF\n3 2 0\n0 0 0\n1 0 0\n0 1 0\n3 0 0 1\n3 1 2 2\n' >"$dir/degenerate.off"
+"$fusion" convert "$dir/degenerate.off" "$dir/nothing.ply" --repair 2>"$dir/err.txt"; rc=$?
+[[ $rc -eq 1 ]] && grep -q "left no faces (all 2 were" "$dir/err.txt" || fail "empty repair: exit $rc $(cat "$dir/err.txt")"
+[[ ! -e "$dir/nothing.ply" ]] || fail "--repair wrote an empty mesh"
+
 # A tristrip PLY converts with its faces (it used to read as a point cloud and write 0 faces).
 printf 'ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\nelement tristrips 1\nproperty list int int vertex_indices\nend_header\n0 0 0\n0 1 0\n1 0 0\n1 1 0\n4 0 1 2 3\n' >"$dir/strips.ply"
 "$fusion" convert "$dir/strips.ply" "$dir/strips.off" 2>"$dir/err.txt" || fail "convert strips: $(cat "$dir/err.txt")"
