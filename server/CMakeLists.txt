@@ -1,6 +1,7 @@
 # server/ingest: dataset readers and image codecs.
 add_library(fusion_ingest STATIC
   ingest/image.cpp
+  ingest/image_encode.cpp
   ingest/tum.cpp
   ingest/seven_scenes.cpp
   ingest/open_dataset.cpp)
