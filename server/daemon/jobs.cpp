@@ -68,16 +68,11 @@ proto::Frame StoreFrameSource::frame(std::size_t i) const {
     for (std::size_t i = 0; i < f.depth.size(); ++i)
       f.depth[i] = static_cast<std::uint16_t>(b[2 * i] | (b[2 * i + 1] << 8));
   } else {
-    ingest::Image16 depth = ingest::read_png16(r.depth_file);
-    if (depth.width != k_.width || depth.height != k_.height)
-      throw ingest::DatasetError(r.depth_file.string() + ": depth is not the scan's size");
-    f.depth = std::move(depth.pixels);
+    // Another size than the scan's is refused from the header, before decoding.
+    f.depth = ingest::read_png16(r.depth_file, ingest::ImageSize{k_.width, k_.height}).pixels;
   }
   if (!r.color_file.empty()) {
-    ingest::Image8 color = ingest::read_color(r.color_file);
-    if (color.width != k_.width || color.height != k_.height)
-      throw ingest::DatasetError(r.color_file.string() + ": colour is not the scan's size");
-    f.color = std::move(color.pixels);
+    f.color = ingest::read_color(r.color_file, ingest::ImageSize{k_.width, k_.height}).pixels;
   }
   return f;
 }

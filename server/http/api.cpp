@@ -148,10 +148,6 @@ proto::Pose parse_pose_text(const std::string& text) {
   return p;
 }
 
-std::string size_text(std::uint32_t w, std::uint32_t h) {
-  return std::to_string(w) + "x" + std::to_string(h);
-}
-
 std::optional<mesh::Format> format_from_content_type(const std::string& content_type) {
   std::string t = content_type.substr(0, content_type.find(';'));
   while (!t.empty() && t.back() == ' ') t.pop_back();
@@ -264,6 +260,8 @@ Response Api::handle(const Request& request) {
     r = error_response(404, "not_found", e.what());
   } catch (const store::Conflict& e) {
     r = error_response(409, "conflict", e.what());
+  } catch (const ingest::ImageSizeError& e) {
+    r = error_response(400, "wrong_size", e.what());
   } catch (const ingest::ImageError& e) {
     r = error_response(400, "invalid_image", e.what());
   } catch (const mesh::FormatError& e) {
@@ -401,16 +399,11 @@ Response Api::add_frame(const std::string& id, const Request& r) {
   }
   if (!depth) bad_request("invalid_field", "depth: required (a 16-bit PNG)");
   const auto& k = spec.intrinsics;
-  ingest::Image16 d = ingest::read_png16(depth->content, "depth");
-  if (d.width != k.width || d.height != k.height)
-    bad_request("wrong_size", "depth: " + size_text(d.width, d.height) + ", the scan is " +
-                                  size_text(k.width, k.height));
+  // Another size than the scan's is refused from the header, before decoding (wrong_size).
+  ingest::read_png16(depth->content, "depth", ingest::ImageSize{k.width, k.height});
   std::string color_ext;
   if (color) {
-    ingest::Image8 c = ingest::read_color(color->content, "color");
-    if (c.width != k.width || c.height != k.height)
-      bad_request("wrong_size", "color: " + size_text(c.width, c.height) +
-                                    ", the depth images are " + size_text(k.width, k.height));
+    ingest::read_color(color->content, "color", ingest::ImageSize{k.width, k.height});
     color_ext = color->content.rfind("\x89PNG", 0) == 0 ? "png" : "jpg";
   }
   double t =

@@ -205,11 +205,8 @@ void StreamUpload::accept(FrameStreamParser::Frame& f) {
                          std::to_string(want));
     in.depth_extension = "raw";
   } else {
-    ingest::Image16 d = ingest::read_png16(f.depth, where + " depth");
-    if (d.width != k.width || d.height != k.height)
-      throw ApiError(400, "wrong_size",
-                     where + ": depth is " + size_text(d.width, d.height) + ", the scan is " +
-                         size_text(k.width, k.height));
+    // Another size than the scan's is refused from the header, before decoding (wrong_size).
+    ingest::read_png16(f.depth, where + " depth", ingest::ImageSize{k.width, k.height});
     in.depth_extension = "png";
   }
   if (color_enc == "none") {
@@ -224,11 +221,7 @@ void StreamUpload::accept(FrameStreamParser::Frame& f) {
     if (is_png != (color_enc == "png"))
       throw ApiError(400, "invalid_image",
                      where + ": the colour payload is not a " + color_enc + " image");
-    ingest::Image8 c = ingest::read_color(f.color, where + " color");
-    if (c.width != k.width || c.height != k.height)
-      throw ApiError(400, "wrong_size",
-                     where + ": colour is " + size_text(c.width, c.height) +
-                         ", the depth images are " + size_text(k.width, k.height));
+    ingest::read_color(f.color, where + " color", ingest::ImageSize{k.width, k.height});
     in.color_extension = is_png ? "png" : "jpg";
   }
   api_.counters().frame(f.depth.size() + f.color.size());
@@ -282,6 +275,8 @@ bool StreamUpload::feed(const char* data, std::size_t n) {
     return true;
   } catch (const ApiError& e) {
     error_ = error_response(e.status(), e.code(), e.what());
+  } catch (const ingest::ImageSizeError& e) {
+    error_ = error_response(400, "wrong_size", e.what());
   } catch (const ingest::ImageError& e) {
     error_ = error_response(400, "invalid_image", e.what());
   } catch (const store::Conflict& e) {

@@ -1,4 +1,5 @@
-// Decoding PNG (libpng) and JPEG (libjpeg-turbo); the encoders are in image_encode.cpp.
+// Decoding PNG (libpng) and JPEG (libjpeg-turbo) with their headers checked first; the
+// encoders are in image_encode.cpp.
 
 #include "server/ingest/image.hpp"
 
@@ -16,6 +17,7 @@
 #include <csetjmp>
 #include <cstring>
 #include <fstream>
+#include <optional>
 #include <system_error>
 
 #include "server/ingest/image_detail.hpp"
@@ -83,6 +85,32 @@ std::string read_file(const fs::path& path) {
   return data;
 }
 
+// The checks every decode makes on the header's size before it decodes anything.
+void check_declared_size(const std::string& name, ImageSize size,
+                         const std::optional<ImageSize>& expected) {
+  if (!dimensions_ok(size.width, size.height))
+    throw ImageError(bad_size_message(name, size.width, size.height));
+  if (expected && size != *expected)
+    throw ImageSizeError(name + ": image is " + size_text(size.width, size.height) + ", expected " +
+                         size_text(expected->width, expected->height));
+}
+
+// The size in a PNG's IHDR, which the format puts first: signature, then the chunk's length
+// (13), type, width and height, big-endian. libpng checks the chunk's CRC when it decodes.
+ImageSize png_header_size(std::string_view bytes, const std::string& name) {
+  constexpr std::size_t kIhdrEnd = 8 + 8 + 13 + 4;
+  if (bytes.size() < kIhdrEnd)
+    throw ImageError(name + ": truncated PNG (" + std::to_string(bytes.size()) + " bytes)");
+  const auto* b = reinterpret_cast<const unsigned char*>(bytes.data());
+  auto be32 = [&](std::size_t at) {
+    return std::uint32_t{b[at]} << 24 | std::uint32_t{b[at + 1]} << 16 |
+           std::uint32_t{b[at + 2]} << 8 | std::uint32_t{b[at + 3]};
+  };
+  if (be32(8) != 13 || std::memcmp(b + 12, "IHDR", 4) != 0)
+    throw ImageError(name + ": corrupt PNG: the first chunk is not a 13-byte IHDR");
+  return {be32(16), be32(20)};
+}
+
 // ---------------------------------------------------------------------------------------------
 // libpng. Errors longjmp back to the setjmp in a *_protected function (see on_png_error); the
 // C++ objects (contexts, vectors) live in the callers.
@@ -121,6 +149,7 @@ Step decode_png_protected(PngReadContext* c, bool depth16, std::vector<std::uint
                           std::vector<std::uint16_t>* out16, std::vector<png_bytep>* rows) {
   if (setjmp(png_jmpbuf(c->png))) return Step::kLibraryError;
   png_set_read_fn(c->png, &c->input, on_png_read);
+  png_set_user_limits(c->png, kMaxImageDimension, kMaxImageDimension);
   png_read_info(c->png, c->info);
   png_get_IHDR(c->png, c->info, &c->width, &c->height, &c->bit_depth, &c->color_type, nullptr,
                nullptr, nullptr);
@@ -181,8 +210,9 @@ std::string png_type_text(int bit_depth, int color_type) {
 }
 
 void decode_png(std::string_view bytes, const std::string& name, bool depth16,
-                std::vector<std::uint8_t>* out8, std::vector<std::uint16_t>* out16,
-                std::uint32_t* width, std::uint32_t* height) {
+                const std::optional<ImageSize>& expected, std::vector<std::uint8_t>* out8,
+                std::vector<std::uint16_t>* out16, std::uint32_t* width, std::uint32_t* height) {
+  check_declared_size(name, png_header_size(bytes, name), expected);
   PngReadContext c;
   c.input.data = reinterpret_cast<const unsigned char*>(bytes.data());
   c.input.size = bytes.size();
@@ -260,8 +290,8 @@ struct JpegReadContext {
   ~JpegReadContext() { jpeg_destroy_decompress(&cinfo); }
 };
 
-Step decode_jpeg_protected(JpegReadContext* c, const unsigned char* data, std::size_t size,
-                           std::vector<std::uint8_t>* out) {
+// Reads the JPEG's headers up to its first scan: the size, nothing decoded yet.
+Step read_jpeg_header_protected(JpegReadContext* c, const unsigned char* data, std::size_t size) {
   c->cinfo.err = jpeg_std_error(&c->err.pub);
   c->err.pub.error_exit = on_jpeg_error;
   c->err.pub.emit_message = on_jpeg_message;
@@ -273,7 +303,12 @@ Step decode_jpeg_protected(JpegReadContext* c, const unsigned char* data, std::s
   c->cinfo.mem->max_memory_to_use = kMaxJpegMemory;
   jpeg_mem_src(&c->cinfo, data, static_cast<unsigned long>(size));
   jpeg_read_header(&c->cinfo, TRUE);
-  if (!dimensions_ok(c->cinfo.image_width, c->cinfo.image_height)) return Step::kBadSize;
+  return Step::kOk;
+}
+
+// Decodes the JPEG whose header read_jpeg_header_protected read, as RGB8.
+Step decode_jpeg_protected(JpegReadContext* c, std::vector<std::uint8_t>* out) {
+  if (setjmp(c->err.jump)) return Step::kLibraryError;
   if (c->cinfo.jpeg_color_space == JCS_CMYK || c->cinfo.jpeg_color_space == JCS_YCCK)
     return Step::kBadType;
   c->cinfo.out_color_space = JCS_RGB;
@@ -296,20 +331,29 @@ Step decode_jpeg_protected(JpegReadContext* c, const unsigned char* data, std::s
   return Step::kOk;
 }
 
-Image8 decode_jpeg(std::string_view bytes, const std::string& name) {
+void throw_jpeg_error(const JpegReadContext& c, const std::string& name) {
+  throw ImageError(name + ": corrupt or truncated JPEG: " + c.err.text);
+}
+
+ImageSize jpeg_header_size(JpegReadContext& c, std::string_view bytes, const std::string& name) {
+  if (read_jpeg_header_protected(&c, reinterpret_cast<const unsigned char*>(bytes.data()),
+                                 bytes.size()) != Step::kOk)
+    throw_jpeg_error(c, name);
+  return {c.cinfo.image_width, c.cinfo.image_height};
+}
+
+Image8 decode_jpeg(std::string_view bytes, const std::string& name,
+                   const std::optional<ImageSize>& expected) {
   JpegReadContext c;
+  check_declared_size(name, jpeg_header_size(c, bytes, name), expected);
   Image8 image;
-  const Step step = decode_jpeg_protected(&c, reinterpret_cast<const unsigned char*>(bytes.data()),
-                                          bytes.size(), &image.pixels);
-  switch (step) {
+  switch (decode_jpeg_protected(&c, &image.pixels)) {
     case Step::kOk:
       break;
-    case Step::kLibraryError:
-      throw ImageError(name + ": corrupt or truncated JPEG: " + c.err.text);
-    case Step::kBadSize:
-      throw ImageError(bad_size_message(name, c.cinfo.image_width, c.cinfo.image_height));
     case Step::kBadType:
       throw ImageError(name + ": CMYK JPEGs are not supported; convert it to RGB");
+    default:
+      throw_jpeg_error(c, name);
   }
   image.width = c.cinfo.output_width;
   image.height = c.cinfo.output_height;
@@ -319,28 +363,36 @@ Image8 decode_jpeg(std::string_view bytes, const std::string& name) {
 
 }  // namespace
 
-Image16 read_png16(std::string_view bytes, const std::string& name) {
+ImageSize read_image_size(std::string_view bytes, const std::string& name) {
+  if (sniff(bytes, name) == Kind::kPng) return png_header_size(bytes, name);
+  JpegReadContext c;
+  return jpeg_header_size(c, bytes, name);
+}
+
+Image16 read_png16(std::string_view bytes, const std::string& name,
+                   std::optional<ImageSize> expected) {
   if (sniff(bytes, name) == Kind::kJpeg)
     throw ImageError(name + ": is a JPEG; depth must be a 16-bit greyscale PNG");
   Image16 image;
-  decode_png(bytes, name, true, nullptr, &image.pixels, &image.width, &image.height);
+  decode_png(bytes, name, true, expected, nullptr, &image.pixels, &image.width, &image.height);
   return image;
 }
 
-Image16 read_png16(const std::filesystem::path& path) {
-  return read_png16(read_file(path), path.string());
+Image16 read_png16(const std::filesystem::path& path, std::optional<ImageSize> expected) {
+  return read_png16(read_file(path), path.string(), expected);
 }
 
-Image8 read_color(std::string_view bytes, const std::string& name) {
-  if (sniff(bytes, name) == Kind::kJpeg) return decode_jpeg(bytes, name);
+Image8 read_color(std::string_view bytes, const std::string& name,
+                  std::optional<ImageSize> expected) {
+  if (sniff(bytes, name) == Kind::kJpeg) return decode_jpeg(bytes, name, expected);
   Image8 image;
-  decode_png(bytes, name, false, &image.pixels, nullptr, &image.width, &image.height);
+  decode_png(bytes, name, false, expected, &image.pixels, nullptr, &image.width, &image.height);
   image.channels = 3;
   return image;
 }
 
-Image8 read_color(const std::filesystem::path& path) {
-  return read_color(read_file(path), path.string());
+Image8 read_color(const std::filesystem::path& path, std::optional<ImageSize> expected) {
+  return read_color(read_file(path), path.string(), expected);
 }
 
 }  // namespace fusion::ingest

@@ -2,10 +2,13 @@
 // Image decoding and encoding for the readers and the upload routes, through libpng and
 // libjpeg-turbo: 16-bit depth PNGs, colour PNG/JPEG to RGB8, and PNG encoding. Every decoder
 // takes a file or the bytes of one; corrupt, truncated or oversized input throws an ImageError
-// naming the file and the problem, never crashes and never prints.
+// naming the file and the problem, never crashes and never prints. The size is read from the
+// header (PNG's IHDR, JPEG's frame header) and checked before any pixel buffer is allocated, so
+// a tiny file declaring a huge image (a decompression bomb) costs neither memory nor CPU.
 
 #include <cstdint>
 #include <filesystem>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <string_view>
@@ -33,16 +36,41 @@ struct Image16 {
 
 /// Largest width or height any decoder or encoder accepts; zero is refused too.
 inline constexpr std::uint32_t kMaxImageDimension = 16384;
+/// Largest width x height any decoder or encoder accepts: 64 Mpixel (a 192 MB RGB frame).
+inline constexpr std::uint64_t kMaxImagePixels = std::uint64_t{64} << 20;
+
+/// An image's width and height in pixels.
+struct ImageSize {
+  std::uint32_t width = 0, height = 0;
+  bool operator==(const ImageSize&) const = default;
+};
+
+/// Thrown by the decoders given an expected size when the header declares another: the image
+/// is well formed but not the one the caller needs (a frame not of its scan's size).
+class ImageSizeError : public ImageError {
+ public:
+  using ImageError::ImageError;
+};
+
+/// The size a PNG's IHDR or a JPEG's frame header declares, read without decoding pixels.
+ImageSize read_image_size(std::string_view bytes, const std::string& name);
 
 /// Reads a 16-bit greyscale PNG (TUM and 7-Scenes depth) bit-exactly. Any other bit depth or
 /// colour type is refused, naming what the file holds.
-Image16 read_png16(const std::filesystem::path& path);
-Image16 read_png16(std::string_view bytes, const std::string& name);
+/// Given `expected`, an image whose header declares another size throws ImageSizeError before
+/// anything is decoded.
+Image16 read_png16(const std::filesystem::path& path,
+                   std::optional<ImageSize> expected = std::nullopt);
+Image16 read_png16(std::string_view bytes, const std::string& name,
+                   std::optional<ImageSize> expected = std::nullopt);
 
 /// Reads a PNG or JPEG (told apart by signature) as RGB8: grey is replicated, palettes
 /// expanded, alpha dropped (not composited), 16-bit scaled to 8 bits. CMYK JPEGs are refused.
-Image8 read_color(const std::filesystem::path& path);
-Image8 read_color(std::string_view bytes, const std::string& name);
+/// Given `expected`, any other size throws ImageSizeError before decoding, as for depth.
+Image8 read_color(const std::filesystem::path& path,
+                  std::optional<ImageSize> expected = std::nullopt);
+Image8 read_color(std::string_view bytes, const std::string& name,
+                  std::optional<ImageSize> expected = std::nullopt);
 
 /// How PNG encoding trades size for time; both are lossless and plain PNG. Measured on a TUM
 /// frame (640x480, this project's 2-core machine): zlib's defaults took 109 ms / 476 KB for the

@@ -16,14 +16,16 @@ inline std::string size_text(std::uint64_t w, std::uint64_t h) {
   return std::to_string(w) + "x" + std::to_string(h);
 }
 
-/// Within kMaxImageDimension each way, and not empty.
+/// Within kMaxImageDimension each way and kMaxImagePixels in all, and not empty.
 inline bool dimensions_ok(std::uint64_t w, std::uint64_t h) {
-  return w > 0 && h > 0 && w <= kMaxImageDimension && h <= kMaxImageDimension;
+  return w > 0 && h > 0 && w <= kMaxImageDimension && h <= kMaxImageDimension &&
+         w * h <= kMaxImagePixels;
 }
 
 inline std::string bad_size_message(const std::string& name, std::uint64_t w, std::uint64_t h) {
   return name + ": image is " + size_text(w, h) + "; width and height must be 1.." +
-         std::to_string(kMaxImageDimension);
+         std::to_string(kMaxImageDimension) + " and the image at most " +
+         std::to_string(kMaxImagePixels) + " pixels";
 }
 
 // libpng reports errors through these: the message is kept, then libpng longjmps back to the

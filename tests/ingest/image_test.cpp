@@ -9,7 +9,11 @@
 #include <jpeglib.h>
 #include <png.h>
 
+#include <sys/resource.h>
+
 #include <algorithm>
+#include <atomic>
+#include <chrono>
 #include <csetjmp>
 #include <cstdint>
 #include <cstdlib>
@@ -17,6 +21,7 @@
 #include <fstream>
 #include <random>
 #include <string>
+#include <thread>
 #include <utility>
 #include <vector>
 
@@ -401,6 +406,71 @@ TEST_F(ImageTest, OversizedAndZeroSizedImagesAreRefused) {
 
   EXPECT_THROW(encode_png(Image8{16385, 1, 1, std::vector<std::uint8_t>(16385)}), ImageError);
   EXPECT_THROW(encode_png(Image8{0, 0, 1, {}}), ImageError);
+}
+
+// A PNG whose IHDR (CRC fixed up) declares w x h; the pixel data stays that of the original.
+std::string with_declared_size(std::string png, std::uint32_t w, std::uint32_t h) {
+  for (int i = 0; i < 4; ++i) {
+    png[16 + i] = static_cast<char>(w >> (24 - 8 * i));
+    png[20 + i] = static_cast<char>(h >> (24 - 8 * i));
+  }
+  const std::uint32_t crc = crc32(reinterpret_cast<const unsigned char*>(png.data()) + 12, 17);
+  for (int i = 0; i < 4; ++i) png[29 + i] = static_cast<char>(crc >> (24 - 8 * i));
+  return png;
+}
+
+long max_rss_kib() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return u.ru_maxrss;
+}
+
+TEST_F(ImageTest, DecompressionBombIsRefusedFromItsHeader) {
+  // 1x1 pixels declaring 16384x16384: 512 MB of depth or 805 MB of RGB if decoded.
+  const std::string bomb =
+      with_declared_size(encode_png16(Image16{1, 1, {7}}), kMaxImageDimension, kMaxImageDimension);
+  ASSERT_LT(bomb.size(), 100u);
+  const long rss_before = max_rss_kib();
+  const auto t0 = std::chrono::steady_clock::now();
+  expect_image_error([&] { read_png16(bomb, "bomb.png"); },
+                     {"bomb.png", "16384x16384", "at most 67108864 pixels"});
+  expect_image_error([&] { read_color(bomb, "bomb.png"); }, {"bomb.png", "16384x16384"});
+  const double seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_LT(seconds, 0.5);
+  EXPECT_LT(max_rss_kib() - rss_before, 64 * 1024) << "KiB of peak memory grown";
+  EXPECT_EQ(read_image_size(bomb, "bomb.png"), (ImageSize{16384, 16384}));
+}
+
+TEST_F(ImageTest, ExpectedSizeIsCheckedBeforeDecoding) {
+  const Image8 rgb = random_image(64, 48, 3, 9);
+  std::string png = encode_png(rgb);
+  EXPECT_EQ(read_image_size(png, "a.png"), (ImageSize{64, 48}));
+  EXPECT_EQ(read_color(png, "a.png", ImageSize{64, 48}).pixels, rgb.pixels);
+  // The image data is broken: a decode would say so; a size check first says the size.
+  const std::size_t idat = png.find("IDAT");
+  ASSERT_NE(idat, std::string::npos);
+  png[idat + 8] = static_cast<char>(png[idat + 8] ^ 0xff);
+  expect_image_error([&] { read_color(png, "a.png"); }, {"a.png", "corrupt"});
+  try {
+    read_color(png, "a.png", ImageSize{32, 24});
+    ADD_FAILURE() << "a 64x48 image passed for 32x24";
+  } catch (const ImageSizeError& e) {
+    EXPECT_STREQ(e.what(), "a.png: image is 64x48, expected 32x24");
+  }
+  Image16 depth{64, 48, std::vector<std::uint16_t>(64 * 48, 1000)};
+  std::string cut16 = encode_png16(depth);
+  cut16.resize(cut16.size() / 2);
+  EXPECT_THROW(read_png16(cut16, "d.png", ImageSize{640, 480}), ImageSizeError);
+  write_bytes(dir_ / "d.png", cut16);
+  EXPECT_THROW(read_png16(dir_ / "d.png", ImageSize{640, 480}), ImageSizeError);
+  // JPEG: the frame header gives the size; a file cut after it is still refused for its size.
+  const std::string jpeg = test::libjpeg_encode(64, 48, 3, gradient(64, 48).pixels, 90);
+  EXPECT_EQ(read_image_size(jpeg, "c.jpg"), (ImageSize{64, 48}));
+  EXPECT_EQ(read_color(jpeg, "c.jpg", ImageSize{64, 48}).width, 64u);
+  const std::string cut_jpeg = jpeg.substr(0, jpeg.find("\xff\xda") + 20);
+  expect_image_error([&] { read_color(cut_jpeg, "c.jpg", ImageSize{64, 48}); }, {"c.jpg", "JPEG"});
+  EXPECT_THROW(read_color(cut_jpeg, "c.jpg", ImageSize{640, 480}), ImageSizeError);
 }
 
 TEST_F(ImageTest, EncodeRejectsMalformedImages) {
