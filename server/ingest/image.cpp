@@ -142,7 +142,7 @@ struct PngReadContext {
   }
 };
 
-enum class Step { kOk, kLibraryError, kBadSize, kBadType };
+enum class Step { kOk, kLibraryError, kBadSize, kBadType, kTrailingBytes };
 
 // Decodes the PNG in c->input to depth16 ? 16-bit grey : RGB8 into out16 / out8.
 Step decode_png_protected(PngReadContext* c, bool depth16, std::vector<std::uint8_t>* out8,
@@ -184,6 +184,8 @@ Step decode_png_protected(PngReadContext* c, bool depth16, std::vector<std::uint
   for (png_uint_32 y = 0; y < c->height; ++y) (*rows)[y] = base + row_bytes * y;
   png_read_image(c->png, rows->data());
   png_read_end(c->png, nullptr);
+  // png_read_end stops after IEND's CRC: anything further is not part of this image.
+  if (c->input.pos != c->input.size) return Step::kTrailingBytes;
   return Step::kOk;
 }
 
@@ -230,6 +232,9 @@ void decode_png(std::string_view bytes, const std::string& name, bool depth16,
     case Step::kBadType:
       throw ImageError(name + ": depth must be a 16-bit greyscale PNG, but this is a " +
                        png_type_text(c.bit_depth, c.color_type) + " PNG");
+    case Step::kTrailingBytes:
+      throw ImageError(name + ": " + std::to_string(c.input.size - c.input.pos) +
+                       " bytes after the PNG's end (IEND); not a single PNG image");
   }
   *width = c.width;
   *height = c.height;

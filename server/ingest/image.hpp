@@ -56,7 +56,8 @@ class ImageSizeError : public ImageError {
 ImageSize read_image_size(std::string_view bytes, const std::string& name);
 
 /// Reads a 16-bit greyscale PNG (TUM and 7-Scenes depth) bit-exactly. Any other bit depth or
-/// colour type is refused, naming what the file holds.
+/// colour type is refused, naming what the file holds; so is a PNG with bytes after its end
+/// (IEND), which would otherwise be stored along with the frame.
 /// Given `expected`, an image whose header declares another size throws ImageSizeError before
 /// anything is decoded.
 Image16 read_png16(const std::filesystem::path& path,

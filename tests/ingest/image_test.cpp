@@ -473,6 +473,16 @@ TEST_F(ImageTest, ExpectedSizeIsCheckedBeforeDecoding) {
   EXPECT_THROW(read_color(cut_jpeg, "c.jpg", ImageSize{640, 480}), ImageSizeError);
 }
 
+TEST_F(ImageTest, BytesAfterIendAreRefused) {
+  const std::string png = encode_png(random_image(8, 8, 3, 2));
+  EXPECT_EQ(read_color(png, "ok.png").width, 8u);
+  expect_image_error([&] { read_color(png + "JUNK", "tail.png"); },
+                     {"tail.png", "4 bytes after the PNG's end (IEND)"});
+  const std::string png16 = encode_png16(Image16{4, 4, std::vector<std::uint16_t>(16, 9)});
+  expect_image_error([&] { read_png16(png16 + png16, "twice.png"); },
+                     {"twice.png", std::to_string(png16.size()) + " bytes after"});
+}
+
 TEST_F(ImageTest, EncodeRejectsMalformedImages) {
   expect_image_error(
       [] {
