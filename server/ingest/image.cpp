@@ -12,13 +12,17 @@
 #include <jerror.h>
 #include <png.h>
 
+#include <algorithm>
+#include <atomic>
 #include <bit>
 #include <cerrno>
 #include <csetjmp>
 #include <cstring>
 #include <fstream>
 #include <optional>
+#include <semaphore>
 #include <system_error>
+#include <thread>
 
 #include "server/ingest/image_detail.hpp"
 
@@ -110,6 +114,39 @@ ImageSize png_header_size(std::string_view bytes, const std::string& name) {
     throw ImageError(name + ": corrupt PNG: the first chunk is not a 13-byte IHDR");
   return {be32(16), be32(20)};
 }
+
+// A decode slot, held for the whole of one decode: at most max_parallel_decodes() frames' worth
+// of pixels and library buffers are being built at any time.
+class DecodeSlot {
+ public:
+  DecodeSlot() {
+    slots().acquire();
+    const unsigned now = ++active_;
+    unsigned peak = peak_.load();
+    while (now > peak && !peak_.compare_exchange_weak(peak, now)) {
+    }
+  }
+  ~DecodeSlot() {
+    --active_;
+    slots().release();
+  }
+  DecodeSlot(const DecodeSlot&) = delete;
+  DecodeSlot& operator=(const DecodeSlot&) = delete;
+
+  static unsigned limit() {
+    static const unsigned n = std::max(2u, std::thread::hardware_concurrency());
+    return n;
+  }
+  static unsigned peak() { return peak_.load(); }
+
+ private:
+  static std::counting_semaphore<>& slots() {
+    static std::counting_semaphore<> s(static_cast<std::ptrdiff_t>(limit()));
+    return s;
+  }
+  static inline std::atomic<unsigned> active_{0};
+  static inline std::atomic<unsigned> peak_{0};
+};
 
 // ---------------------------------------------------------------------------------------------
 // libpng. Errors longjmp back to the setjmp in a *_protected function (see on_png_error); the
@@ -215,6 +252,7 @@ void decode_png(std::string_view bytes, const std::string& name, bool depth16,
                 const std::optional<ImageSize>& expected, std::vector<std::uint8_t>* out8,
                 std::vector<std::uint16_t>* out16, std::uint32_t* width, std::uint32_t* height) {
   check_declared_size(name, png_header_size(bytes, name), expected);
+  DecodeSlot slot;
   PngReadContext c;
   c.input.data = reinterpret_cast<const unsigned char*>(bytes.data());
   c.input.size = bytes.size();
@@ -351,6 +389,7 @@ Image8 decode_jpeg(std::string_view bytes, const std::string& name,
                    const std::optional<ImageSize>& expected) {
   JpegReadContext c;
   check_declared_size(name, jpeg_header_size(c, bytes, name), expected);
+  DecodeSlot slot;
   Image8 image;
   switch (decode_jpeg_protected(&c, &image.pixels)) {
     case Step::kOk:
@@ -398,6 +437,14 @@ Image8 read_color(std::string_view bytes, const std::string& name,
 
 Image8 read_color(const std::filesystem::path& path, std::optional<ImageSize> expected) {
   return read_color(read_file(path), path.string(), expected);
+}
+
+unsigned max_parallel_decodes() {
+  return DecodeSlot::limit();
+}
+
+unsigned peak_parallel_decodes() {
+  return DecodeSlot::peak();
 }
 
 }  // namespace fusion::ingest

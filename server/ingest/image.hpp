@@ -3,8 +3,9 @@
 // libjpeg-turbo: 16-bit depth PNGs, colour PNG/JPEG to RGB8, and PNG encoding. Every decoder
 // takes a file or the bytes of one; corrupt, truncated or oversized input throws an ImageError
 // naming the file and the problem, never crashes and never prints. The size is read from the
-// header (PNG's IHDR, JPEG's frame header) and checked before any pixel buffer is allocated, so
-// a tiny file declaring a huge image (a decompression bomb) costs neither memory nor CPU.
+// header (PNG's IHDR, JPEG's frame header) and checked before any pixel buffer is allocated, and
+// at most max_parallel_decodes() decodes run at once, so a tiny file declaring a huge image (a
+// decompression bomb) or a burst of uploads costs neither memory nor seconds of CPU.
 
 #include <cstdint>
 #include <filesystem>
@@ -72,6 +73,11 @@ Image8 read_color(const std::filesystem::path& path,
                   std::optional<ImageSize> expected = std::nullopt);
 Image8 read_color(std::string_view bytes, const std::string& name,
                   std::optional<ImageSize> expected = std::nullopt);
+
+/// How many decodes run at once at most: max(2, hardware threads). Others wait for a slot.
+unsigned max_parallel_decodes();
+/// The most decodes that have run at once in this process so far.
+unsigned peak_parallel_decodes();
 
 /// How PNG encoding trades size for time; both are lossless and plain PNG. Measured on a TUM
 /// frame (640x480, this project's 2-core machine): zlib's defaults took 109 ms / 476 KB for the

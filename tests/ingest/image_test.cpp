@@ -483,6 +483,22 @@ TEST_F(ImageTest, BytesAfterIendAreRefused) {
                      {"twice.png", std::to_string(png16.size()) + " bytes after"});
 }
 
+TEST_F(ImageTest, ConcurrentDecodesAreBounded) {
+  const std::string png = encode_png(random_image(160, 120, 3, 5));
+  const unsigned limit = max_parallel_decodes();
+  EXPECT_GE(limit, 2u);
+  std::vector<std::thread> threads;
+  std::atomic<int> decoded{0};
+  for (unsigned t = 0; t < 4 * limit; ++t)
+    threads.emplace_back([&] {
+      for (int i = 0; i < 4; ++i) decoded += read_color(png, "p.png").width == 160;
+    });
+  for (auto& t : threads) t.join();
+  EXPECT_EQ(decoded, static_cast<int>(16 * limit));
+  EXPECT_GE(peak_parallel_decodes(), 1u);
+  EXPECT_LE(peak_parallel_decodes(), limit);
+}
+
 TEST_F(ImageTest, EncodeRejectsMalformedImages) {
   expect_image_error(
       [] {
