@@ -292,6 +292,18 @@ TEST_F(StreamTest, GarbageAndOversizeFramesAre4xxAndKeepTheWholeFramesBefore) {
         *client, id,
         sw::preamble() + sw::frame("raw", "abcd", "none", "", 1, frames[0].pose) + sw::end());
     EXPECT_EQ(body_of(r)["error"]["code"], "wrong_size");
+    // A depth PNG of another size than the scan's: refused from its header, as wrong_size.
+    const ingest::Image16 small{80, 60, std::vector<std::uint16_t>(80 * 60, 5000)};
+    auto s = post_chunked(
+        *client, id,
+        sw::preamble() +
+            sw::frame("png", ingest::encode_png16(small), "none", "", 1, frames[0].pose) +
+            sw::end());
+    json js = body_of(s);
+    EXPECT_EQ(js["error"]["code"], "wrong_size") << js.dump();
+    EXPECT_NE(js["error"]["message"].get<std::string>().find("image is 80x60, expected"),
+              std::string::npos)
+        << js.dump();
     std::string h = R"({"depth":"png","colour":"png"})", body = sw::preamble();
     sw::put_u32(body, static_cast<std::uint32_t>(h.size()));
     body += h;
