@@ -30,12 +30,7 @@ namespace fusion::ingest {
 namespace {
 
 namespace fs = std::filesystem;
-using detail::bad_size_message;
-using detail::dimensions_ok;
-using detail::on_png_error;
-using detail::on_png_warning;
-using detail::PngMessage;
-using detail::size_text;
+using namespace detail;  // the helpers shared with image_encode.cpp
 
 constexpr unsigned char kPngSignature[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
 constexpr unsigned char kJpegSignature[3] = {0xff, 0xd8, 0xff};

@@ -24,12 +24,7 @@ namespace fusion::ingest {
 namespace {
 
 namespace fs = std::filesystem;
-using detail::bad_size_message;
-using detail::dimensions_ok;
-using detail::on_png_error;
-using detail::on_png_warning;
-using detail::PngMessage;
-using detail::size_text;
+using namespace detail;  // the helpers shared with image.cpp
 
 // Owns a libpng write struct; appends the file to *out.
 struct PngWriteContext {
@@ -126,6 +121,18 @@ void write_file_atomically(const fs::path& path, const std::string& data) {
   }
 }
 
+// The bytes `encode` returns, written atomically to `path`; an encoding error names the path.
+template <class Encode>
+void write_encoded(const fs::path& path, Encode&& encode) {
+  std::string data;
+  try {
+    data = encode();
+  } catch (const ImageError& e) {
+    throw ImageError(path.string() + ": " + e.what());
+  }
+  write_file_atomically(path, data);
+}
+
 }  // namespace
 
 std::string encode_png(const Image8& image, PngSpeed speed) {
@@ -145,23 +152,11 @@ std::string encode_png16(const Image16& image, PngSpeed speed) {
 }
 
 void write_png(const std::filesystem::path& path, const Image8& image) {
-  std::string data;
-  try {
-    data = encode_png(image);
-  } catch (const ImageError& e) {
-    throw ImageError(path.string() + ": " + e.what());
-  }
-  write_file_atomically(path, data);
+  write_encoded(path, [&] { return encode_png(image); });
 }
 
 void write_png16(const std::filesystem::path& path, const Image16& image) {
-  std::string data;
-  try {
-    data = encode_png16(image);
-  } catch (const ImageError& e) {
-    throw ImageError(path.string() + ": " + e.what());
-  }
-  write_file_atomically(path, data);
+  write_encoded(path, [&] { return encode_png16(image); });
 }
 
 Image8 resize_bilinear(const Image8& image, std::uint32_t width, std::uint32_t height) {
