@@ -1,5 +1,7 @@
 #include "mesh/io.hpp"
 
+#include <fcntl.h>
+#include <sys/stat.h>
 #include <unistd.h>
 #include <cctype>
 #include <cmath>
@@ -39,15 +41,46 @@ std::optional<Format> format_from_extension(const std::filesystem::path& path) {
   return std::nullopt;
 }
 
+namespace {
+
+// Binary STL has no magic: its size, 84 + 50 bytes per triangle counted at byte 80, tells it.
+bool binary_stl_size(std::string_view data) {
+  if (data.size() < 84) return false;
+  std::uint32_t n;
+  std::memcpy(&n, data.data() + 80, 4);
+  return 84 + 50ull * n == data.size();
+}
+
+// The text without a leading UTF-8 byte order mark; a binary STL (whose 80-byte header may start
+// with anything) is left whole.
+std::string_view without_bom(std::string_view data) {
+  if (data.substr(0, detail::kUtf8Bom.size()) == detail::kUtf8Bom && !binary_stl_size(data))
+    data.remove_prefix(detail::kUtf8Bom.size());
+  return data;
+}
+
+// OFF without its optional keyword starts with "vertices faces [edges]".
+bool counts_line(std::string_view line) {
+  detail::Tokens t(line);
+  std::string_view tok;
+  int n = 0;
+  std::uint64_t v;
+  while (t.next(tok)) {
+    if (!detail::parse(tok, v)) return false;
+    ++n;
+  }
+  return n == 2 || n == 3;
+}
+
+}  // namespace
+
 std::optional<Format> sniff_format(std::string_view head) {
+  const std::string_view raw = head;
+  head = without_bom(head);
   auto starts = [&](std::string_view s) { return head.substr(0, s.size()) == s; };
   if (starts("ply\n") || starts("ply\r\n")) return Format::Ply;
   if (starts("glTF")) return Format::Glb;
-  if (head.size() >= 84) {
-    std::uint32_t n;
-    std::memcpy(&n, head.data() + 80, 4);
-    if (84 + 50ull * n == head.size()) return Format::Stl;
-  }
+  if (binary_stl_size(raw)) return Format::Stl;
   // First token of the first non-comment line.
   detail::Lines lines(head.substr(0, 4096), "");
   std::string_view line, tok;
@@ -60,7 +93,7 @@ std::optional<Format> sniff_format(std::string_view head) {
     if (k.substr(0, 2) == "ST") k.remove_prefix(2);
     if (!k.empty() && k.front() == 'C') k.remove_prefix(1);
     if (!k.empty() && k.front() == 'N') k.remove_prefix(1);
-    if (k == "OFF") return Format::Off;
+    if (k == "OFF" || counts_line(line)) return Format::Off;
     if (tok == "v" || tok == "vn" || tok == "vt" || tok == "f" || tok == "o" || tok == "g" ||
         tok == "mtllib" || tok == "usemtl" || tok == "s")
       return Format::Obj;
@@ -103,6 +136,7 @@ void validate(const Arrays& m, const std::string& name) {
 
 ReadResult read_mesh(std::string_view data, std::optional<Format> format, const std::string& name) {
   if (data.empty()) detail::fail(name, "empty file");
+  data = without_bom(data);
   if (!format) format = sniff_format(data);
   if (!format) detail::fail(name, "unrecognised mesh format (expected PLY, OFF, OBJ or STL)");
   ReadResult r;
@@ -127,12 +161,61 @@ ReadResult read_mesh(std::string_view data, std::optional<Format> format, const 
   return r;
 }
 
+namespace {
+
+const char* file_kind(mode_t mode) {
+  if (S_ISDIR(mode)) return "a directory";
+  if (S_ISFIFO(mode)) return "a named pipe (FIFO)";
+  if (S_ISCHR(mode)) return "a character device";
+  if (S_ISBLK(mode)) return "a block device";
+  if (S_ISSOCK(mode)) return "a socket";
+  return "not a regular file";
+}
+
+// Closes a file descriptor on every path out.
+struct Fd {
+  int fd = -1;
+  ~Fd() {
+    if (fd >= 0) ::close(fd);
+  }
+};
+
+// The whole of a regular file of at most kMaxMeshFileBytes. The file is opened without blocking
+// (a FIFO would wait for a writer forever) and checked through its descriptor, so what is read is
+// what was checked.
+std::string read_regular_file(const std::filesystem::path& path) {
+  const std::string name = path.string();
+  Fd f;
+  f.fd = ::open(path.c_str(), O_RDONLY | O_NONBLOCK | O_CLOEXEC);
+  if (f.fd < 0) detail::fail(name, "cannot open: " + std::string(std::strerror(errno)));
+  struct stat st {};
+  if (::fstat(f.fd, &st) != 0)
+    detail::fail(name, "cannot stat: " + std::string(std::strerror(errno)));
+  if (!S_ISREG(st.st_mode))
+    detail::fail(name, std::string("is ") + file_kind(st.st_mode) + ", not a mesh file");
+  const auto size = static_cast<std::uint64_t>(st.st_size);
+  if (size > kMaxMeshFileBytes)
+    detail::fail(name, "is " + std::to_string(size) + " bytes, more than the " +
+                           std::to_string(kMaxMeshFileBytes >> 30) + " GiB a mesh file may have");
+  ::fcntl(f.fd, F_SETFL, ::fcntl(f.fd, F_GETFL) & ~O_NONBLOCK);
+  std::string data(static_cast<std::size_t>(size), '\0');
+  std::size_t got = 0;
+  while (got < data.size()) {
+    const ssize_t n = ::read(f.fd, data.data() + got, data.size() - got);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) detail::fail(name, "read error: " + std::string(std::strerror(errno)));
+    if (n == 0) break;  // shrank while being read: what is there is read, and checked as usual
+    got += static_cast<std::size_t>(n);
+  }
+  data.resize(got);
+  return data;
+}
+
+}  // namespace
+
 ReadResult read_mesh(const std::filesystem::path& path) {
   const std::string name = path.string();
-  std::ifstream in(path, std::ios::binary);
-  if (!in) detail::fail(name, "cannot open: " + std::string(std::strerror(errno)));
-  std::string data((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  if (in.bad()) detail::fail(name, "read error");
+  const std::string data = read_regular_file(path);
   auto ext = format_from_extension(path);
   if (ext && *ext != Format::Glb) {
     // A wrong extension is common (an OFF saved as .ply); trust the content when it is clear.
