@@ -164,7 +164,57 @@ std::vector<std::uint8_t> bins_of(const std::vector<Vec3f>& colours) {
   return bins;
 }
 
+// The weighted histogram of `bins` (count weighting where `areas` is empty).
+std::array<double, 256> weighted_histogram(const std::vector<std::uint8_t>& bins,
+                                           const std::vector<double>& areas) {
+  std::array<double, 256> h{};
+  for (std::size_t v = 0; v < bins.size(); ++v) h[bins[v]] += areas.empty() ? 1.0 : areas[v];
+  return h;
+}
+
+// The report's words for a flat histogram `h` (flat_histogram(h) holds).
+std::string flat_reason(const std::array<double, 256>& h) {
+  double total = 0, peak = 0;
+  int arg = 0, lo = 255, hi = 0;
+  for (int b = 0; b < 256; ++b) {
+    total += h[b];
+    if (h[b] > peak) peak = h[b], arg = b;
+    if (h[b] > 0) lo = std::min(lo, b), hi = std::max(hi, b);
+  }
+  char buf[200];
+  std::snprintf(buf, sizeof buf,
+                "flat histogram: %.1f%% of the weight in intensity bin %d (occupied bins %d..%d); "
+                "equalizing would send one level to white or stretch a few over the whole range; "
+                "colours left unchanged",
+                100 * peak / total, arg, lo, hi);
+  return buf;
+}
+
+// Fills the report of an equalization skipped for the flat histogram `h`.
+EqualizeReport skipped(const Arrays& m, const std::array<double, 256>& h, std::size_t regions) {
+  EqualizeReport r;
+  r.regions = regions;
+  start_report(m, r);
+  finish_report(m, r);
+  r.flat = true;
+  r.skipped_reason = flat_reason(h);
+  return r;
+}
+
 }  // namespace
+
+bool flat_histogram(const std::array<double, 256>& histogram) {
+  check_histogram(histogram, "flat_histogram");
+  double total = 0, peak = 0;
+  int lo = 256, hi = -1;
+  for (int b = 0; b < 256; ++b) {
+    total += histogram[b];
+    peak = std::max(peak, histogram[b]);
+    if (histogram[b] > 0) lo = std::min(lo, b), hi = std::max(hi, b);
+  }
+  if (!(total > 0)) return false;
+  return peak >= kFlatPeakShare * total || hi - lo < kFlatSpanBins;
+}
 
 std::array<double, 256> equalization_lut(const std::array<double, 256>& histogram) {
   check_histogram(histogram, "equalization_lut");
@@ -264,16 +314,12 @@ EqualizeReport equalize_global(Arrays& mesh, const GlobalEqualizeOptions& option
   std::vector<double> areas;
   if (options.weight == HistogramWeight::Area) areas = area_weights(mesh, fn);
 
+  const std::vector<std::uint8_t> bins = bins_of(mesh.colors);
+  const std::array<double, 256> h = weighted_histogram(bins, areas);
+  if (flat_histogram(h)) return skipped(mesh, h, 1);
   EqualizeReport report;
   report.regions = 1;
   start_report(mesh, report);
-  const std::vector<std::uint8_t> bins = bins_of(mesh.colors);
-  std::array<double, 256> h{};
-  if (options.weight == HistogramWeight::Count) {
-    for (int b = 0; b < 256; ++b) h[b] = static_cast<double>(report.before[b]);
-  } else {
-    for (std::size_t v = 0; v < bins.size(); ++v) h[bins[v]] += areas[v];
-  }
   const std::array<double, 256> lut = equalization_lut(h);
   for (std::size_t v = 0; v < bins.size(); ++v)
     report.out_of_gamut += set_intensity(mesh.colors[v], lut[bins[v]]);
@@ -305,11 +351,13 @@ EqualizeReport equalize_adaptive(Arrays& mesh, const AdaptiveEqualizeOptions& op
   }
   const std::size_t m = regions.centres.size();
   const std::size_t n = mesh.positions.size();
+  const std::vector<std::uint8_t> bins = bins_of(mesh.colors);
+  const std::array<double, 256> whole = weighted_histogram(bins, areas);
+  if (flat_histogram(whole)) return skipped(mesh, whole, m);
 
   EqualizeReport report;
   report.regions = m;
   start_report(mesh, report);
-  const std::vector<std::uint8_t> bins = bins_of(mesh.colors);
 
   // Each region's table.
   std::vector<std::array<double, 256>> hist(m, std::array<double, 256>{});
@@ -319,7 +367,9 @@ EqualizeReport equalize_adaptive(Arrays& mesh, const AdaptiveEqualizeOptions& op
   for (std::size_t r = 0; r < m; ++r) {
     double total = 0;
     for (double x : hist[r]) total += x;
-    if (total > 0) {
+    const bool flat = total > 0 && flat_histogram(hist[r]);
+    report.flat_regions += flat;
+    if (total > 0 && !flat) {
       lut[r] = equalization_lut(clip_histogram(hist[r], options.clip_limit));
     } else {
       for (int b = 0; b < 256; ++b) lut[r][b] = b / 255.0;

@@ -15,7 +15,9 @@
 // Global (equalize_global): one histogram over all vertices, f(b) = floor(255 cdf(b)), I' =
 // f(b) / 255 (with area weighting, vertices no face uses weigh nothing but are mapped all the
 // same). Over-exposure is inherent: the most frequent levels are spread towards white, and a
-// mesh of one colour becomes I' = 1 (what the thesis observed on its models).
+// mesh of one colour would become I' = 1 (what the thesis observed on its models). So a flat
+// histogram (flat_histogram(): one level, or nearly) is not equalized: the colours stay as they
+// are and the report says so (flat, skipped_reason).
 //
 // Adaptive (equalize_adaptive):
 //  1. Regions (surface_regions()): farthest-point sampling of up to `regions` centres among the
@@ -30,7 +32,9 @@
 //     (total / 256) with the excess spread evenly over all 256 bins (clip_histogram(); OpenCV's
 //     rule, one pass), and its table LUT_r = equalization_lut(). A clip_limit >= 256 clips
 //     nothing: plain per-region equalization. A region without weight (area weighting, no faces
-//     there) keeps the identity b / 255.
+//     there) or with a flat histogram (flat_histogram() of its unclipped histogram: a patch of
+//     one colour, which plain equalization would turn white) keeps the identity b / 255. When
+//     the whole mesh's histogram is flat nothing is changed at all, as for equalize_global.
 //  3. Blending instead of CLAHE's bilinear tile interpolation: vertex v at p, in bin b, gets
 //     I' = sum_r w_r LUT_r[b] / sum_r w_r, w_r = (1 - |p - c_r|^2 / R_r^2)^3 where |p - c_r| < R_r,
 //     0 beyond, with R_r = 2 x region r's radius (the largest distance of its vertices from its
@@ -49,6 +53,7 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "mesh/arrays.hpp"
@@ -69,6 +74,11 @@ struct EqualizeReport {
   double mean_before = 0, std_before = 0, mean_after = 0, std_after = 0;
   std::size_t out_of_gamut = 0;  // vertices scaled back into gamut (by more than float rounding)
   std::size_t regions = 0;       // 1 for global; the number of regions used for adaptive
+  // The mesh's histogram (with the chosen weighting) was flat_histogram(): nothing was changed,
+  // `after` equals `before`, and skipped_reason says why in words (empty otherwise).
+  bool flat = false;
+  std::string skipped_reason;
+  std::size_t flat_regions = 0;  // adaptive: regions left at the identity for a flat histogram
 };
 
 struct GlobalEqualizeOptions {
@@ -98,6 +108,15 @@ EqualizeReport equalize_adaptive(Arrays& mesh, const AdaptiveEqualizeOptions& op
 // multiples of 1/255 from rounding down). Throws std::invalid_argument when an entry is negative
 // or not finite, or all are zero.
 std::array<double, 256> equalization_lut(const std::array<double, 256>& histogram);
+
+// A histogram too flat to equalize: at least kFlatPeakShare of its weight in one bin, or all of it
+// within kFlatSpanBins consecutive bins. Equalizing it would send its one level to white (the
+// table maps the last occupied bin to 1) or stretch a few levels of noise over the whole range.
+// An all-zero histogram is not flat (it has nothing to equalize; callers handle it apart).
+// Throws std::invalid_argument on the histogram entries equalization_lut() rejects.
+inline constexpr double kFlatPeakShare = 0.99;
+inline constexpr int kFlatSpanBins = 3;
+bool flat_histogram(const std::array<double, 256>& histogram);
 
 // CLAHE's contrast limit: every bin cut at clip = clip_limit * (total / 256), the cut-off mass
 // spread evenly over all 256 bins (the total is kept; bins may end up slightly above the clip, as

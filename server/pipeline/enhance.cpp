@@ -289,8 +289,10 @@ EnhanceResult enhance(mesh::Arrays& m, const EnhanceOptions& o) {
                             {"mean_after", rep.mean_after},
                             {"std_after", rep.std_after},
                             {"out_of_gamut", rep.out_of_gamut},
+                            {"flat", rep.flat},
                             {"ms", ms_since(t0)}};
-    if (adaptive) stage["clip_limit"] = o.clip_limit;
+    if (adaptive) stage["clip_limit"] = o.clip_limit, stage["flat_regions"] = rep.flat_regions;
+    if (rep.flat) stage["skipped_reason"] = rep.skipped_reason;
     char line[240];
     std::snprintf(line, sizeof line,
                   "equalize: %s (%s-weighted%s): intensity mean %.3f -> %.3f, std %.3f -> "
@@ -299,7 +301,7 @@ EnhanceResult enhance(mesh::Arrays& m, const EnhanceOptions& o) {
                   adaptive ? (", " + std::to_string(rep.regions) + " regions").c_str() : "",
                   rep.mean_before, rep.mean_after, rep.std_before, rep.std_after, rep.out_of_gamut,
                   stage["ms"].get<double>());
-    r.log.push_back(line);
+    r.log.push_back(rep.flat ? "equalize: skipped, " + rep.skipped_reason : std::string(line));
     r.stats["stages"].push_back(stage);
   }
 

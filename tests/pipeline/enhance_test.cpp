@@ -72,6 +72,27 @@ TEST(Enhance, SubdividesThenEqualizesAndReportsEachStage) {
   EXPECT_EQ(r.log.size(), 2u);
 }
 
+TEST(Enhance, EqualizingOneColourChangesNothingAndSaysSo) {
+  for (auto mode : {EnhanceOptions::Equalize::Global, EnhanceOptions::Equalize::Adaptive}) {
+    mesh::Arrays m = test::cube();
+    m.colors.assign(m.vertex_count(), mesh::Vec3f{192 / 255.0f, 192 / 255.0f, 192 / 255.0f});
+    const auto colours = m.colors;
+    EnhanceOptions o;
+    o.equalize = mode;
+    o.regions = 4;
+    EnhanceResult r = enhance(m, o);
+    EXPECT_EQ(m.colors, colours);
+    ASSERT_EQ(r.stats["stages"].size(), 1u);
+    const auto& stage = r.stats["stages"][0];
+    EXPECT_EQ(stage["flat"], true);
+    EXPECT_NE(stage["skipped_reason"].get<std::string>().find("bin 192"), std::string::npos);
+    EXPECT_NEAR(stage["mean_after"].get<double>(), 192 / 255.0, 1e-6);
+    EXPECT_EQ(r.histogram_after, r.histogram_before);
+    ASSERT_EQ(r.log.size(), 1u);
+    EXPECT_EQ(r.log[0].rfind("equalize: skipped, flat histogram", 0), 0u) << r.log[0];
+  }
+}
+
 TEST(Enhance, SmoothsOnTheCpuBetweenSubdivisionAndEqualization) {
   mesh::Arrays m = test::icosphere(2, 1.0);
   test::add_noise(m, mesh::vertex_normals(m), 0.3 * test::mean_edge(m), 5);
