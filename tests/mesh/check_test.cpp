@@ -56,14 +56,20 @@ TEST(Check, BowtieVertexIsNonManifoldAndRepairSplitsIt) {
   EXPECT_EQ(rep.split_vertices, 1u);
 }
 
-TEST(Check, FinEdgeIsNonManifoldAndRepairSeparatesIt) {
+TEST(Check, FinEdgeIsNonManifoldAndRepairDropsTheFin) {
   CheckReport r = check(test::fin());
   EXPECT_EQ(r.non_manifold_edges, 1u);
   EXPECT_FALSE(r.manifold());
   RepairReport rep;
   expect_repaired_clean(test::fin(), &rep);
-  EXPECT_GE(rep.split_vertices, 2u);
+  // Faces 0 and 1 continue each other across the edge (flat); face 2 stands up from it.
+  EXPECT_EQ(rep.dropped_dangling_faces, 1u);
+  EXPECT_EQ(rep.split_vertices, 0u);
   EXPECT_EQ(rep.dropped_non_manifold_faces, 0u);
+  EXPECT_EQ(rep.components_before, 1u);
+  EXPECT_EQ(rep.components_after, 1u);
+  EXPECT_EQ(rep.boundary_edges_before, 6u);
+  EXPECT_EQ(rep.boundary_edges_after, 4u);
 }
 
 TEST(Check, FlippedFaceIsInconsistentAndRepairTurnsItBackOutward) {
@@ -134,13 +140,16 @@ TEST(Check, SoupDuplicatesDegeneratesAndStrays) {
   EXPECT_EQ(rep.dropped_duplicate_faces, 1u);
   EXPECT_EQ(rep.removed_unreferenced_vertices, 1u);
   // The extra bottom triangle (0, 1, 3) overlaps the cube's bottom, so after welding edges (0, 1)
-  // and (1, 3) carry three faces each: repair splits that sheet off with vertex copies.
-  EXPECT_GT(rep.split_vertices, 0u);
-  EXPECT_EQ(fixed.positions.size(), 8u + rep.split_vertices);
+  // and (1, 3) carry three faces each: it dangles from the closed cube and is dropped.
+  EXPECT_EQ(rep.dropped_dangling_faces, 1u);
+  EXPECT_EQ(rep.split_vertices, 0u);
+  EXPECT_EQ(fixed.positions.size(), 8u);
   EXPECT_EQ(fixed.colors.size(), fixed.positions.size());
-  EXPECT_EQ(fixed.faces.size(), 13u);
+  EXPECT_EQ(fixed.faces.size(), 12u);
   CheckReport after = check(fixed);
   EXPECT_TRUE(after.clean()) << ::testing::PrintToString(after.problems());
+  EXPECT_TRUE(after.closed());
+  EXPECT_EQ(rep.components_after, 1u);
 }
 
 TEST(Check, ZeroAreaFacesAreDegenerate) {
