@@ -403,6 +403,10 @@ void validate_fit_options(const FitOptions& o) {
           "in (0, 1]", o.relaxation);
   require((std::isfinite(o.weight_sigma) && o.weight_sigma >= 0.1) || o.weight_sigma == 0,
           "weight_sigma", "0 or at least 0.1", o.weight_sigma);
+  require(std::isfinite(o.stop_fraction) && o.stop_fraction >= 0 && o.stop_fraction < 1,
+          "stop_fraction", "in [0, 1)", o.stop_fraction);
+  require(std::isfinite(o.fidelity) && o.fidelity >= 0 && o.fidelity < 1, "fidelity", "in [0, 1)",
+          o.fidelity);
   require(o.max_rings >= 1 && o.max_rings <= static_cast<int>(fitk::kMaxLevels), "max_rings",
           "1, 2 or 3", o.max_rings);
   require(std::isfinite(o.crease_angle_deg) && o.crease_angle_deg > 0 && o.crease_angle_deg < 180,
@@ -729,43 +733,6 @@ FitStepStats summarize_step(const std::vector<Vec3f>& in, const std::vector<Vec3
     s.max_move = std::max(s.max_move, std::sqrt(dist2(to_d(in[v]), to_d(out[v]))));
   }
   return s;
-}
-
-FitReport smooth_cpu(Arrays& mesh, const FitOptions& options) {
-  return smooth(mesh, options,
-                [](const FitInputs& in, bool, const std::vector<Vec3f>& cur,
-                   std::vector<Vec3f>& next) { return fit_step_cpu(in, cur, next); });
-}
-
-FitReport smooth(Arrays& mesh, const FitOptions& options, const FitStep& step) {
-  FitInputs in = build_fit_inputs(mesh, options);
-  const std::vector<Vec3f> start = to_fit_space(in, mesh.positions);
-  std::vector<Vec3f> cur = start, next;
-  FitReport report;
-  FitStepStats last;
-  for (int it = 0; it < options.iterations; ++it) {
-    const bool rebuilt = it > 0 && options.mode == FitMode::Anisotropic;
-    if (rebuilt) update_fit_inputs(in, cur);
-    last = step(in, it == 0 || rebuilt, cur, next);
-    cur.swap(next);
-    ++report.iterations;
-    report.last_max_move = last.max_move;
-    if (last.max_move < options.tolerance) break;
-  }
-  report.plane_fallbacks = last.plane + last.tangent;
-  report.tangled = last.tangled;
-  report.boundary_vertices = in.boundary_vertices;
-  for (const FitVertex& fv : in.vertices) {
-    if (fv.flags & fitk::kFlagCrease) ++report.crease_vertices;
-    if (fv.flags & fitk::kFlagCorner) ++report.corner_vertices;
-    if (fitk::kernel_fixed(fv)) ++report.fixed_vertices;
-  }
-  if (report.iterations == 0) return report;
-  const std::vector<Vec3f> world = from_fit_space(in, cur);
-  for (std::size_t v = 0; v < cur.size(); ++v)
-    if (cur[v] != start[v]) mesh.positions[v] = world[v];
-  if (mesh.has_normals()) mesh.normals = vertex_normals(mesh);
-  return report;
 }
 
 }  // namespace fusion::mesh

@@ -29,6 +29,29 @@
 //  - Each step is a Jacobi step (every vertex reads the previous positions), which is what a GPU
 //    dispatch does; `relaxation` damps the tangential part so that such steps converge.
 //
+// Convergence (smooth(), host side, the same for every backend). Repeated quadric fitting is a
+// fourth-order flow: on smooth surfaces it keeps removing noise, step after step, but it has no
+// fixed point at creases and thin ridges. Next to a crease the 2-ring's quadric overshoots (a
+// clean lattice cube's faces bulge +0.10 mean edges two edges from its creases after 10 steps,
+// +0.27 after 50, +0.39 after 100, and the ripple travels inwards), so the distance to the truth
+// grew with the iterations on the cube and the bunny (its ears) while it kept falling on spheres
+// and tori. Not the cause: the MIC's tangential moves (the same with relaxation 0.01), the fit
+// sets (topological, so they never grow with moved vertices), the boundary (the same with
+// fix_boundary). Two rules make the result independent of the iteration count:
+//  - Fidelity: after each step every vertex's offset from the input along its (area-weighted)
+//    normal shrinks by `fidelity`, so the loop converges to a fixed point where the fit's pull
+//    balances the pull back, instead of drifting.
+//  - Noise estimate sigma (FitReport::noise_estimate, mean edges): 1.4826 x the median of the
+//    first step's moves along the normals (a robust standard deviation) / kFirstStepShare, the
+//    part of the noise one step removes. The loop stops once a step's mean move falls below
+//    stop_fraction x sigma (besides the largest move falling below `tolerance`).
+//  The defaults (fidelity 0.02, stop_fraction 0.01, at most 20 steps) were chosen on a sphere,
+//  the lattice cube and the bunny (noise 0.2, 0.3, 0.5 mean edges, one seed) and checked on a
+//  torus, a bumpy sphere and other seeds: the loop stops after 9-17 steps, and 150 steps allowed
+//  give the same mesh; against the former 10 plain steps, RMS distance to the truth 0.96-0.98x on
+//  the cube, 1.00-1.03x on the bunny and 1.04-1.07x on the smooth shapes (which alone would gain
+//  from ever more steps).
+//
 // Anisotropic mode, rebuilt by update_fit_inputs() before every iteration (what depends on the
 // current normals; the isotropic mode rebuilds nothing):
 //  - Face normals n_f filtered by `normal_filter_passes` passes of bilateral normal filtering
@@ -71,10 +94,15 @@ enum class FitMode { Isotropic, Anisotropic };
 // Parameters; validate_fit_options() throws std::invalid_argument naming a bad one.
 struct FitOptions {
   FitMode mode = FitMode::Isotropic;
-  int iterations = 10;      // at most this many Jacobi steps, >= 0
+  int iterations = 20;      // at most this many Jacobi steps, >= 0
   double tolerance = 1e-3;  // stop once the largest move < tolerance mean edge lengths, >= 0
-  double max_move = 0.5;    // a step moves a vertex at most this times its h (mean spoke), > 0
-  int max_rings = 3;        // fit candidates up to this ring, 1..3
+  // Stop once a step's mean move is below this times the noise estimate, [0, 1) (0: never).
+  double stop_fraction = 0.01;
+  // Per step, the part of each vertex's offset from the input along its normal taken back,
+  // [0, 1) (0: none). See "Convergence" above.
+  double fidelity = 0.02;
+  double max_move = 0.5;  // a step moves a vertex at most this times its h (mean spoke), > 0
+  int max_rings = 3;      // fit candidates up to this ring, 1..3
   // The kernel fits over the first ring level with at least points_per_unknown x 6 points (p
   // included), 1..10. 2 (the 2-ring on a regular mesh) keeps curved surfaces where they are; 4
   // (the 3-ring) smooths noise more per step but drifts more on strongly curved surfaces.
@@ -100,15 +128,19 @@ struct FitOptions {
   // 0.4 edges left false creases at 20 deg; 30 deg blurs the cube's edges (p95 7.5 deg).
   int normal_filter_passes = 4;
   double normal_sigma_deg = 25;
-  unsigned threads = 0;          // worker threads; 0 = the hardware's (at most 16)
+  unsigned threads = 0;  // worker threads; 0 = the hardware's (at most 16)
 };
 
 void validate_fit_options(const FitOptions& options);
 
 // What smooth_cpu() did. Per-vertex counts are those of the last iteration.
 struct FitReport {
-  int iterations = 0;               // Jacobi steps run
+  enum class Stop { Iterations, Tolerance, Noise };  // why the loop ended
+  int iterations = 0;                                // Jacobi steps run
+  Stop stop = Stop::Iterations;
   double last_max_move = 0;         // largest move of the last step, in mean edge lengths
+  double last_mean_move = 0;        // mean move of the last step, in mean edge lengths
+  double noise_estimate = 0;        // sigma of the noise along the normals, mean edge lengths
   std::size_t plane_fallbacks = 0;  // quadric ill-conditioned: plane (or tangent plane) used
   std::size_t tangled = 0;          // vertices whose projected 1-ring has an empty kernel
   std::size_t crease_vertices = 0;  // anisotropic: moved along a crease
@@ -178,11 +210,21 @@ FitStepStats summarize_step(const std::vector<Vec3f>& in, const std::vector<Vec3
 using FitStep = std::function<FitStepStats(const FitInputs& inputs, bool inputs_changed,
                                            const std::vector<Vec3f>& in, std::vector<Vec3f>& out)>;
 
+// The part of the noise along the normals that the first step removes (see "Convergence").
+inline constexpr double kFirstStepShare = 0.64;
+
+// The noise estimate from the first step, `before` -> `after` (fit space): 1.4826 x the median
+// |move . n| over the vertices that can move, n their area-weighted normal before the step, /
+// kFirstStepShare. In mean edge lengths.
+double noise_from_first_step(const FitInputs& inputs, const std::vector<Vec3f>& before,
+                             const std::vector<Vec3f>& after);
+
 // The whole loop on `mesh` in place: build, then up to options.iterations steps (rebuilding the
-// anisotropic inputs before each but the first), stopping once a step's largest move is below
-// options.tolerance. Vertices that never moved keep their exact coordinates; faces and colours
-// are untouched; normals, where the mesh has them, are recomputed (area-weighted). Throws as
-// build_fit_inputs().
+// anisotropic inputs before each but the first), each followed by the fidelity pull, stopping
+// once a step's largest move is below options.tolerance or its mean move below
+// options.stop_fraction x the noise estimate. Vertices that never moved keep their exact
+// coordinates; faces and colours are untouched; normals, where the mesh has them, are recomputed
+// (area-weighted). Throws as build_fit_inputs().
 FitReport smooth(Arrays& mesh, const FitOptions& options, const FitStep& step);
 
 // smooth() with fit_step_cpu(): the oracle.

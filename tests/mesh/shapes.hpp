@@ -1,7 +1,7 @@
 #pragma once
-// Analytic test meshes shared by the mesh and GPU fitting tests: icospheres, UV spheres,
-// height-field grids,
-// a lattice cube with face labels, deterministic Gaussian noise along normals, mean edge length.
+// Analytic test meshes shared by the mesh and GPU fitting tests: icospheres, UV spheres, a torus,
+// a bumpy (bunny-like) sphere, height-field grids, a lattice cube with face labels, deterministic
+// Gaussian noise along normals, mean edge length.
 
 #include <array>
 #include <cmath>
@@ -91,6 +91,38 @@ inline Arrays uv_sphere(int segments, int rings, double radius, D3 centre = {0, 
         m.faces.push_back({at(r, s + 1), at(r + 1, s), at(r + 1, s + 1)});
       }
     }
+  return m;
+}
+
+// A torus around the z axis: tube centre radius R, tube radius r, nu x nv vertices (u around the
+// axis, v around the tube), two triangles per cell; outward winding.
+inline Arrays torus(int nu, int nv, double R, double r) {
+  Arrays m;
+  for (int i = 0; i < nu; ++i)
+    for (int j = 0; j < nv; ++j) {
+      const double u = 2 * std::acos(-1.0) * i / nu, v = 2 * std::acos(-1.0) * j / nv;
+      m.positions.push_back({float((R + r * std::cos(v)) * std::cos(u)),
+                             float((R + r * std::cos(v)) * std::sin(u)), float(r * std::sin(v))});
+    }
+  auto at = [&](int i, int j) { return static_cast<std::uint32_t>((i % nu) * nv + (j % nv)); };
+  for (int i = 0; i < nu; ++i)
+    for (int j = 0; j < nv; ++j) {
+      m.faces.push_back({at(i, j), at(i + 1, j), at(i + 1, j + 1)});
+      m.faces.push_back({at(i, j), at(i + 1, j + 1), at(i, j + 1)});
+    }
+  return m;
+}
+
+// A bunny-like blob: the icosphere of `level` with its radius in direction d set to
+// 1 + 0.45 d_x d_y + 0.1 sin(4 d_z) + 0.08 cos(3 d_x + 1) (lobes, a saddle, varying curvature).
+inline Arrays bumpy_sphere(int level) {
+  Arrays m = icosphere(level, 1.0);
+  for (Vec3f& p : m.positions) {
+    const D3 d = scale(to_d(p), 1 / norm(to_d(p)));
+    const double r =
+        1 + 0.45 * d[0] * d[1] + 0.1 * std::sin(4 * d[2]) + 0.08 * std::cos(3 * d[0] + 1);
+    p = {float(r * d[0]), float(r * d[1]), float(r * d[2])};
+  }
   return m;
 }
 
