@@ -28,6 +28,11 @@ target_link_libraries(bench_fit PRIVATE fusion_mesh_gpu nlohmann_json::nlohmann_
 target_compile_definitions(bench_fit PRIVATE FUSION_BENCH_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 set_target_properties(bench_fit PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
 
+add_executable(bench_quality quality.cpp)
+target_link_libraries(bench_quality PRIVATE fusion_mesh nlohmann_json::nlohmann_json)
+target_compile_definitions(bench_quality PRIVATE FUSION_BENCH_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+set_target_properties(bench_quality PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
+
 add_executable(bench_kinect kinect.cpp)
 target_link_libraries(bench_kinect PRIVATE fusion_kinect_synth fusion_synthetic fusion_service
                                            PNG::PNG nlohmann_json::nlohmann_json)
