@@ -7,6 +7,7 @@
 
 #include <gtest/gtest.h>
 
+#include "tests/mesh/colour_grids.hpp"
 #include "tests/support/expect_invalid.hpp"
 
 #include <algorithm>
@@ -27,10 +28,10 @@ namespace {
 constexpr double kPi = 3.14159265358979323846;
 
 using test::expect_invalid;
-
-double intensity(const Vec3f& c) {
-  return (static_cast<double>(c[0]) + c[1] + c[2]) / 3.0;
-}
+using test::grid;
+using test::intensity;
+using test::lit_grid;
+using test::same_colours;
 
 // HSI hue in degrees (the arccos formula of algorithms.md 6.1); the colour must not be grey.
 double hue_deg(const Vec3f& c) {
@@ -50,37 +51,6 @@ double saturation(const Vec3f& c) {
 double hue_difference_deg(double a, double b) {
   const double d = std::fabs(a - b);
   return std::min(d, 360.0 - d);
-}
-
-// A regular grid of nx x ny vertices over [x0, x0 + w] x [0, h], two triangles per cell, grey.
-Arrays grid(int nx, int ny, double w, double h, double x0 = 0) {
-  Arrays m;
-  for (int j = 0; j < ny; ++j)
-    for (int i = 0; i < nx; ++i)
-      m.positions.push_back(
-          {static_cast<float>(x0 + w * i / (nx - 1)), static_cast<float>(h * j / (ny - 1)), 0.0f});
-  for (int j = 0; j + 1 < ny; ++j)
-    for (int i = 0; i + 1 < nx; ++i) {
-      const std::uint32_t a = j * nx + i, b = a + 1, c = a + nx, d = c + 1;
-      m.faces.push_back({a, b, d});
-      m.faces.push_back({a, d, c});
-    }
-  m.colors.assign(m.positions.size(), Vec3f{0.5f, 0.5f, 0.5f});
-  return m;
-}
-
-// The unit square as a 101 x 101 grid with a smooth texture (two periods each way, albedo
-// 0.25 .. 0.95) under light falling from 1 on the right to 0.12 on the left, in a warm tint.
-Arrays lit_grid(int n = 101) {
-  Arrays m = grid(n, n, 1, 1);
-  for (std::size_t v = 0; v < m.positions.size(); ++v) {
-    const double x = m.positions[v][0], y = m.positions[v][1];
-    const double albedo = 0.6 + 0.35 * std::sin(2 * kPi * 2 * x) * std::sin(2 * kPi * 2 * y);
-    const double light = 0.12 + 0.88 * x;
-    const double k = albedo * light;
-    m.colors[v] = {static_cast<float>(k), static_cast<float>(0.8 * k), static_cast<float>(0.6 * k)};
-  }
-  return m;
 }
 
 // Mean intensity over the vertices with x < 0.5 minus that over x >= 0.5 (absolute).
@@ -130,11 +100,6 @@ std::vector<double> intensities(const Arrays& m) {
   std::vector<double> out;
   for (const Vec3f& c : m.colors) out.push_back(intensity(c));
   return out;
-}
-
-bool same_colours(const Arrays& a, const Arrays& b) {
-  return a.colors.size() == b.colors.size() &&
-         std::memcmp(a.colors.data(), b.colors.data(), a.colors.size() * sizeof(Vec3f)) == 0;
 }
 
 TEST(EqualizeGlobal, MapsEachBinToItsCumulativeRank) {
@@ -247,76 +212,6 @@ TEST(EqualizeGlobal, KeepsHueAndSaturation) {
   EXPECT_LT(black, 30u);
   EXPECT_LT(worst_hue, 1.0);   // in practice float rounding, ~1e-4 degrees
   EXPECT_LT(worst_sat, 1e-4);  // in and out of gamut alike: both only scale
-}
-
-// A flat histogram is left alone: a mesh of one colour (grey 192) used to come out white.
-TEST(EqualizeGlobal, FlatHistogramLeavesColoursAndSaysSo) {
-  for (HistogramWeight w : {HistogramWeight::Count, HistogramWeight::Area}) {
-    Arrays m = grid(11, 11, 1, 1);
-    m.colors.assign(m.positions.size(), Vec3f{192 / 255.0f, 192 / 255.0f, 192 / 255.0f});
-    const Arrays input = m;
-    const EqualizeReport r = equalize_global(m, {w});
-    EXPECT_TRUE(same_colours(m, input));
-    EXPECT_TRUE(r.flat);
-    EXPECT_NE(r.skipped_reason.find("flat histogram"), std::string::npos) << r.skipped_reason;
-    EXPECT_NE(r.skipped_reason.find("bin 192"), std::string::npos) << r.skipped_reason;
-    EXPECT_EQ(r.before, r.after);
-    EXPECT_EQ(r.before[192], 121u);
-    EXPECT_NEAR(r.mean_after, 192 / 255.0, 1e-6);
-    EXPECT_NEAR(r.std_after, 0, 1e-9);
-    EXPECT_EQ(r.out_of_gamut, 0u);
-  }
-  // Nearly flat: 99.5 % in one bin plus a few dark vertices, or three neighbouring levels.
-  Arrays near = grid(20, 10, 1, 1);  // 200 vertices
-  near.colors.assign(200, Vec3f{0.6f, 0.5f, 0.4f});
-  near.colors[7] = {0.05f, 0.05f, 0.05f};
-  Arrays copy = near;
-  EqualizeReport r = equalize_global(near);
-  EXPECT_TRUE(r.flat);
-  EXPECT_TRUE(same_colours(near, copy));
-  Arrays three = grid(20, 10, 1, 1);
-  for (std::size_t v = 0; v < 200; ++v) {
-    const float g = static_cast<float>(100 + v % 3) / 255.0f;
-    three.colors[v] = {g, g, g};
-  }
-  copy = three;
-  r = equalize_global(three);
-  EXPECT_TRUE(r.flat);
-  EXPECT_TRUE(same_colours(three, copy));
-  // Just beyond either rule: 98 % in one bin, or levels four bins apart, are equalized.
-  Arrays two = grid(10, 10, 1, 1);
-  two.colors.assign(100, Vec3f{0.5f, 0.5f, 0.5f});
-  two.colors[0] = two.colors[1] = {0.1f, 0.1f, 0.1f};
-  r = equalize_global(two);
-  EXPECT_FALSE(r.flat);
-  EXPECT_TRUE(r.skipped_reason.empty());
-  EXPECT_NEAR(intensity(two.colors[50]), 1.0, 1e-6);  // the common level goes to white
-  Arrays span = grid(10, 10, 1, 1);
-  for (std::size_t v = 0; v < 100; ++v) {
-    const float g = static_cast<float>(v % 2 ? 100 : 103) / 255.0f;
-    span.colors[v] = {g, g, g};
-  }
-  r = equalize_global(span);
-  EXPECT_FALSE(r.flat);
-  EXPECT_NEAR(r.std_after, 0.25, 0.01);  // 127 / 255 and 1, half each
-}
-
-TEST(FlatHistogram, PeakShareAndSpan) {
-  std::array<double, 256> h{};
-  EXPECT_FALSE(flat_histogram(h));  // empty: nothing to equalize, not "flat"
-  h[192] = 1;
-  EXPECT_TRUE(flat_histogram(h));
-  h[0] = 0.0102;  // 98.99 % in one bin, the other bin far away
-  EXPECT_FALSE(flat_histogram(h));
-  h[0] = 0.0101;  // 99.0001 %
-  EXPECT_TRUE(flat_histogram(h));
-  std::array<double, 256> g{};
-  g[10] = g[11] = g[12] = 5;
-  EXPECT_TRUE(flat_histogram(g));
-  g[13] = 1e-9;
-  EXPECT_FALSE(flat_histogram(g));
-  g[13] = -1;
-  expect_invalid([&] { flat_histogram(g); }, {"flat_histogram", "bin 13"});
 }
 
 TEST(EqualizeGlobal, ScalesOutOfGamutColoursAsAWhole) {
@@ -647,46 +542,6 @@ TEST(EqualizeAdaptive, PointCloudsDisconnectedAndTinyMeshes) {
   one.positions = {{0, 0, 0}};
   one.colors = {{0.2f, 0.4f, 0.6f}};
   EXPECT_EQ(equalize_adaptive(one).regions, 1u);
-}
-
-// A flat mesh is left alone whatever the clip limit; a flat patch in a textured mesh keeps its
-// colours too (with no contrast limit plain per-region equalization would turn it white).
-TEST(EqualizeAdaptive, FlatHistogramsAreLeftAlone) {
-  for (double clip : {4.0, 1e6}) {
-    Arrays m = grid(21, 21, 1, 1);
-    m.colors.assign(m.positions.size(), Vec3f{0.8f, 0.75f, 0.7f});
-    const Arrays input = m;
-    const EqualizeReport r = equalize_adaptive(m, {8, clip, HistogramWeight::Count});
-    EXPECT_TRUE(r.flat);
-    EXPECT_EQ(r.regions, 8u);
-    EXPECT_NE(r.skipped_reason.find("flat histogram"), std::string::npos);
-    EXPECT_TRUE(same_colours(m, input));
-  }
-  // Left half textured, right half one grey: the right half's regions are flat.
-  Arrays m = lit_grid(41);
-  for (std::size_t v = 0; v < m.positions.size(); ++v)
-    if (m.positions[v][0] > 0.5f) m.colors[v] = {0.75f, 0.75f, 0.75f};
-  const Arrays input = m;
-  const EqualizeReport r = equalize_adaptive(m, {16, 1e6, HistogramWeight::Count});
-  EXPECT_FALSE(r.flat);
-  EXPECT_GE(r.flat_regions, 4u);
-  EXPECT_LT(r.flat_regions, 16u);
-  // Far from the textured half (beyond every textured region's reach) the grey is kept; nearer,
-  // blending with the textured regions' tables moves it (there plain equalization sends the
-  // grey, most of those regions' weight, towards white).
-  double far_change = 0, sum_change = 0;
-  std::size_t count = 0;
-  for (std::size_t v = 0; v < m.positions.size(); ++v) {
-    if (m.positions[v][0] <= 0.75f) continue;
-    const double d = std::fabs(intensity(m.colors[v]) - 0.75);
-    if (m.positions[v][0] > 0.95f) far_change = std::max(far_change, d);
-    sum_change += d, ++count;
-  }
-  std::printf(
-      "flat half: %zu flat regions, largest change at x > 0.95 %.4f, mean at x > 0.75 %.4f\n",
-      r.flat_regions, far_change, sum_change / count);
-  EXPECT_LT(far_change, 0.005);
-  EXPECT_LT(sum_change / count, 0.05);
 }
 
 TEST(EqualizeAdaptive, Deterministic) {
