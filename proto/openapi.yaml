@@ -330,7 +330,11 @@ components:
           additionalProperties: false
           properties:
             voxel_size_m: {type: number, minimum: 0.0005, maximum: 0.5, default: 0.01}
-            volume_size_m: {type: number, default: 3, description: cube side; at most 512 voxels per axis}
+            volume: {type: string, enum: [hashed, dense], default: hashed, description: "hashed: blocks of 8^3 voxels in a GPU hash table, unbounded, memory following the surface; dense: one grid of volume_size_m^3"}
+            volume_size_m: {type: number, minimum: 0.01, maximum: 100, description: "cube side: optional bounds of the hashed volume (voxels outside are not fused), the dense grid's size (default 3; at most 512 voxels per axis)"}
+            volume_origin_m: {type: array, items: {type: number}, minItems: 3, maxItems: 3, description: "world position of that cube's minimum corner; default: centred on the first camera's optical axis, 0.4 m in front of it"}
+            max_gpu_memory_mb: {type: integer, minimum: 0, maximum: 1048576, default: 0, description: "device memory of the hashed volume (0: half the device's); past it, blocks far from the camera are swapped to host memory"}
+            max_host_memory_mb: {type: integer, minimum: 0, maximum: 4194304, default: 4096, description: "host memory for swapped blocks; the job fails with a message naming the budget only when both are full"}
             truncation_m: {type: number, default: 0, description: 0 = four voxels}
             min_depth_m: {type: number, default: 0.2}
             max_depth_m: {type: number, default: 4}

@@ -16,31 +16,39 @@ layout(std430, binding = 1) writeonly buffer Vertices { vec4 vertices[]; };
 layout(std430, binding = 2) writeonly buffer Normals { vec4 normals[]; };
 layout(std430, binding = 3) writeonly buffer Depth { float depth_m[]; };
 layout(std430, binding = 4) writeonly buffer Colors { uint colors[]; };
+layout(std430, binding = 6) readonly buffer Ranges { uvec2 ranges[]; };  // hash_ranges.comp
 
 void main() {
+  // The parameters in registers: reads of the parameter buffer inside the march would be
+  // repeated per lane on SIMD drivers (lavapipe).
+  const HashRaycastParams q = p;
   uvec2 px = gl_GlobalInvocationID.xy;
-  if (px.x >= p.width || px.y >= p.height) return;
-  uint i = px.y * p.width + px.x;
+  if (px.x >= q.width || px.y >= q.height) return;
+  uint i = px.y * q.width + px.x;
   vertices[i] = vec4(0.0);
   normals[i] = vec4(0.0);
   depth_m[i] = 0.0;
   colors[i] = 0u;
 
-  HashVolumeParams v = p.volume;
+  HashVolumeParams v = q.volume;
   BlockPool pool = pool_of(v);
-  mat3 R = mat3(vec3(p.r00, p.r10, p.r20), vec3(p.r01, p.r11, p.r21), vec3(p.r02, p.r12, p.r22));
-  vec3 origin = vec3(p.t0, p.t1, p.t2);
+  mat3 R = mat3(vec3(q.r00, q.r10, q.r20), vec3(q.r01, q.r11, q.r21), vec3(q.r02, q.r12, q.r22));
+  vec3 origin = vec3(q.t0, q.t1, q.t2);
   // Ray parameter t is the camera depth z: point = origin + t * dir.
-  vec3 dir = R * vec3((float(px.x) - p.cx) / p.fx, (float(px.y) - p.cy) / p.fy, 1.0);
+  vec3 dir = R * vec3((float(px.x) - q.cx) / q.fx, (float(px.y) - q.cy) / q.fy, 1.0);
   float dir_len = length(dir);
-  float coarse = p.coarse_step / dir_len;
+  float coarse = q.coarse_step / dir_len;
   vec3 g0 = world_to_grid(v, origin), gd = dir / v.voxel_size;
   BlockCache cache = no_block();
-  float t = p.near_m;
+  // March only between the nearest and farthest resident block this pixel's tile sees.
+  uvec2 range = ranges[(px.y / uint(FUSION_RANGE_TILE)) * q.range_tiles_x + px.x / uint(FUSION_RANGE_TILE)];
+  if (range.y == 0xFFFFFFFFu) return;
+  float t = max(q.near_m, uintBitsToFloat(range.x) - v.voxel_size);
+  float t_end = min(q.far_m, uintBitsToFloat(~range.y) + v.voxel_size);
   float prev_t = t;
   float prev_f = 0.0;
   bool have_prev = false;
-  for (int step = 0; step < 8192 && t <= p.far_m; ++step) {
+  for (int step = 0; step < 8192 && t <= t_end; ++step) {
     vec3 g = g0 + t * gd;
     ivec3 nearest = ivec3(round(g));
     uvec2 vox;
@@ -70,7 +78,7 @@ void main() {
       if (prev_f > 0.0 && f <= 0.0) {
         float th = prev_t + (t - prev_t) * prev_f / (prev_f - f);
         float fm;
-        if ((t - prev_t) * dir_len > 1.5 * p.fine_step &&
+        if ((t - prev_t) * dir_len > 1.5 * q.fine_step &&
             sample_tsdf_h(v, pool, world_to_grid(v, origin + th * dir), cache, fm)) {
           if (fm > 0.0)
             th = th + (t - th) * fm / (fm - f);
@@ -85,7 +93,7 @@ void main() {
           normals[i] = vec4(n, 1.0);
           depth_m[i] = th;
           vec3 rgb;
-          if (p.with_colors != 0u && sample_rgb_h(v, pool, gh, cache, rgb)) {
+          if (q.with_colors != 0u && sample_rgb_h(v, pool, gh, cache, rgb)) {
             uvec3 c = uvec3(clamp(round(rgb), 0.0, 255.0));
             colors[i] = c.r | (c.g << 8) | (c.b << 16) | (255u << 24);
           }
@@ -97,6 +105,6 @@ void main() {
     have_prev = ok;
     prev_f = f;
     prev_t = t;
-    t += (ok && f < 1.0) ? max(p.fine_step, f * p.band_step) / dir_len : coarse;
+    t += (ok && f < 1.0) ? max(q.fine_step, f * q.band_step) / dir_len : coarse;
   }
 }

@@ -188,6 +188,8 @@ struct HashAllocParams {
   uint new_capacity;      // entries the list of inserted entries holds
   uint touched_capacity;  // entries the list of touched entries holds
 };
+// Pixels per side of the tile one hash_alloc.comp invocation walks.
+#define FUSION_ALLOC_TILE 4
 // Counters of hash_alloc.comp, in a host-visible buffer of 4 uints.
 #define FUSION_ALLOC_NEW 0
 #define FUSION_ALLOC_TOUCHED 1
@@ -227,6 +229,24 @@ struct HashRaycastParams {
   float coarse_step;
   float band_step;
   uint with_colors;
+  uint range_tiles_x;  // tiles per row of the depth ranges
+};
+
+// hash_ranges.comp: per FUSION_RANGE_TILE^2-pixel tile of a camera, the camera depths between
+// which its rays meet resident blocks.
+#define FUSION_RANGE_TILE 8
+struct HashRangeParams {
+  // T_camera_world, row-major 3x4: camera = R * world + t.
+  float r00, r01, r02, t0;
+  float r10, r11, r12, t1;
+  float r20, r21, r22, t2;
+  float fx, fy, cx, cy;
+  uint tiles_x;
+  uint tiles_y;
+  uint slots;  // entries of the slot list
+  float voxel_size;
+  float near_m;
+  float far_m;
 };
 
 // hash_mc_*.comp: marching cubes over listed blocks; a cube belongs to the block of its lowest

@@ -18,20 +18,23 @@ layout(std430, binding = 4) writeonly buffer Colors { uint colors[]; };
 layout(std430, binding = 5) readonly buffer Bricks { uint bricks[]; };
 
 void main() {
+  // The parameters in registers: reads of the parameter buffer inside the march would be
+  // repeated per lane on SIMD drivers (lavapipe).
+  const RaycastParams q = p;
   uvec2 px = gl_GlobalInvocationID.xy;
-  if (px.x >= p.width || px.y >= p.height) return;
-  uint i = px.y * p.width + px.x;
+  if (px.x >= q.width || px.y >= q.height) return;
+  uint i = px.y * q.width + px.x;
   vertices[i] = vec4(0.0);
   normals[i] = vec4(0.0);
   depth_m[i] = 0.0;
   colors[i] = 0u;
 
-  VolumeParams v = p.volume;
+  VolumeParams v = q.volume;
   VoxelData data = volume_data(v);
-  mat3 R = mat3(vec3(p.r00, p.r10, p.r20), vec3(p.r01, p.r11, p.r21), vec3(p.r02, p.r12, p.r22));
-  vec3 origin = vec3(p.t0, p.t1, p.t2);
+  mat3 R = mat3(vec3(q.r00, q.r10, q.r20), vec3(q.r01, q.r11, q.r21), vec3(q.r02, q.r12, q.r22));
+  vec3 origin = vec3(q.t0, q.t1, q.t2);
   // Ray parameter t is the camera depth z: point = origin + t * dir.
-  vec3 dir = R * vec3((float(px.x) - p.cx) / p.fx, (float(px.y) - p.cy) / p.fy, 1.0);
+  vec3 dir = R * vec3((float(px.x) - q.cx) / q.fx, (float(px.y) - q.cy) / q.fy, 1.0);
   float dir_len = length(dir);
 
   // Clip [near, far] to the volume box (slab test).
@@ -40,11 +43,11 @@ void main() {
   vec3 inv = 1.0 / dir;
   vec3 t0 = (lo - origin) * inv, t1 = (hi - origin) * inv;
   vec3 tmin = min(t0, t1), tmax = max(t0, t1);
-  float t_enter = max(max(tmin.x, tmin.y), max(tmin.z, p.near_m));
-  float t_exit = min(min(tmax.x, tmax.y), min(tmax.z, p.far_m));
+  float t_enter = max(max(tmin.x, tmin.y), max(tmin.z, q.near_m));
+  float t_exit = min(min(tmax.x, tmax.y), min(tmax.z, q.far_m));
   if (t_enter >= t_exit) return;
 
-  float coarse = p.coarse_step / dir_len;
+  float coarse = q.coarse_step / dir_len;
   // The ray in grid coordinates, g(t) = g0 + t * gd, for leaving unoccupied bricks in one step.
   vec3 g0 = to_grid(v, origin), gd = dir / v.voxel_size;
   float t = t_enter;
@@ -86,7 +89,7 @@ void main() {
         float th = prev_t + (t - prev_t) * prev_f / (prev_f - f);
         // A long bracketing step: one secant refinement with the sample at the first estimate.
         float fm;
-        if ((t - prev_t) * dir_len > 1.5 * p.fine_step &&
+        if ((t - prev_t) * dir_len > 1.5 * q.fine_step &&
             sample_tsdf(v, data, to_grid(v, origin + th * dir), fm)) {
           if (fm > 0.0)
             th = th + (t - th) * fm / (fm - f);
@@ -101,7 +104,7 @@ void main() {
           normals[i] = vec4(n, 1.0);
           depth_m[i] = th;
           vec3 rgb;
-          if (p.with_colors != 0u && sample_rgb(v, data, g, rgb)) {
+          if (q.with_colors != 0u && sample_rgb(v, data, g, rgb)) {
             uvec3 c = uvec3(clamp(round(rgb), 0.0, 255.0));
             colors[i] = c.r | (c.g << 8) | (c.b << 16) | (255u << 24);
           }
@@ -115,6 +118,6 @@ void main() {
     prev_t = t;
     // Saturated or unobserved space is at least a truncation from any surface seen so far; in the
     // band the TSDF says roughly how far the surface is.
-    t += (ok && f < 1.0) ? max(p.fine_step, f * p.band_step) / dir_len : coarse;
+    t += (ok && f < 1.0) ? max(q.fine_step, f * q.band_step) / dir_len : coarse;
   }
 }

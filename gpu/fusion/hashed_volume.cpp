@@ -11,6 +11,7 @@ namespace fusion::gpu {
 namespace {
 
 constexpr std::uint64_t kBlockBytes = FUSION_BLOCK_VOXELS * 8;
+constexpr std::uint64_t kTableBytesPerBlock = 4 * sizeof(HashEntry);
 // Marching cubes names an edge 3 * (block id * 512 + voxel) + axis in 32 bits.
 constexpr std::uint64_t kMaxBlocks = (1ull << 32) / (3 * FUSION_BLOCK_VOXELS);
 
@@ -65,6 +66,7 @@ HashedVolume::HashedVolume(std::shared_ptr<Context> ctx, const HashedVolumeConfi
       alloc_(ctx, "hash_alloc"),
       integrate_(ctx, "hash_integrate"),
       raycast_(ctx, "hash_raycast"),
+      ranges_(ctx, "hash_ranges", sizeof(shader::HashRangeParams)),
       blocks_op_(ctx, "hash_blocks", sizeof(shader::HashBlockOpParams)),
       table_write_(ctx, "hash_table_write", sizeof(shader::HashTableWriteParams)),
       classify_(ctx, "hash_mc_classify"),
@@ -80,16 +82,22 @@ HashedVolume::HashedVolume(std::shared_ptr<Context> ctx, const HashedVolumeConfi
   const std::uint64_t budget = config_.max_device_bytes ? config_.max_device_bytes
                                                         : limits.device_local_heap_bytes / 2;
   device_budget_ = budget;
-  // The table takes about 4 entries (64 bytes) per block next to the block's 4 KiB.
-  const std::uint64_t table = budget / 64 + 16ull * config_.initial_table_entries;
-  const std::uint64_t pool = budget - std::min<std::uint64_t>(budget, table);
-  max_pool_blocks_ = std::min<std::uint64_t>(pool / kBlockBytes,
+  // The table holds every block, resident or swapped, at up to 4 entries (64 bytes) a block (it
+  // doubles at half load), so the budget keeps room for the table of every block the pool and
+  // the host budget can hold.
+  const std::uint64_t host_blocks = config_.max_host_bytes / kBlockBytes;
+  const std::uint64_t reserved =
+      std::max<std::uint64_t>(16ull * config_.initial_table_entries, kTableBytesPerBlock * host_blocks);
+  const std::uint64_t pool = budget > reserved ? budget - reserved : 0;
+  max_pool_blocks_ = std::min<std::uint64_t>(pool / (kBlockBytes + kTableBytesPerBlock),
                                              limits.max_memory_allocation_size / kBlockBytes);
   max_pool_blocks_ = std::min<std::uint64_t>(max_pool_blocks_, kMaxBlocks);
   if (max_pool_blocks_ < 64)
-    throw std::invalid_argument("hashed volume: a GPU memory budget of " + mib(budget) +
-                                " holds fewer than 64 blocks (" + mib(64 * kBlockBytes) +
-                                " plus the table); raise it");
+    throw std::invalid_argument(
+        "hashed volume: a GPU memory budget of " + mib(budget) + " holds fewer than 64 blocks (" +
+        mib(64 * (kBlockBytes + kTableBytesPerBlock)) + ") next to the hash table for " +
+        std::to_string(host_blocks) + " blocks swapped to host memory (" + mib(reserved) +
+        "); raise --max-gpu-memory-mb or lower --max-host-memory-mb");
   reset();
 }
 
@@ -97,6 +105,7 @@ void HashedVolume::reset() {
   blocks_.clear();
   free_slots_.clear();
   slot_block_.clear();
+  slot_coords_.clear();
   host_pages_.clear();
   free_pages_.clear();
   pool_.reset();
@@ -188,6 +197,8 @@ void HashedVolume::grow_pool(std::uint32_t blocks) {
     if (!keep.empty()) pool_->write_bytes(keep.data(), old_bytes);
   }
   slot_block_.resize(blocks, FUSION_SLOT_NONE);
+  slot_coords_.resize(blocks, {0, 0, 0, 0});
+  slot_coords_dirty_ = true;
   for (std::uint32_t s = blocks; s-- > pool_blocks_;) free_slots_.push_back(s);
   pool_blocks_ = blocks;
 }
@@ -292,6 +303,7 @@ void HashedVolume::swap_out(const std::vector<std::uint32_t>& ids) {
                 kBlockBytes);
     Block& b = blocks_[ids[i]];
     slot_block_[b.slot] = FUSION_SLOT_NONE;
+    slot_coords_[b.slot][3] = 0;
     free_slots_.push_back(b.slot);
     b.slot = FUSION_SLOT_HOST;
     b.page = page;
@@ -313,6 +325,7 @@ void HashedVolume::make_resident(const std::vector<std::uint32_t>& ids) {
     std::uint32_t slot = free_slots_.back();
     free_slots_.pop_back();
     slot_block_[slot] = id;
+    slot_coords_[slot] = {b.coord[0], b.coord[1], b.coord[2], 1};
     if (b.slot == FUSION_SLOT_HOST) {
       loaded.push_back(slot);
       pages.push_back(b.page);
@@ -353,6 +366,7 @@ void HashedVolume::make_resident(const std::vector<std::uint32_t>& ids) {
   seq_.submit();
   keep_timings(timings_);
   resident_ += ids.size();
+  slot_coords_dirty_ = true;
   write_table(writes);
   if (swapped_ == 0) host_pages_.clear(), host_pages_.shrink_to_fit(), free_pages_.clear();
 }
@@ -402,7 +416,9 @@ void HashedVolume::integrate(const Buffer& depth_m, std::span<const std::uint8_t
     write_params(params_, ap);
     seq_.fill(counters_, 0);
     seq_.dispatch(alloc_, {&params_, &*table_, &depth_m, &counters_, &*inserted_, &*touched_},
-                  groups_for(alloc_, k.width, k.height), "hash_alloc");
+                  groups_for(alloc_, (k.width + FUSION_ALLOC_TILE - 1) / FUSION_ALLOC_TILE,
+                             (k.height + FUSION_ALLOC_TILE - 1) / FUSION_ALLOC_TILE),
+                  "hash_alloc");
     seq_.submit();
     keep_timings(timings_);
     std::memcpy(counts.data(), counters_.mapped().data(), 16);
@@ -502,9 +518,33 @@ void HashedVolume::raycast(const proto::Pose& T_world_camera, ModelMaps& maps, f
       std::min(0.8f * config_.truncation_m, config_.truncation_m - config_.voxel_size_m);
   p.band_step = 0.5f * config_.truncation_m;
   p.with_colors = with_colors ? 1u : 0u;
+  // Depth ranges per tile from the resident blocks' projections.
+  if (slot_coords_dirty_ || !slot_coords_buffer_ ||
+      slot_coords_buffer_->size() != slot_coords_.size() * 16) {
+    slot_coords_buffer_.emplace(ctx_, slot_coords_.size() * 16, Memory::DeviceLocal,
+                                "slot blocks");
+    slot_coords_buffer_->upload(slot_coords_);
+    slot_coords_dirty_ = false;
+  }
+  shader::HashRangeParams rp{};
+  set_pose(&rp.r00, inverse_rigid(T_world_camera));
+  rp.fx = k.fx, rp.fy = k.fy, rp.cx = k.cx, rp.cy = k.cy;
+  rp.tiles_x = (k.width + FUSION_RANGE_TILE - 1) / FUSION_RANGE_TILE;
+  rp.tiles_y = (k.height + FUSION_RANGE_TILE - 1) / FUSION_RANGE_TILE;
+  rp.slots = pool_blocks_;
+  rp.voxel_size = config_.voxel_size_m;
+  rp.near_m = near_m, rp.far_m = far_m;
+  const std::uint64_t range_bytes = std::uint64_t(rp.tiles_x) * rp.tiles_y * 8;
+  if (!ranges_buffer_ || ranges_buffer_->size() != range_bytes)
+    ranges_buffer_.emplace(ctx_, range_bytes, Memory::DeviceLocal, "raycast depth ranges");
+  p.range_tiles_x = rp.tiles_x;
   write_params(params_, p);
+  seq_.fill(*ranges_buffer_, 0xFFFFFFFFu);
+  seq_.dispatch(ranges_, {&*slot_coords_buffer_, &*ranges_buffer_}, rp,
+                groups_for(ranges_, rp.slots), "raycast_ranges");
   seq_.dispatch(raycast_,
-                {&params_, &maps.vertices, &maps.normals, &maps.depth_m, &maps.colors, &*table_},
+                {&params_, &maps.vertices, &maps.normals, &maps.depth_m, &maps.colors, &*table_,
+                 &*ranges_buffer_},
                 groups_for(raycast_, k.width, k.height), "raycast");
   seq_.submit();
   timings_.assign(seq_.timings().begin(), seq_.timings().end());

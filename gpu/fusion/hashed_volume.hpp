@@ -120,11 +120,15 @@ class HashedVolume : public Volume {
   std::shared_ptr<Context> ctx_;
   HashedVolumeConfig config_;
   std::uint64_t max_pool_blocks_ = 0, device_budget_ = 0;
-  Kernel alloc_, integrate_, raycast_, blocks_op_, table_write_, classify_, triangles_, vertices_;
+  Kernel alloc_, integrate_, raycast_, ranges_, blocks_op_, table_write_, classify_, triangles_,
+      vertices_;
   Buffer params_;  // host-visible parameter block of the current operation
   Buffer counters_;
   std::optional<Buffer> table_, pool_;
   std::optional<Buffer> inserted_, touched_, color_;
+  std::optional<Buffer> slot_coords_buffer_, ranges_buffer_;  // for raycasts' depth ranges
+  std::vector<std::array<std::int32_t, 4>> slot_coords_;  // per slot: block, 1 if resident
+  bool slot_coords_dirty_ = true;
   std::uint32_t table_entries_ = 0, pool_blocks_ = 0;
   std::uint32_t inserted_capacity_ = 0, touched_capacity_ = 0;
   Buffer mc_table_;

@@ -14,6 +14,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <iostream>
 #include <string>
 #include <vector>
@@ -59,6 +60,7 @@ int main(int argc, char** argv) {
   o.voxel_size_m = 0.01f;
   o.volume_size_m = 3.0f;
   std::size_t frames = 0;
+  bool peer_run = true, dense_run = true;
   for (int i = 1; i < argc; ++i) {
     std::string a = argv[i];
     auto next = [&] { return i + 1 < argc ? std::string(argv[++i]) : std::string(); };
@@ -70,9 +72,13 @@ int main(int argc, char** argv) {
       o.volume_size_m = std::stof(next());
     else if (a == "--frames")
       frames = std::stoul(next());
+    else if (a == "--no-peer")
+      peer_run = false;
+    else if (a == "--hashed-only")
+      dense_run = false;
     else {
       std::cerr << "usage: bench_fusion [--dataset DIR] [--voxel-size M] [--volume-size M] "
-                   "[--frames N]\n";
+                   "[--frames N] [--no-peer] [--hashed-only]\n";
       return 2;
     }
   }
@@ -125,11 +131,13 @@ int main(int argc, char** argv) {
     nlohmann::json integ_hashed, mc_hashed;
     for (auto kind : {pipeline::ReconstructOptions::VolumeKind::Hashed,
                       pipeline::ReconstructOptions::VolumeKind::Dense}) {
+      if (kind == pipeline::ReconstructOptions::VolumeKind::Dense && !dense_run) continue;
       pipeline::ReconstructOptions ko = o;
       ko.volume = kind;
       if (kind == pipeline::ReconstructOptions::VolumeKind::Hashed) ko.volume_size_m.reset();
       auto volume = pipeline::make_volume(ctx, ko, *fs[0].T_world_camera);
       std::vector<double> gpu_ms, wall_ms;
+      std::map<std::string, std::vector<double>> by_label;
       std::uint64_t voxels = 0;
       for (const auto& f : fs) {
         pre.run(f.depth, f.depth_scale);
@@ -137,8 +145,10 @@ int main(int argc, char** argv) {
         volume->integrate(pre.raw_depth_m(), f.color, k, *f.T_world_camera);
         wall_ms.push_back(ms_since(t));
         double g = 0;
-        for (const auto& tm : volume->timings()) g += tm.ms;  // allocation included
-        gpu_ms.push_back(g);
+        std::map<std::string, double> frame_labels;
+        for (const auto& tm : volume->timings()) g += tm.ms, frame_labels[tm.label] += tm.ms;
+        for (const auto& [label, ms] : frame_labels) by_label[label].push_back(ms);
+        gpu_ms.push_back(g);  // allocation included
         voxels += volume->last_integrated_voxels();
       }
       gpu::ModelMaps maps(ctx, k);
@@ -178,6 +188,7 @@ int main(int argc, char** argv) {
                     {"mesh_area_m2", area},
                     {"device_bytes_per_m2", area > 0 ? st.peak_device_bytes / area : 0.0}});
       if (st.kind == "dense") integ["resolution"] = vc.resolution[0];
+      for (auto& [label, ms] : by_label) integ["gpu_median_ms_" + label] = median(ms);
       nlohmann::json ray = base;
       ray.update({{"op", "raycast"}, {"volume", st.kind}, {"gpu_median_ms", median(raycast_ms)}});
       nlohmann::json mc = base;
@@ -203,7 +214,7 @@ int main(int argc, char** argv) {
                                  {"origin_m", vc.origin_m}}},
                                {"frames", manifest_frames}};
     std::ofstream(tmp / "manifest.json") << manifest.dump();
-    nlohmann::json peer = nlohmann::json::parse(
+    nlohmann::json peer = !peer_run ? nlohmann::json{{"error", "--no-peer"}} : nlohmann::json::parse(
         bench::run_command("/usr/bin/python3 " + std::string(FUSION_BENCH_DIR) +
                            "/fusion_open3d.py " + (tmp / "manifest.json").string() +
                            " 2>/dev/null"),

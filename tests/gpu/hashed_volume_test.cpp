@@ -63,6 +63,7 @@ HashedVolumeConfig small_config(float voxel = 0.02f) {
   c.voxel_size_m = voxel;
   c.truncation_m = 4 * voxel;
   c.max_device_bytes = 64ull << 20;
+  c.max_host_bytes = 64ull << 20;
   c.initial_pool_blocks = 64;  // memory grows with the surface from a small start
   c.initial_table_entries = 1024;
   return c;
@@ -287,7 +288,8 @@ TEST_F(HashedVolumeTest, SwappingUnderATinyBudgetGivesTheSameMesh) {
   Frames f = wall_sweep();
   HashedVolume unlimited(ctx, small_config(0.01f));
   auto tight_config = small_config(0.01f);
-  tight_config.max_device_bytes = 3ull << 20;  // about 750 blocks and the table
+  tight_config.max_device_bytes = 3ull << 20;  // about 700 blocks and the table
+  tight_config.max_host_bytes = 16ull << 20;
   HashedVolume tight(ctx, tight_config);
   DepthPreprocessor pre(ctx, kSmall, raw_only());
   for (const auto& frame : f.frames) {
@@ -316,6 +318,7 @@ TEST_F(HashedVolumeTest, BudgetsThatCannotHoldAFrameFailClearly) {
   const Buffer& d = preprocess(pre, f.frames[0], nullptr);
   auto c = small_config(0.005f);
   c.max_device_bytes = 1ull << 20;  // ~250 blocks: less than one frame touches
+  c.max_host_bytes = 8ull << 20;
   HashedVolume vol(ctx, c);
   try {
     vol.integrate(d, {}, kSmall, *f.frames[0].T_world_camera);
@@ -342,6 +345,16 @@ TEST_F(HashedVolumeTest, BudgetsThatCannotHoldAFrameFailClearly) {
                  return t;
                }()),
                std::invalid_argument);
+  // A budget too small for the table of all the blocks host memory could take is refused.
+  try {
+    auto t = small_config();
+    t.max_device_bytes = 16 << 20;
+    t.max_host_bytes = 4ull << 30;
+    HashedVolume refused(ctx, t);
+    FAIL() << "expected std::invalid_argument";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("--max-host-memory-mb"), std::string::npos) << e.what();
+  }
 }
 
 TEST_F(HashedVolumeTest, ACorridorFarLargerThanADenseGridFusesWithMemoryFollowingItsSurface) {

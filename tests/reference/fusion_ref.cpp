@@ -32,13 +32,11 @@ struct Camera {
   }
 };
 
-// The pixel voxel (x, y, z) projects to and its sdf, as hash_integrate.comp; false where the
-// voxel is not updated.
-bool project(const SparseVolume& v, const Camera& cam, std::span<const float> depth,
-             const proto::Intrinsics& k, std::int64_t x, std::int64_t y, std::int64_t z,
-             std::uint32_t* pixel, float* sdf) {
-  const float vs = v.voxel_size_m;
-  auto c = cam.apply((float(x) + 0.5f) * vs, (float(y) + 0.5f) * vs, (float(z) + 0.5f) * vs);
+// The pixel a voxel at camera-frame position c projects to and its sdf, as hash_integrate.comp;
+// false where the voxel is not updated.
+bool project_camera(const SparseVolume& v, const std::array<float, 3>& c,
+                    std::span<const float> depth, const proto::Intrinsics& k, std::uint32_t* pixel,
+                    float* sdf) {
   if (c[2] < v.near_m || c[2] > v.far_m) return false;
   const int u = static_cast<int>(std::nearbyint(k.fx * c[0] / c[2] + k.cx));
   const int w = static_cast<int>(std::nearbyint(k.fy * c[1] / c[2] + k.cy));
@@ -48,6 +46,14 @@ bool project(const SparseVolume& v, const Camera& cam, std::span<const float> de
   if (d <= 0) return false;
   *sdf = d - c[2];
   return *sdf >= -v.truncation_m;
+}
+
+bool project(const SparseVolume& v, const Camera& cam, std::span<const float> depth,
+             const proto::Intrinsics& k, std::int64_t x, std::int64_t y, std::int64_t z,
+             std::uint32_t* pixel, float* sdf) {
+  const float vs = v.voxel_size_m;
+  auto c = cam.apply((float(x) + 0.5f) * vs, (float(y) + 0.5f) * vs, (float(z) + 0.5f) * vs);
+  return project_camera(v, c, depth, k, pixel, sdf);
 }
 
 Voxel quantized(float tsdf, std::uint32_t weight, const std::array<float, 3>& rgb,
@@ -111,14 +117,18 @@ void integrate(SparseVolume& v, const std::set<BlockCoord>& blocks, std::span<co
   Camera cam(T);
   for (const BlockCoord& b : blocks) {
     auto& voxels = v.blocks[b];
-    for (int lz = 0; lz < B; ++lz)
-      for (int ly = 0; ly < B; ++ly)
-        for (int lx = 0; lx < B; ++lx) {
-          const std::int64_t x = std::int64_t(b[0]) * B + lx, y = std::int64_t(b[1]) * B + ly,
-                             z = std::int64_t(b[2]) * B + lz;
+    const float vs = v.voxel_size_m;
+    const std::array<float, 3> dz{cam.r[2] * vs, cam.r[6] * vs, cam.r[10] * vs};
+    for (int ly = 0; ly < B; ++ly)
+      for (int lx = 0; lx < B; ++lx) {
+        // Down the block's z column from its first voxel, one column of R per voxel.
+        std::array<float, 3> c = cam.apply((float(std::int64_t(b[0]) * B + lx) + 0.5f) * vs,
+                                           (float(std::int64_t(b[1]) * B + ly) + 0.5f) * vs,
+                                           (float(std::int64_t(b[2]) * B) + 0.5f) * vs);
+        for (int lz = 0; lz < B; ++lz, c[0] += dz[0], c[1] += dz[1], c[2] += dz[2]) {
           std::uint32_t pixel;
           float sdf;
-          if (!project(v, cam, depth, k, x, y, z, &pixel, &sdf)) continue;
+          if (!project_camera(v, c, depth, k, &pixel, &sdf)) continue;
           Voxel& vox = voxels[(lz * B + ly) * B + lx];
           const float tsdf = std::min(1.0f, sdf / v.truncation_m);
           const bool colour = !rgb.empty() && std::abs(sdf) < v.color_band_m;
@@ -133,6 +143,7 @@ void integrate(SparseVolume& v, const std::set<BlockCoord>& blocks, std::span<co
           }
           vox = quantized(fused, std::min(vox.weight + 1, v.max_weight), col, cw);
         }
+      }
   }
 }
 
