@@ -1,0 +1,223 @@
+#include "server/http/api_util.hpp"
+
+#include <charconv>
+#include <cmath>
+#include <ctime>
+#include <sstream>
+
+#include "server/store/files.hpp"
+
+namespace fusion::http::detail {
+namespace {
+
+std::string iso8601(double seconds) {
+  std::time_t t = static_cast<std::time_t>(seconds);
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char buf[96];
+  int ms = static_cast<int>((seconds - std::floor(seconds)) * 1000);
+  std::snprintf(buf, sizeof buf, "%04d-%02d-%02dT%02d:%02d:%02d.%03dZ", tm.tm_year + 1900,
+                tm.tm_mon + 1, tm.tm_mday, tm.tm_hour, tm.tm_min, tm.tm_sec, ms);
+  return buf;
+}
+
+}  // namespace
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+Response json_response(int status, const json& body) {
+  Response r;
+  r.status = status;
+  r.body = body.dump();
+  r.body += '\n';
+  return r;
+}
+
+[[noreturn]] void bad_request(const std::string& code, const std::string& message) {
+  throw ApiError(400, code, message);
+}
+
+json record_json(const store::Record& r) {
+  json j = {{"id", r.id},
+            {"name", r.name},
+            {"state", r.state},
+            {"progress", r.progress},
+            {"stage", r.stage},
+            {"attempts", r.attempts},
+            {"created", iso8601(r.created)},
+            {"updated", iso8601(r.updated)}};
+  if (r.kind == store::Kind::Scan) {
+    j["frames"] = r.frames;
+    j["intrinsics"] = r.spec.at("intrinsics");
+    j["depth_scale"] = r.spec.at("depth_scale");
+    j["options"] = r.spec.value("options", json::object());
+  } else {
+    j["enhance"] = r.spec.value("enhance", json::object());
+  }
+  if (!r.error.empty()) j["error"] = r.error;
+  if (!r.stats.is_null()) j["stats"] = r.stats;
+  return j;
+}
+
+// The only query parameters a route takes; anything else is refused, so typos show.
+void only_params(const Request& r, const std::set<std::string>& known) {
+  for (const auto& [key, value] : r.query) {
+    if (!known.count(key)) {
+      std::string list;
+      for (const auto& k : known) list += (list.empty() ? "" : ", ") + k;
+      bad_request("unknown_parameter", "unknown query parameter '" + key + "'" +
+                                           (list.empty() ? "" : " (known: " + list + ")"));
+    }
+    if (r.query.count(key) > 1) bad_request("invalid_parameter", key + ": given more than once");
+  }
+}
+
+std::optional<std::string> param(const Request& r, const std::string& key) {
+  auto it = r.query.find(key);
+  if (it == r.query.end()) return std::nullopt;
+  return it->second;
+}
+
+long long parse_int(const std::string& field, const std::string& text, long long lo, long long hi) {
+  long long v = 0;
+  auto [p, ec] = std::from_chars(text.data(), text.data() + text.size(), v);
+  if (ec != std::errc() || p != text.data() + text.size() || text.empty())
+    bad_request("invalid_parameter", field + ": '" + text + "' is not an integer");
+  if (v < lo || v > hi)
+    bad_request("invalid_parameter", field + ": " + text + " is outside " + std::to_string(lo) +
+                                         ".." + std::to_string(hi));
+  return v;
+}
+
+double parse_number(const std::string& field, const std::string& text) {
+  // strtod accepts a superset of JSON numbers; reject what is left over, and non-finite values.
+  char* end = nullptr;
+  double v = std::strtod(text.c_str(), &end);
+  if (text.empty() || end != text.c_str() + text.size() || !std::isfinite(v))
+    bad_request("invalid_field", field + ": '" + text + "' is not a finite number");
+  return v;
+}
+
+// Sixteen numbers, row-major camera-to-world, as a JSON array or separated by commas/blanks.
+proto::Pose parse_pose_text(const std::string& text) {
+  std::vector<double> values;
+  std::string t = text;
+  if (!t.empty() && t.front() == '[') {
+    json j = json::parse(t, nullptr, false);
+    if (j.is_discarded() || !j.is_array())
+      bad_request("invalid_field", "pose: not a JSON array of 16 numbers");
+    for (const auto& v : j) {
+      if (!v.is_number()) bad_request("invalid_field", "pose: not a JSON array of 16 numbers");
+      values.push_back(v.get<double>());
+    }
+  } else {
+    for (char& c : t)
+      if (c == ',') c = ' ';
+    std::istringstream in(t);
+    std::string token;
+    while (in >> token) values.push_back(parse_number("pose", token));
+  }
+  if (values.size() != 16)
+    bad_request("invalid_field",
+                "pose: " + std::to_string(values.size()) + " numbers, need 16 (row-major 4x4)");
+  proto::Pose p{};
+  for (int i = 0; i < 16; ++i) {
+    if (!std::isfinite(values[i])) bad_request("invalid_field", "pose: not finite");
+    p[i] = values[i];
+  }
+  if (std::abs(p[12]) > 1e-6 || std::abs(p[13]) > 1e-6 || std::abs(p[14]) > 1e-6 ||
+      std::abs(p[15] - 1) > 1e-6)
+    bad_request("invalid_field", "pose: the last row must be 0 0 0 1");
+  // The rotation must be orthonormal (R R^T = I within 1e-3) with determinant +1.
+  for (int a = 0; a < 3; ++a)
+    for (int b = 0; b < 3; ++b) {
+      double d = 0;
+      for (int k = 0; k < 3; ++k) d += p[a * 4 + k] * p[b * 4 + k];
+      if (std::abs(d - (a == b ? 1.0 : 0.0)) > 1e-3)
+        bad_request("invalid_field", "pose: the upper-left 3x3 is not a rotation");
+    }
+  const double det = p[0] * (p[5] * p[10] - p[6] * p[9]) - p[1] * (p[4] * p[10] - p[6] * p[8]) +
+                     p[2] * (p[4] * p[9] - p[5] * p[8]);
+  if (det < 0) bad_request("invalid_field", "pose: the rotation is a reflection");
+  return p;
+}
+
+std::optional<mesh::Format> format_from_content_type(const std::string& content_type) {
+  std::string t = content_type.substr(0, content_type.find(';'));
+  while (!t.empty() && t.back() == ' ') t.pop_back();
+  for (auto& c : t) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  if (t == "model/ply" || t == "application/ply" || t == "text/ply") return mesh::Format::Ply;
+  if (t == "model/obj" || t == "text/obj") return mesh::Format::Obj;
+  if (t == "model/off" || t == "application/off" || t == "text/off") return mesh::Format::Off;
+  if (t == "model/stl" || t == "application/sla" || t == "application/vnd.ms-pki.stl")
+    return mesh::Format::Stl;
+  if (t == "model/gltf-binary") return mesh::Format::Glb;
+  return std::nullopt;
+}
+
+std::string media_type(mesh::Format f) {
+  switch (f) {
+    case mesh::Format::Ply:
+      return "model/ply";
+    case mesh::Format::Obj:
+      return "model/obj";
+    case mesh::Format::Stl:
+      return "model/stl";
+    case mesh::Format::Glb:
+      return "model/gltf-binary";
+    case mesh::Format::Off:
+      return "model/off";
+  }
+  return "application/octet-stream";
+}
+
+mesh::Format parse_format(const std::optional<std::string>& name) {
+  if (!name) return mesh::Format::Ply;
+  for (auto f : {mesh::Format::Ply, mesh::Format::Obj, mesh::Format::Off, mesh::Format::Stl,
+                 mesh::Format::Glb})
+    if (*name == mesh::format_name(f)) return f;
+  bad_request("invalid_parameter", "format: '" + *name + "' is not ply, obj, off, stl or glb");
+}
+
+Response file_response(const fs::path& path, const std::string& content_type,
+                       const std::string& download_name) {
+  Response r;
+  r.body = store::read_file(path);
+  r.content_type = content_type;
+  if (!download_name.empty())
+    r.headers.emplace_back("Content-Disposition", "attachment; filename=\"" + download_name + "\"");
+  return r;
+}
+
+// A record must be done before its outputs exist.
+void require_done(const store::Record& r) {
+  if (r.state != store::kDone) {
+    std::string m = std::string(store::kind_name(r.kind)) + " " + r.id + " is " + r.state;
+    m += r.state == store::kFailed ? " (" + r.error + "): it has no outputs"
+                                   : "; its outputs exist once it is done";
+    throw ApiError(409, "not_done", m);
+  }
+}
+
+std::vector<std::string> split_path(const std::string& path) {
+  std::vector<std::string> parts;
+  std::string cur;
+  for (char c : path) {
+    if (c == '/') {
+      if (!cur.empty()) parts.push_back(cur);
+      cur.clear();
+    } else {
+      cur += c;
+    }
+  }
+  if (!cur.empty()) parts.push_back(cur);
+  return parts;
+}
+
+void check_id(const std::string& id) {
+  if (!store::valid_id(id))
+    throw ApiError(400, "invalid_id", "'" + id + "' is not an id (32 lowercase hex digits)");
+}
+
+}  // namespace fusion::http::detail
