@@ -1,6 +1,8 @@
 #include "server/daemon/spec.hpp"
 
 #include <cmath>
+#include <initializer_list>
+#include <iterator>
 #include <set>
 
 namespace fusion::daemon {
@@ -67,14 +69,22 @@ pipeline::EnhanceOptions parse_enhance(const json& o, const std::string& where) 
   if (o.contains("subdivide"))
     e.subdivide = static_cast<int>(integer(o, where, "subdivide", 0, kMaxSubdivide));
   if (o.contains("omega")) e.omega = number(o, where, "omega", 0, 0.125);
-  try {
-    if (o.contains("smooth")) e.smooth = pipeline::parse_smooth(text(o, where, "smooth"));
-    if (o.contains("equalize")) e.equalize = pipeline::parse_equalize(text(o, where, "equalize"));
-  } catch (const SpecError&) {
-    throw;
-  } catch (const std::invalid_argument& err) {
-    invalid(where.empty() ? "enhance" : where, err.what());
-  }
+  // The names are checked here so that the message names the JSON field (the pipeline's own
+  // parsers speak of the CLI's flags).
+  auto one_of = [&](const char* key, std::initializer_list<const char*> names) {
+    const std::string v = text(o, where, key);
+    std::string list;
+    for (const char* n : names) {
+      if (v == n) return v;
+      list += list.empty() ? "" : (n == *std::prev(names.end()) ? " or " : ", ");
+      list += n;
+    }
+    invalid(field_name(where, key), "'" + v + "' is not " + list);
+  };
+  if (o.contains("smooth"))
+    e.smooth = pipeline::parse_smooth(one_of("smooth", {"none", "isotropic", "anisotropic"}));
+  if (o.contains("equalize"))
+    e.equalize = pipeline::parse_equalize(one_of("equalize", {"none", "global", "adaptive"}));
   if (o.contains("iterations"))
     e.smooth_iterations = static_cast<int>(integer(o, where, "iterations", 1, 1000));
   return e;

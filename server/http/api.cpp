@@ -1,13 +1,10 @@
 #include "server/http/api.hpp"
 
-#include <iostream>
 #include <sstream>
 
-#include "mesh/io.hpp"
-#include "server/daemon/spec.hpp"
 #include "server/http/api_util.hpp"
+#include "server/http/errors.hpp"
 #include "server/http/static_files.hpp"
-#include "server/ingest/image.hpp"
 
 namespace fusion::http {
 
@@ -26,6 +23,7 @@ std::string Request::header(const std::string& name) const {
 }
 
 Response error_response(int status, const std::string& code, const std::string& message) {
+  // json_response replaces invalid UTF-8: a message echoing a client's bytes cannot throw.
   return json_response(status, {{"error", {{"code", code}, {"message", message}}}});
 }
 
@@ -41,27 +39,8 @@ Response Api::handle(const Request& request) {
   Response r;
   try {
     r = route(request);
-  } catch (const ApiError& e) {
-    r = error_response(e.status(), e.code(), e.what());
-  } catch (const daemon::SpecError& e) {
-    r = error_response(400, e.code(), e.what());
-  } catch (const store::NotFound& e) {
-    r = error_response(404, "not_found", e.what());
-  } catch (const store::Conflict& e) {
-    r = error_response(409, "conflict", e.what());
-  } catch (const ingest::ImageSizeError& e) {
-    r = error_response(400, "wrong_size", e.what());
-  } catch (const ingest::ImageError& e) {
-    r = error_response(400, "invalid_image", e.what());
-  } catch (const mesh::FormatError& e) {
-    r = error_response(400, "invalid_mesh", e.what());
-  } catch (const json::exception& e) {
-    r = error_response(400, "invalid_json", e.what());
-  } catch (const std::invalid_argument& e) {
-    r = error_response(400, "bad_request", e.what());
-  } catch (const std::exception& e) {
-    std::cerr << "fusiond: " << request.method << " " << request.path << ": " << e.what() << "\n";
-    r = error_response(500, "internal", e.what());
+  } catch (...) {
+    r = error_from(std::current_exception(), request.method + " " + clip(request.path));
   }
   metrics_.request(request.method, r.status);
   return r;

@@ -3,6 +3,7 @@
 #include "server/daemon/spec.hpp"
 #include "server/http/api.hpp"
 #include "server/http/api_util.hpp"
+#include "server/http/errors.hpp"
 #include "server/ingest/image.hpp"
 
 // The scan and mesh-job routes of Api (routing is in api.cpp).
@@ -211,6 +212,7 @@ Response Api::create_mesh_job(const Request& r) {
   if (read.mesh.faces.empty()) bad_request("invalid_mesh", "body: the mesh has no faces");
   const std::string name = param(r, "name").value_or("");
   if (name.size() > 200) bad_request("invalid_parameter", "name: longer than 200 characters");
+  if (!valid_utf8(name)) bad_request("invalid_parameter", "name: not valid UTF-8");
   json spec = {{"enhance", daemon::enhance_json(options)}, {"format", mesh::format_name(*format)}};
   store::Record rec = store_.create_mesh_job(name, spec, r.body, mesh::format_name(*format));
   if (workers_) workers_->notify();

@@ -5,6 +5,7 @@
 #include <ctime>
 #include <sstream>
 
+#include "server/http/errors.hpp"
 #include "server/store/files.hpp"
 
 namespace fusion::http::detail {
@@ -29,7 +30,7 @@ using nlohmann::json;
 Response json_response(int status, const json& body) {
   Response r;
   r.status = status;
-  r.body = body.dump();
+  r.body = safe_dump(body);
   r.body += '\n';
   return r;
 }

@@ -16,7 +16,7 @@
 
 namespace fusion::http::detail {
 
-/// `body` as a JSON answer.
+/// `body` as a JSON answer (invalid UTF-8 in its strings replaced, never thrown over).
 Response json_response(int status, const nlohmann::json& body);
 [[noreturn]] void bad_request(const std::string& code, const std::string& message);
 nlohmann::json record_json(const store::Record& r);

@@ -6,6 +6,8 @@
 #include <cstdlib>
 #include <stdexcept>
 
+#include "server/http/errors.hpp"
+
 namespace fusion::http {
 namespace {
 
@@ -43,23 +45,6 @@ void send(const Response& from, httplib::Response& to) {
     to.set_content(from.body, from.content_type.c_str());
   else
     to.body.clear();
-}
-
-// Errors of the stream route before its body is read, as Api::handle maps them.
-Response stream_error(const std::exception_ptr& ep) {
-  try {
-    std::rethrow_exception(ep);
-  } catch (const ApiError& e) {
-    return error_response(e.status(), e.code(), e.what());
-  } catch (const daemon::SpecError& e) {
-    return error_response(400, e.code(), e.what());
-  } catch (const store::NotFound& e) {
-    return error_response(404, "not_found", e.what());
-  } catch (const store::Conflict& e) {
-    return error_response(409, "conflict", e.what());
-  } catch (const std::exception& e) {
-    return error_response(500, "internal", e.what());
-  }
 }
 
 // A refused stream's body is read and dropped up to this much, so that the client, still
@@ -130,8 +115,9 @@ Response HttpServer::stream(const httplib::Request& req, const httplib::ContentR
         char* end = nullptr;
         const long long v = std::strtoll(h.c_str(), &end, 10);
         if (end == h.c_str() || *end != '\0' || v < 0)
-          throw ApiError(400, "bad_header",
-                         std::string(kFirstFrameHeader) + ": '" + h + "' is not a frame number");
+          throw ApiError(
+              400, "bad_header",
+              std::string(kFirstFrameHeader) + ": '" + clip(h) + "' is not a frame number");
         first_frame = v;
       }
       StreamUpload up(api_, req.matches[1].str(), options_.stream, first_frame);
@@ -142,7 +128,7 @@ Response HttpServer::stream(const httplib::Request& req, const httplib::ContentR
       });
       out = up.finish(complete);
     } catch (...) {
-      out = stream_error(std::current_exception());
+      out = error_from(std::current_exception(), "POST " + clip(r.path));
       drain();
     }
     --streams_;
@@ -189,8 +175,8 @@ HttpServer::HttpServer(Api& api, const ServerOptions& options)
   s.Patch(".*", handler);
   s.Options(".*", handler);
   // What cpp-httplib answers itself (413 for an oversized body, 400 for a malformed request)
-  // gets the same JSON error body as everything else.
-  s.set_error_handler([](const httplib::Request&, httplib::Response& res) {
+  // gets the same JSON error body as everything else, and is counted.
+  s.set_error_handler([this](const httplib::Request& req, httplib::Response& res) {
     if (!res.body.empty()) return;
     std::string code = res.status == 413 ? "payload_too_large" : "bad_request";
     std::string message = res.status == 413 ? "the request body exceeds the server's limit"
@@ -198,19 +184,13 @@ HttpServer::HttpServer(Api& api, const ServerOptions& options)
     if (res.status == 404) code = "not_found", message = "no such route";
     Response e = error_response(res.status, code, message);
     res.set_content(e.body, e.content_type.c_str());
+    api_.counters().request(req.method.empty() ? "-" : req.method, res.status);
   });
   s.set_exception_handler(
-      [](const httplib::Request&, httplib::Response& res, std::exception_ptr ep) {
-        std::string message = "internal error";
-        try {
-          if (ep) std::rethrow_exception(ep);
-        } catch (const std::exception& e) {
-          message = e.what();
-        } catch (...) {
-        }
-        Response e = error_response(500, "internal", message);
-        res.status = 500;
-        res.set_content(e.body, e.content_type.c_str());
+      [this](const httplib::Request& req, httplib::Response& res, std::exception_ptr ep) {
+        Response e = error_from(ep, req.method + " " + clip(req.path));
+        send(e, res);
+        api_.counters().request(req.method, e.status);
       });
 }
 

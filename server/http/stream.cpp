@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstring>
 
+#include "server/http/errors.hpp"
 #include "server/ingest/image.hpp"
 
 namespace fusion::http {
@@ -273,30 +274,17 @@ bool StreamUpload::feed(const char* data, std::size_t n) {
         (!pending_.empty() && waited >= std::chrono::milliseconds(limits_.batch_ms)))
       flush(true);
     return true;
-  } catch (const ApiError& e) {
-    error_ = error_response(e.status(), e.code(), e.what());
-  } catch (const ingest::ImageSizeError& e) {
-    error_ = error_response(400, "wrong_size", e.what());
-  } catch (const ingest::ImageError& e) {
-    error_ = error_response(400, "invalid_image", e.what());
-  } catch (const store::Conflict& e) {
-    error_ = error_response(409, "conflict", e.what());
-  } catch (const store::NotFound& e) {
-    error_ = error_response(404, "not_found", e.what());
-  } catch (const std::exception& e) {
-    error_ = error_response(500, "internal", e.what());
+  } catch (...) {
+    error_ = error_from(std::current_exception(), "stream " + id_);
   }
   failed_ = true;
   parsed_.clear();
   // Whatever was whole and valid before the error is kept (as on a disconnect).
   try {
     flush(false);
-  } catch (const store::Conflict& e) {
+  } catch (...) {
     pending_.clear();
-    error_ = error_response(409, "conflict", e.what());
-  } catch (const std::exception& e) {
-    pending_.clear();
-    error_ = error_response(500, "internal", e.what());
+    error_ = error_from(std::current_exception(), "stream " + id_);
   }
   return false;
 }
@@ -306,7 +294,7 @@ Response StreamUpload::with_counts(Response r) const {
   if (j.is_object()) {
     j["frames_received"] = stored_;
     j["frames"] = total_;
-    r.body = j.dump();
+    r.body = safe_dump(j);
     r.body += '\n';
   }
   return r;
@@ -316,10 +304,8 @@ Response StreamUpload::finish(bool body_complete) {
   if (failed_) return with_counts(error_);
   try {
     flush(false);
-  } catch (const store::Conflict& e) {
-    return with_counts(error_response(409, "conflict", e.what()));
-  } catch (const std::exception& e) {
-    return with_counts(error_response(500, "internal", e.what()));
+  } catch (...) {
+    return with_counts(error_from(std::current_exception(), "stream " + id_));
   }
   if (parser_.ended()) {
     Response r;
