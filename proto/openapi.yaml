@@ -8,6 +8,13 @@ info:
     downloads. Every error is {"error": {"code", "message"}}: 4xx when the request is at fault,
     5xx when the service is. Unknown JSON fields and query parameters are refused (400).
     Ids are 32 lowercase hex digits; anything else in an id position is 400 invalid_id.
+    Any route may also answer, before its body is read: 401/403 (tokens), 413 payload_too_large
+    (a Content-Length, or a chunked body as it grows, over --max-body-mb), 415
+    unsupported_media_type (a form-encoded body: the message names the types that work), 503 busy
+    (request bodies in memory at their cap) or too_many_connections; and 408 request_timeout
+    (headers not within --header-timeout, a body slower than --min-rate-kib), 431
+    headers_too_large (request line and headers over 64 KiB or 100 lines). Invalid UTF-8 in a
+    path, parameter or body is a 4xx; echoed in a message it is replaced by U+FFFD.
 servers:
   - url: http://127.0.0.1:8080
 # With --token-file, /v1/* and /metrics need a bearer token: a read token for GET, a write token

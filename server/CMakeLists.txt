@@ -39,7 +39,7 @@ add_library(fusion_service STATIC store/files.cpp store/store.cpp daemon/spec.cp
                                   http/stream.cpp http/auth.cpp http/static_files.cpp)
 target_link_libraries(fusion_service PUBLIC fusion_pipeline fusion_ingest fusion_mesh
                                             nlohmann_json::nlohmann_json SQLite::SQLite3)
-add_library(fusion_http STATIC http/server.cpp)
+add_library(fusion_http STATIC http/server.cpp http/connection.cpp)
 target_link_libraries(fusion_http PUBLIC fusion_service PkgConfig::HTTPLIB)
 
 add_executable(fusiond fusiond.cpp)

@@ -36,8 +36,20 @@ const char* kUsage =
     "  --data DIR             the store: database, frames, outputs (default ./fusiond-data;\n"
     "                         created if missing)\n"
     "  --workers N            jobs run at once, sharing the GPU (default 1)\n"
-    "  --http-threads N       connections served at once (default 32)\n"
-    "  --max-body-mb N        largest request body in MiB; larger ones get 413 (default 256)\n"
+    "  --max-connections N    connections open at once, each served on its own thread; more\n"
+    "                         get 503 (default 512)\n"
+    "  --http-threads N       the same as --max-connections (older name)\n"
+    "  --max-body-mb N        largest request body in MiB; larger ones get 413, chunked ones\n"
+    "                         too, before the token is checked (default 256)\n"
+    "  --max-body-memory-mb N  request bodies held in memory at once, over all requests, in\n"
+    "                         MiB; a body that does not fit gets 503 before it is read\n"
+    "                         (default 1024, at least --max-body-mb)\n"
+    "  --header-timeout S     the request line and headers must arrive within S seconds, else\n"
+    "                         408 (default 10); they are capped at 64 KiB and 100 lines (431)\n"
+    "  --request-timeout S    a whole request (but a frame stream) must arrive within S seconds\n"
+    "                         (default 600)\n"
+    "  --min-rate-kib N       a body must arrive at N KiB/s at least, over each 10 s (default\n"
+    "                         4; 0: no minimum; frame streams: --read-timeout only)\n"
     "  --read-timeout S       drop a client that stalls S seconds mid-request (default 30)\n"
     "  --write-timeout S      drop a client that does not read for S seconds (default 30)\n"
     "  --max-attempts N       a job that the daemon died during N times is failed (default 3)\n"
@@ -50,7 +62,7 @@ const char* kUsage =
     "  --cors-origin ORIGIN   answer browsers from ORIGIN (or '*') with CORS headers and\n"
     "                         preflights; repeatable\n"
     "  --max-streams N        frame streams (POST /v1/scans/{id}/stream) read at once; more get\n"
-    "                         503 (default 4, below --http-threads)\n"
+    "                         503 (default 4, below --max-connections)\n"
     "  --max-frame-mb N       largest frame of a stream, depth + colour, in MiB (default 32)\n"
     "  --stream-batch-frames N  frames of a stream committed together (default 32), or ...\n"
     "  --stream-batch-ms MS   ... the frames that waited MS (default 200)\n"
@@ -69,7 +81,11 @@ struct Config {
   std::string listen = "127.0.0.1:8080";
   std::string data = "fusiond-data";
   int workers = 1;
-  int http_threads = 32;
+  int max_connections = 512;
+  int max_body_memory_mb = 1024;
+  int header_timeout = 10;
+  int request_timeout = 600;
+  int min_rate_kib = 4;
   int max_body_mb = 256;
   int read_timeout = 30;
   int write_timeout = 30;
@@ -102,8 +118,16 @@ void apply(Config& c, const std::string& name, const std::string& value) {
     c.data = value;
   else if (name == "workers")
     c.workers = to_int(name, value, 1, 64);
-  else if (name == "http-threads")
-    c.http_threads = to_int(name, value, 2, 1024);
+  else if (name == "max-connections" || name == "http-threads")
+    c.max_connections = to_int(name, value, 2, 16384);
+  else if (name == "max-body-memory-mb")
+    c.max_body_memory_mb = to_int(name, value, 1, 1 << 20);
+  else if (name == "header-timeout")
+    c.header_timeout = to_int(name, value, 1, 3600);
+  else if (name == "request-timeout")
+    c.request_timeout = to_int(name, value, 1, 86400);
+  else if (name == "min-rate-kib")
+    c.min_rate_kib = to_int(name, value, 0, 1 << 20);
   else if (name == "max-body-mb")
     c.max_body_mb = to_int(name, value, 1, 4096);
   else if (name == "read-timeout")
@@ -189,15 +213,23 @@ int run(int argc, char** argv) {
     throw std::invalid_argument("--listen: '" + c.listen + "' is not HOST:PORT");
   so.host = c.listen.substr(0, colon);
   so.port = to_int("listen", c.listen.substr(colon + 1), 0, 65535);
-  so.threads = c.http_threads;
   so.max_body_bytes = static_cast<std::size_t>(c.max_body_mb) << 20;
-  so.read_timeout_s = c.read_timeout;
-  so.write_timeout_s = c.write_timeout;
-  if (c.max_streams >= c.http_threads)
+  if (c.max_body_memory_mb < c.max_body_mb)
+    throw std::invalid_argument("--max-body-memory-mb " + std::to_string(c.max_body_memory_mb) +
+                                " would refuse every body of --max-body-mb " +
+                                std::to_string(c.max_body_mb) + ": keep it at least as large");
+  so.max_body_memory_bytes = static_cast<std::size_t>(c.max_body_memory_mb) << 20;
+  so.connection.max_connections = c.max_connections;
+  so.connection.header_timeout_s = c.header_timeout;
+  so.connection.request_timeout_s = c.request_timeout;
+  so.connection.read_timeout_s = c.read_timeout;
+  so.connection.write_timeout_s = c.write_timeout;
+  so.connection.min_body_bytes_per_s = c.min_rate_kib * 1024.0;
+  if (c.max_streams >= c.max_connections)
     throw std::invalid_argument(
         "--max-streams " + std::to_string(c.max_streams) +
-        " leaves no HTTP thread for polling: keep it below --http-threads " +
-        std::to_string(c.http_threads));
+        " leaves no connection for polling: keep it below --max-connections " +
+        std::to_string(c.max_connections));
   so.max_streams = c.max_streams;
   so.stream.max_frame_bytes = static_cast<std::size_t>(c.max_frame_mb) << 20;
   so.stream.batch_frames = static_cast<std::size_t>(c.stream_batch_frames);

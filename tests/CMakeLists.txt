@@ -74,7 +74,7 @@ add_executable(server_tests server/store_test.cpp server/api_test.cpp server/err
 target_link_libraries(server_tests PRIVATE fusion_service fusion_synthetic GTest::gtest_main)
 gtest_discover_tests(server_tests DISCOVERY_MODE PRE_TEST)
 
-add_executable(http_tests server/http_test.cpp)
+add_executable(http_tests server/http_test.cpp server/hardening_test.cpp)
 target_link_libraries(http_tests PRIVATE fusion_http fusion_test_support fusion_synthetic
                                          GTest::gtest_main)
 target_compile_definitions(http_tests PRIVATE FUSIOND_BINARY="$<TARGET_FILE:fusiond>")

@@ -72,7 +72,6 @@ class HttpTest : public test::GpuTest, protected test::LoopbackService {
     open(test::temp_path("http"), ctx);
     ServerOptions o;
     o.max_body_bytes = 4u << 20;
-    o.threads = 16;
     start(o);
     k = test::small_intrinsics();
   }

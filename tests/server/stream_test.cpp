@@ -137,7 +137,6 @@ class StreamTest : public test::GpuTest, protected test::LoopbackService {
     GpuTest::SetUp();
     open(test::temp_path("stream"), ctx);
     k = test::small_intrinsics();
-    options.threads = 8;
     options.max_streams = 2;
     options.stream.max_frame_bytes = 1u << 20;
     options.stream.batch_frames = 4;

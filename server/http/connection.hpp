@@ -1,0 +1,127 @@
+#pragma once
+// The connection layer under cpp-httplib's parser. Debian ships cpp-httplib compiled
+// (libcpp-httplib.so), so its CPPHTTPLIB_* limits are fixed inside the library: defining them
+// before including <httplib.h> would change nothing. Instead each connection is read through a
+// GuardedStream that enforces, as the bytes arrive:
+//   * a cap on the request line plus headers (bytes and lines: 431),
+//   * a deadline for the request line and headers, and one for the whole request (408),
+//   * an idle limit (no byte for read_timeout_s) and a minimum body rate over a sliding window
+//     (408), which frame streams replace by their own policy (RateGuard::Policy),
+// and a GuardedServer that runs every connection on its own thread (up to max_connections, so
+// that slow clients cannot starve health probes or active uploads of threads) and answers 503
+// to connections over the cap.
+
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <cstddef>
+#include <deque>
+#include <functional>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <httplib.h>
+
+#include "server/http/limits.hpp"
+
+namespace fusion::http {
+
+/// Why a connection stopped being read.
+enum class ReadFailure { None, HeaderTooLarge, Timeout, Closed };
+
+/// A socket read with the limits above: what cpp-httplib's parser reads from.
+class GuardedStream : public httplib::Stream {
+ public:
+  GuardedStream(int sock, const ConnectionLimits& limits, const std::atomic<int>& listening);
+
+  /// Waits up to `timeout_s` for the first byte of a request; false when none came (or the
+  /// server is stopping).
+  bool wait_request(double timeout_s);
+  /// A request begins: the head limits and deadline apply until its blank line.
+  void begin_request();
+  /// The body of the current request is read under `policy` (frame streams call this).
+  void set_body_policy(const RateGuard::Policy& policy);
+
+  ReadFailure failure() const { return failure_; }
+  const std::string& failure_message() const { return failure_message_; }
+  /// The current request is answered without its body having been read: close afterwards.
+  void close_after_response() { close_ = true; }
+  bool must_close() const { return close_ || failure_ != ReadFailure::None; }
+  bool body_left_unread() const { return close_; }
+  bool in_head() const { return in_head_; }
+
+  bool is_readable() const override;
+  bool is_writable() const override;
+  ssize_t read(char* ptr, std::size_t size) override;
+  ssize_t write(const char* ptr, std::size_t size) override;
+  void get_remote_ip_and_port(std::string& ip, int& port) const override;
+  void get_local_ip_and_port(std::string& ip, int& port) const override;
+  int socket() const override { return sock_; }
+
+ private:
+  bool fill();  // waits for and receives more bytes into buf_; false on failure or EOF
+  void fail(ReadFailure why, std::string message);
+  void count_head(const char* p, std::size_t n);  // head bytes and lines handed to the parser
+
+  int sock_;
+  ConnectionLimits limits_;
+  const std::atomic<int>& listening_;  // the server's listening socket; -1 once stopping
+  std::vector<char> buf_;
+  std::size_t begin_ = 0, end_ = 0;
+  RateGuard guard_;
+  RateGuard::Clock::time_point request_start_{};
+  bool in_head_ = true, close_ = false;
+  std::size_t head_bytes_ = 0, line_bytes_ = 0;
+  int head_lines_ = 0;
+  char last_ = 0;
+  ReadFailure failure_ = ReadFailure::None;
+  std::string failure_message_;
+};
+
+/// The connection being served on this thread (null outside a request): for route handlers that
+/// set a body policy or ask for the connection to be closed.
+GuardedStream* current_connection();
+
+/// Threads for connections: one per open connection, created as needed up to `max_threads`
+/// (later connections wait for one), kept for reuse.
+class ConnectionThreads : public httplib::TaskQueue {
+ public:
+  explicit ConnectionThreads(std::size_t max_threads) : max_(max_threads) {}
+  ~ConnectionThreads() override { shutdown(); }
+  void enqueue(std::function<void()> fn) override;
+  void shutdown() override;
+
+ private:
+  void work();
+  std::size_t max_;
+  std::mutex mu_;
+  std::condition_variable cv_;
+  std::deque<std::function<void()>> jobs_;
+  std::vector<std::thread> threads_;
+  std::size_t idle_ = 0;
+  bool stop_ = false;
+};
+
+/// cpp-httplib's server with its connection loop replaced by one over GuardedStream.
+class GuardedServer : public httplib::Server {
+ public:
+  /// `refused(status)` is told of every answer written outside cpp-httplib's parser (503 over the
+  /// connection cap, 408/431 before a request line was read).
+  GuardedServer(const ConnectionLimits& limits, std::function<void(int)> refused);
+  /// After bind: a listen backlog for bursts of connections (cpp-httplib's is 5).
+  void widen_backlog(int backlog);
+  int open_connections() const { return open_.load(); }
+
+ private:
+  bool process_and_close_socket(int sock) override;
+  void answer_raw(GuardedStream& strm, int status, const std::string& code,
+                  const std::string& message);
+
+  ConnectionLimits limits_;
+  std::function<void(int)> refused_;
+  std::atomic<int> open_{0};
+};
+
+}  // namespace fusion::http
