@@ -49,7 +49,8 @@ const char* kUsage =
     "  --request-timeout S    a whole request (but a frame stream) must arrive within S seconds\n"
     "                         (default 600)\n"
     "  --min-rate-kib N       a body must arrive at N KiB/s at least, over each 10 s (default\n"
-    "                         4; 0: no minimum; frame streams: --read-timeout only)\n"
+    "                         4; 0: no minimum); frame streams at 1 KiB/s over\n"
+    "                         --stream-idle-timeout\n"
     "  --read-timeout S       drop a client that stalls S seconds mid-request (default 30)\n"
     "  --write-timeout S      drop a client that does not read for S seconds (default 30)\n"
     "  --max-attempts N       a job that the daemon died during N times is failed (default 3)\n"
@@ -64,6 +65,8 @@ const char* kUsage =
     "  --max-streams N        frame streams (POST /v1/scans/{id}/stream) read at once; more get\n"
     "                         503 (default 4, below --max-connections)\n"
     "  --max-frame-mb N       largest frame of a stream, depth + colour, in MiB (default 32)\n"
+    "  --stream-idle-timeout S  a frame stream idle for S seconds, or slower than 1 KiB/s over\n"
+    "                         S seconds, is cut (408), freeing its slot (default 30)\n"
     "  --stream-batch-frames N  frames of a stream committed together (default 32), or ...\n"
     "  --stream-batch-ms MS   ... the frames that waited MS (default 200)\n"
     "  --web DIR              the dashboard's files, served at / (default: server/web of the\n"
@@ -86,6 +89,7 @@ struct Config {
   int header_timeout = 10;
   int request_timeout = 600;
   int min_rate_kib = 4;
+  int stream_idle_timeout = 30;
   int max_body_mb = 256;
   int read_timeout = 30;
   int write_timeout = 30;
@@ -128,6 +132,8 @@ void apply(Config& c, const std::string& name, const std::string& value) {
     c.request_timeout = to_int(name, value, 1, 86400);
   else if (name == "min-rate-kib")
     c.min_rate_kib = to_int(name, value, 0, 1 << 20);
+  else if (name == "stream-idle-timeout")
+    c.stream_idle_timeout = to_int(name, value, 1, 3600);
   else if (name == "max-body-mb")
     c.max_body_mb = to_int(name, value, 1, 4096);
   else if (name == "read-timeout")
@@ -225,6 +231,7 @@ int run(int argc, char** argv) {
   so.connection.read_timeout_s = c.read_timeout;
   so.connection.write_timeout_s = c.write_timeout;
   so.connection.min_body_bytes_per_s = c.min_rate_kib * 1024.0;
+  so.stream.idle_s = c.stream_idle_timeout;
   if (c.max_streams >= c.max_connections)
     throw std::invalid_argument(
         "--max-streams " + std::to_string(c.max_streams) +

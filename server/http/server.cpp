@@ -240,10 +240,12 @@ Response HttpServer::with_body(const httplib::Request& req, const httplib::Conte
 Response HttpServer::stream(const httplib::Request& req, const httplib::ContentReader& reader) {
   const Request r = translate(req);
   GuardedStream* conn = current_connection();
-  if (conn) {
-    // Streams are long: no whole-request deadline nor minimum rate, only the idle limit.
+  if (conn && options_.stream.idle_s > 0) {
+    // Streams are long: no whole-request deadline, but an idle limit and a minimum rate.
     RateGuard::Policy p;
-    p.idle_s = options_.connection.read_timeout_s;
+    p.idle_s = options_.stream.idle_s;
+    p.min_bytes_per_s = options_.stream.min_bytes_per_s;
+    p.window_s = options_.stream.idle_s;
     conn->set_body_policy(p);
   }
   std::size_t dropped = 0;
@@ -285,7 +287,8 @@ Response HttpServer::stream(const httplib::Request& req, const httplib::ContentR
         dropped += n;
         return dropped <= kDrainBytes;
       });
-      out = up.finish(complete);
+      const bool cut = conn && conn->failure() == ReadFailure::Timeout;
+      out = up.finish(complete, cut ? conn->failure_message() : "");
     } catch (...) {
       out = error_from(std::current_exception(), "POST " + clip(r.path));
       drain();

@@ -300,7 +300,7 @@ Response StreamUpload::with_counts(Response r) const {
   return r;
 }
 
-Response StreamUpload::finish(bool body_complete) {
+Response StreamUpload::finish(bool body_complete, const std::string& cut) {
   if (failed_) return with_counts(error_);
   try {
     flush(false);
@@ -313,6 +313,12 @@ Response StreamUpload::finish(bool body_complete) {
     r.body = json{{"id", id_}, {"frames_received", stored_}, {"frames", total_}}.dump();
     r.body += '\n';
     return r;
+  }
+  if (!body_complete && !cut.empty()) {
+    std::string m = "the stream was cut: " + cut +
+                    "; frames received whole are kept, resume from frame " +
+                    std::to_string(total_) + " (" + kFirstFrameHeader + ")";
+    return with_counts(error_response(408, "stream_too_slow", m));
   }
   std::string m = body_complete ? "the body ended without the end marker"
                                 : "the connection broke before the end marker";

@@ -34,6 +34,10 @@ struct StreamLimits {
   std::size_t max_frame_bytes = 32u << 20;  // depth + colour payloads of one frame; more: 413
   std::size_t batch_frames = 32;            // commit after this many frames ...
   int batch_ms = 200;                       // ... or once the oldest pending one waited this long
+  /// A stream that sends no byte for idle_s, or fewer than min_bytes_per_s over idle_s, is cut
+  /// (408 stream_too_slow), freeing its slot and the scan's stream claim. 0: never.
+  double idle_s = 30;
+  double min_bytes_per_s = 1024;
 };
 
 /// Incremental parser of the frame-stream format: bytes in, whole frames out.
@@ -88,12 +92,13 @@ class StreamUpload {
   /// Consumes body bytes; false once an error stopped the upload (the rest of the body is then
   /// to be ignored, and finish() answers with the error).
   bool feed(const char* data, std::size_t n);
-  /// The body is over: `body_complete` false when the connection broke or timed out. Commits
-  /// the frames received whole so far and answers: 200 with the counts when the end marker was
-  /// read, the error of feed() when it failed, 400 truncated_stream otherwise. Every answer
-  /// (errors too) carries "frames_received" (stored by this request) and "frames" (the scan's
-  /// total).
-  Response finish(bool body_complete);
+  /// The body is over: `body_complete` false when the connection broke or was cut, `cut` then
+  /// says why when the server cut it (too slow: see StreamLimits). Commits the frames received
+  /// whole so far and answers: 200 with the counts when the end marker was read, the error of
+  /// feed() when it failed, 408 stream_too_slow when cut, 400 truncated_stream otherwise. Every
+  /// answer (errors too) carries "frames_received" (stored by this request) and "frames" (the
+  /// scan's total).
+  Response finish(bool body_complete, const std::string& cut = "");
 
   /// Frames stored by this request so far.
   std::int64_t frames_received() const { return stored_; }

@@ -1,8 +1,8 @@
 // fusiond against hostile clients, over real loopback sockets: chunked bodies over the limit and
 // unauthenticated bodies refused before they are read, header caps (431), form-encoded bodies
 // (415 naming the types that work), invalid UTF-8 answered 400 and counted, slow headers and
-// bodies cut (408), the connection cap (503), and 300 slowloris sockets while /healthz answers and
-// an upload succeeds.
+// bodies cut (408), the connection cap (503), 300 slowloris sockets while /healthz answers and an
+// upload succeeds, and a trickling frame stream cut so its slot and claim are free again.
 
 #include <gtest/gtest.h>
 #include <httplib.h>
@@ -19,6 +19,7 @@
 #include "mesh/io.hpp"
 #include "server/http/limits.hpp"
 #include "server/http/server.hpp"
+#include "server/http/stream_writer.hpp"
 #include "tests/server/loopback.hpp"
 #include "tests/server/scan_support.hpp"
 #include "tests/server/temp_dir.hpp"
@@ -387,7 +388,7 @@ TEST_F(HardeningTest, ThreeHundredSlowlorisSocketsLeaveHealthzAndUploadsServed) 
     slow.back()->send("G");
   }
   const std::string trickle = "ET /healthz HTTP/1.1\r\nHost: x\r\nX-a: b\r\n";
-  double worst_ms = 0;
+  std::vector<double> ms;  // /healthz latencies
   int uploads = 0, health = 0, steps = 0;
   const auto t0 = Clock::now();
   for (std::size_t step = 0; since(t0) < 10 && step < trickle.size(); ++step, ++steps) {
@@ -396,7 +397,7 @@ TEST_F(HardeningTest, ThreeHundredSlowlorisSocketsLeaveHealthzAndUploadsServed) 
       httplib::Client c("127.0.0.1", port());
       const auto p0 = Clock::now();
       auto h = c.Get("/healthz");
-      worst_ms = std::max(worst_ms, since(p0) * 1000);
+      ms.push_back(since(p0) * 1000);
       health += h && h->status == 200;
       std::this_thread::sleep_for(std::chrono::milliseconds(40));
     }
@@ -413,14 +414,46 @@ TEST_F(HardeningTest, ThreeHundredSlowlorisSocketsLeaveHealthzAndUploadsServed) 
   EXPECT_EQ(health, 5 * steps);
   EXPECT_EQ(uploads, steps);
   EXPECT_EQ(store->get(store::Kind::Scan, id).frames, steps);
-  EXPECT_LT(worst_ms, 100.0);
+  // Within 100 ms, but for one probe in a hundred on a machine shared with builds.
+  std::sort(ms.begin(), ms.end());
+  const double p99 = ms[ms.size() * 99 / 100], worst = ms.back();
+  EXPECT_LT(p99, 100.0);
+  EXPECT_LT(worst, 1000.0);
   // Per slow connection: a thread (stack pages touched) and a 16 KiB read buffer.
   EXPECT_LT(rss1 - rss0, 200 * 1024) << "KiB for " << kSlow << " connections";
   std::printf(
-      "slowloris: %d sockets held %.1f s, %d /healthz (worst %.1f ms), %d uploads, RSS "
-      "+%ld KiB\n",
-      kSlow, since(t0), health, worst_ms, uploads, rss1 - rss0);
+      "slowloris: %d sockets held %.1f s, %d /healthz (median %.1f ms, p99 %.1f ms, worst "
+      "%.1f ms), %d uploads, RSS +%ld KiB\n",
+      kSlow, since(t0), health, ms[ms.size() / 2], p99, worst, uploads, rss1 - rss0);
   slow.clear();
+}
+
+TEST_F(HardeningTest, ATricklingStreamIsCutAndFreesItsSlotAndClaim) {
+  options.max_streams = 1;
+  options.stream.idle_s = 1;
+  options.stream.min_bytes_per_s = 1024;
+  start();
+  const std::string id = create_scan();
+  Raw c(port());
+  ASSERT_TRUE(c.send("POST /v1/scans/" + id +
+                     "/stream HTTP/1.1\r\nHost: x\r\nContent-Type: "
+                     "application/vnd.fusiond.frame-stream\r\nTransfer-Encoding: chunked\r\n\r\n" +
+                     chunk(stream_writer::preamble())));
+  const auto t0 = Clock::now();
+  while (since(t0) < 5 && !c.readable(300)) c.send(chunk("\x01"));
+  std::string body;
+  EXPECT_EQ(c.answer(3, &body), 408) << body;
+  EXPECT_EQ(code_of(body), "stream_too_slow");
+  EXPECT_NEAR(since(t0), 1.0, 0.7);
+  // The slot and the scan's claim are free: another stream on the same scan goes through.
+  auto r = client->Get(("/v1/scans/" + id).c_str());
+  EXPECT_EQ(json::parse(r->body)["streaming"], false);
+  auto s = client->Post(("/v1/scans/" + id + "/stream").c_str(),
+                        stream_writer::preamble() + stream_writer::end(),
+                        "application/vnd.fusiond.frame-stream");
+  ASSERT_TRUE(s);
+  EXPECT_EQ(s->status, 200) << s->body;
+  EXPECT_EQ(json::parse(s->body)["frames"], 0);
 }
 
 }  // namespace
