@@ -271,36 +271,42 @@ GuardedStream* current_connection() {
 void ConnectionThreads::enqueue(std::function<void()> fn) {
   std::lock_guard<std::mutex> lock(mu_);
   jobs_.push_back(std::move(fn));
-  if (jobs_.size() > idle_ && threads_.size() < max_)
-    threads_.emplace_back([this] { work(); });
-  else
+  if (jobs_.size() > idle_ && live_ < max_) {
+    ++live_;
+    std::thread([this] { work(); }).detach();
+  } else {
     cv_.notify_one();
+  }
 }
 
 void ConnectionThreads::work() {
   std::unique_lock<std::mutex> lock(mu_);
   for (;;) {
     ++idle_;
-    cv_.wait(lock, [this] { return stop_ || !jobs_.empty(); });
+    const bool woken = cv_.wait_for(lock, linger_, [this] { return stop_ || !jobs_.empty(); });
     --idle_;
-    if (jobs_.empty()) return;  // stopping, nothing left to serve
+    if (jobs_.empty() && (stop_ || (!woken && idle_ >= keep_))) break;
+    if (jobs_.empty()) continue;
     std::function<void()> fn = std::move(jobs_.front());
     jobs_.pop_front();
     lock.unlock();
     fn();
     lock.lock();
   }
+  --live_;
+  ended_.notify_all();  // under the lock: shutdown() cannot return before this thread lets go
 }
 
 void ConnectionThreads::shutdown() {
-  std::vector<std::thread> threads;
-  {
-    std::lock_guard<std::mutex> lock(mu_);
-    stop_ = true;
-    threads.swap(threads_);
-  }
+  std::unique_lock<std::mutex> lock(mu_);
+  stop_ = true;
   cv_.notify_all();
-  for (auto& t : threads) t.join();
+  ended_.wait(lock, [this] { return live_ == 0; });
+}
+
+std::size_t ConnectionThreads::threads() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return live_;
 }
 
 GuardedServer::GuardedServer(const ConnectionLimits& limits, std::function<void(int)> refused)
@@ -364,12 +370,13 @@ bool GuardedServer::process_and_close_socket(int sock) {
   }
   if (linger) {
     // Unread request bytes make close() send a reset, which can destroy the answer before the
-    // client reads it: end our side, then read and drop what the client still sends (briefly).
+    // client reads it (many clients send the whole body first): end our side, then read and
+    // drop what the client still sends, up to 64 MiB or 5 s, never holding it in memory.
     ::shutdown(sock, SHUT_WR);
     char drop[16384];
     std::size_t dropped = 0;
-    const auto until = Clock::now() + std::chrono::seconds(1);
-    while (dropped < (4u << 20) && Clock::now() < until &&
+    const auto until = Clock::now() + std::chrono::seconds(5);
+    while (dropped < (64u << 20) && Clock::now() < until &&
            wait_for(sock, POLLIN, seconds(until - Clock::now())) > 0) {
       const ssize_t n = ::recv(sock, drop, sizeof drop, 0);
       if (n <= 0) break;

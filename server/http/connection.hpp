@@ -85,22 +85,27 @@ class GuardedStream : public httplib::Stream {
 GuardedStream* current_connection();
 
 /// Threads for connections: one per open connection, created as needed up to `max_threads`
-/// (later connections wait for one), kept for reuse.
+/// (later connections wait for one), kept for reuse while `keep` or fewer are idle; more than
+/// that end after `linger` idle, so that a burst's threads (and their stacks) go again.
 class ConnectionThreads : public httplib::TaskQueue {
  public:
-  explicit ConnectionThreads(std::size_t max_threads) : max_(max_threads) {}
+  explicit ConnectionThreads(std::size_t max_threads, std::size_t keep = 16,
+                             std::chrono::milliseconds linger = std::chrono::seconds(30))
+      : max_(max_threads), keep_(keep), linger_(linger) {}
   ~ConnectionThreads() override { shutdown(); }
   void enqueue(std::function<void()> fn) override;
   void shutdown() override;
+  /// Threads alive now.
+  std::size_t threads() const;
 
  private:
   void work();
-  std::size_t max_;
-  std::mutex mu_;
-  std::condition_variable cv_;
+  std::size_t max_, keep_;
+  std::chrono::milliseconds linger_;
+  mutable std::mutex mu_;
+  std::condition_variable cv_, ended_;
   std::deque<std::function<void()>> jobs_;
-  std::vector<std::thread> threads_;
-  std::size_t idle_ = 0;
+  std::size_t live_ = 0, idle_ = 0;  // threads (detached: each counts itself out)
   bool stop_ = false;
 };
 

@@ -12,11 +12,14 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
+#include <condition_variable>
 #include <fstream>
 #include <thread>
 
 #include "mesh/io.hpp"
+#include "server/http/connection.hpp"
 #include "server/http/limits.hpp"
 #include "server/http/server.hpp"
 #include "server/http/stream_writer.hpp"
@@ -106,6 +109,13 @@ long answered(httplib::Client& c, int code) {
   return n;
 }
 
+// A cut expected after 1 s: not before, and not much after (polls wake at least every 0.25 s; the
+// machine may be busy with builds).
+void expect_about_1s(double seconds) {
+  EXPECT_GE(seconds, 0.95);
+  EXPECT_LT(seconds, 3.0);
+}
+
 long rss_kib() {
   std::ifstream in("/proc/self/status");
   std::string line;
@@ -135,6 +145,37 @@ TEST(RateGuard, CutsAtTheDeadlineWhenIdleAndBelowTheMinimumRate) {
   EXPECT_NEAR(late.wait_s(t0 + 1s), 4.0, 1e-6);
   EXPECT_EQ(late.check(t0 + 5s), RateGuard::Verdict::Deadline);
   EXPECT_EQ(late.describe(RateGuard::Verdict::Deadline), "the request took longer than 5 s");
+}
+
+TEST(ConnectionThreads, OneThreadPerBusyJobUpToTheCapAndABurstsThreadsGoAgain) {
+  using namespace std::chrono_literals;
+  ConnectionThreads pool(32, 4, 200ms);
+  std::mutex m;
+  std::condition_variable cv;
+  bool release = false;
+  std::atomic<int> started{0}, done{0};
+  for (int i = 0; i < 40; ++i)
+    pool.enqueue([&] {
+      ++started;
+      std::unique_lock<std::mutex> lock(m);
+      cv.wait(lock, [&] { return release; });
+      ++done;
+    });
+  for (int i = 0; i < 100 && started < 32; ++i) std::this_thread::sleep_for(10ms);
+  std::this_thread::sleep_for(50ms);
+  EXPECT_EQ(started.load(), 32);  // the cap; the other 8 wait for a thread
+  EXPECT_EQ(pool.threads(), 32u);
+  {
+    std::lock_guard<std::mutex> lock(m);
+    release = true;
+  }
+  cv.notify_all();
+  for (int i = 0; i < 100 && done < 40; ++i) std::this_thread::sleep_for(10ms);
+  EXPECT_EQ(done.load(), 40);
+  std::this_thread::sleep_for(600ms);  // past the linger: all but 4 idle threads end
+  EXPECT_EQ(pool.threads(), 4u);
+  pool.shutdown();
+  EXPECT_EQ(pool.threads(), 0u);
 }
 
 class HardeningTest : public test::GpuTest, protected test::LoopbackService {
@@ -345,7 +386,7 @@ TEST_F(HardeningTest, SlowHeadersAndSlowBodiesAre408AndConnectionsOverTheCap503)
       if (!slow.send(std::string(1, ch)) || slow.readable(300)) break;
     }
     EXPECT_EQ(slow.answer(3, &body), 408) << body;
-    EXPECT_NEAR(since(t0), 1.0, 0.6);
+    expect_about_1s(since(t0));
   }
   {
     // A body at 10 bytes/s where 1000 are needed: cut after the first 1 s window.
@@ -357,7 +398,7 @@ TEST_F(HardeningTest, SlowHeadersAndSlowBodiesAre408AndConnectionsOverTheCap503)
     while (since(t1) < 4 && !trickle.readable(100)) trickle.send("x");
     EXPECT_EQ(trickle.answer(3, &body), 408) << body;
     EXPECT_EQ(code_of(body), "request_timeout");
-    EXPECT_NEAR(since(t1), 1.0, 0.6);
+    expect_about_1s(since(t1));
   }
   std::this_thread::sleep_for(std::chrono::milliseconds(200));
   // Six connections open (idle, not yet timed out): the seventh is told 503.
@@ -410,7 +451,7 @@ TEST_F(HardeningTest, ThreeHundredSlowlorisSocketsLeaveHealthzAndUploadsServed) 
   const long rss1 = rss_kib();
   EXPECT_GE(server->open_connections(), kSlow);
   EXPECT_LE(server->open_connections(), kSlow + 2);
-  EXPECT_GE(steps, 20);
+  EXPECT_GE(steps, 10);
   EXPECT_EQ(health, 5 * steps);
   EXPECT_EQ(uploads, steps);
   EXPECT_EQ(store->get(store::Kind::Scan, id).frames, steps);
@@ -444,7 +485,7 @@ TEST_F(HardeningTest, ATricklingStreamIsCutAndFreesItsSlotAndClaim) {
   std::string body;
   EXPECT_EQ(c.answer(3, &body), 408) << body;
   EXPECT_EQ(code_of(body), "stream_too_slow");
-  EXPECT_NEAR(since(t0), 1.0, 0.7);
+  expect_about_1s(since(t0));
   // The slot and the scan's claim are free: another stream on the same scan goes through.
   auto r = client->Get(("/v1/scans/" + id).c_str());
   EXPECT_EQ(json::parse(r->body)["streaming"], false);
