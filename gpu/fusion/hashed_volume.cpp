@@ -373,25 +373,10 @@ void HashedVolume::make_resident(const std::vector<std::uint32_t>& ids) {
 
 void HashedVolume::integrate(const Buffer& depth_m, std::span<const std::uint8_t> rgb,
                              const proto::Intrinsics& k, const proto::Pose& T_world_camera) {
-  const std::uint64_t pixels = std::uint64_t(k.width) * k.height;
-  if (!(k.fx > 0) || !(k.fy > 0) || pixels == 0)
-    throw std::invalid_argument("integrate: bad intrinsics");
-  if (depth_m.size() != pixels * 4)
-    throw std::invalid_argument("integrate: depth buffer holds " + std::to_string(depth_m.size()) +
-                                " bytes, expected " + std::to_string(pixels * 4) + " for " +
-                                std::to_string(k.width) + "x" + std::to_string(k.height));
-  if (!rgb.empty() && rgb.size() != pixels * 3)
-    throw std::invalid_argument("integrate: colour image holds " + std::to_string(rgb.size()) +
-                                " bytes, expected " + std::to_string(pixels * 3));
+  const std::uint64_t pixels = check_frame(depth_m, rgb, k);
   check_pose(T_world_camera, "integrate: pose");
   timings_.clear();
-  if (!color_ || color_->size() != pixels * 4)
-    color_.emplace(ctx_, pixels * 4, Memory::HostVisible, "frame colour");
-  if (!rgb.empty()) {
-    auto* out = reinterpret_cast<std::uint32_t*>(color_->mapped().data());
-    for (std::uint64_t i = 0; i < pixels; ++i)
-      out[i] = rgb[3 * i] | rgb[3 * i + 1] << 8 | rgb[3 * i + 2] << 16 | 0xFF000000u;
-  }
+  stage_colour(ctx_, rgb, pixels, color_);
   ++stamp_;
   if (4 * (blocks_.size() + 1) > std::uint64_t(table_entries_) * 2)
     rebuild_table(table_entries_ * 2);

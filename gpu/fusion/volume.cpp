@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
+#include <string>
 
 namespace fusion::gpu {
 
@@ -34,6 +35,31 @@ double ms_of(const std::vector<Timing>& timings, std::string_view label) {
   for (const auto& t : timings)
     if (t.label == label) ms += t.ms;
   return ms;
+}
+
+std::uint64_t check_frame(const Buffer& depth_m, std::span<const std::uint8_t> rgb,
+                          const proto::Intrinsics& k) {
+  const std::uint64_t pixels = std::uint64_t(k.width) * k.height;
+  if (!(k.fx > 0) || !(k.fy > 0) || pixels == 0)
+    throw std::invalid_argument("integrate: bad intrinsics");
+  if (depth_m.size() != pixels * 4)
+    throw std::invalid_argument("integrate: depth buffer holds " + std::to_string(depth_m.size()) +
+                                " bytes, expected " + std::to_string(pixels * 4) + " for " +
+                                std::to_string(k.width) + "x" + std::to_string(k.height));
+  if (!rgb.empty() && rgb.size() != pixels * 3)
+    throw std::invalid_argument("integrate: colour image holds " + std::to_string(rgb.size()) +
+                                " bytes, expected " + std::to_string(pixels * 3));
+  return pixels;
+}
+
+void stage_colour(const std::shared_ptr<Context>& ctx, std::span<const std::uint8_t> rgb,
+                  std::uint64_t pixels, std::optional<Buffer>& buffer) {
+  if (!buffer || buffer->size() != pixels * 4)
+    buffer.emplace(ctx, pixels * 4, Memory::HostVisible, "frame colour");
+  if (rgb.empty()) return;
+  auto* out = reinterpret_cast<std::uint32_t*>(buffer->mapped().data());
+  for (std::uint64_t i = 0; i < pixels; ++i)
+    out[i] = rgb[3 * i] | rgb[3 * i + 1] << 8 | rgb[3 * i + 2] << 16 | 0xFF000000u;
 }
 
 Mat34 rigid(const proto::Pose& T) {

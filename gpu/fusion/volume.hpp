@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <cstring>
 #include <memory>
+#include <optional>
 #include <span>
 #include <string>
 #include <type_traits>
@@ -94,6 +95,15 @@ void write_params(Buffer& params, const T& value) {
 
 /// Sum of the timings labelled `label`.
 double ms_of(const std::vector<Timing>& timings, std::string_view label);
+
+/// Checks an integrate() call's inputs (std::invalid_argument naming what is wrong) and returns
+/// the pixel count.
+std::uint64_t check_frame(const Buffer& depth_m, std::span<const std::uint8_t> rgb,
+                          const proto::Intrinsics& k);
+/// The frame's RGB8 colour as RGBA8 in a host-visible buffer of `pixels` words (made or remade
+/// in `buffer` as needed; left as it was when `rgb` is empty).
+void stage_colour(const std::shared_ptr<Context>& ctx, std::span<const std::uint8_t> rgb,
+                  std::uint64_t pixels, std::optional<Buffer>& buffer);
 
 /// Rigid transforms as row-major 3x4 [R | t].
 using Mat34 = std::array<double, 12>;
