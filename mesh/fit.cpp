@@ -1,6 +1,6 @@
 #include "mesh/fit.hpp"
 
-#include "mesh/parallel.hpp"
+#include "mesh/fit_detail.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -22,26 +22,11 @@ using namespace vec;
 using fitk::FitFeature;
 using fitk::FitVertex;
 
-constexpr double kPi = 3.14159265358979323846;
-constexpr unsigned kMaxThreads = 16;
-
-unsigned thread_count(const FitOptions& o) {
-  unsigned hw = o.threads != 0 ? o.threads : std::thread::hardware_concurrency();
-  return std::max(1u, std::min(hw, kMaxThreads));
-}
-
-// Runs fn(range, begin, end) over [0, n) split into at most `threads` contiguous ranges, each
-// run once on its own thread; `range` < threads indexes per-range partial results. fn must not
-// throw (nothing here does beyond std::bad_alloc).
-template <typename Fn>
-void parallel_ranges(std::size_t n, unsigned threads, const Fn& fn) {
-  if (n == 0) return;
-  const std::size_t t = std::max<std::size_t>(1, std::min<std::size_t>(threads, (n + 255) / 256));
-  parallel::for_chunks(n, (n + t - 1) / t, static_cast<unsigned>(t),
-                       [&](std::size_t range, std::size_t begin, std::size_t end) {
-                         fn(static_cast<unsigned>(range), begin, end);
-                       });
-}
+using fit_detail::kPi;
+using fit_detail::normalized;
+using fit_detail::parallel_ranges;
+using fit_detail::thread_count;
+using fit_detail::FaceGeometry;
 
 bool finite3(const Vec3f& v) {
   return std::isfinite(v[0]) && std::isfinite(v[1]) && std::isfinite(v[2]);
@@ -258,57 +243,6 @@ void ring_search(std::uint32_t v, int max_rings, const std::vector<std::uint32_t
 
 // --- anisotropic classification -------------------------------------------------------------
 
-struct FaceGeometry {
-  std::vector<D3> normal, centroid;  // normal: filtered, unit (0 where undefined)
-  std::vector<double> area;
-};
-
-D3 normalized(const D3& v) {
-  const double l = norm(v);
-  return l > 0 && std::isfinite(l) ? scale(v, 1 / l) : D3{0, 0, 0};
-}
-
-FaceGeometry face_geometry(const FitInputs& in, const std::vector<Vec3f>& pos, unsigned threads) {
-  const std::size_t nf = in.faces.size();
-  FaceGeometry g;
-  g.normal.resize(nf);
-  g.centroid.resize(nf);
-  g.area.resize(nf);
-  parallel_ranges(nf, threads, [&](unsigned, std::size_t b, std::size_t e) {
-    for (std::size_t f = b; f < e; ++f) {
-      const D3 a = to_d(pos[in.faces[f][0]]), bb = to_d(pos[in.faces[f][1]]),
-               c = to_d(pos[in.faces[f][2]]);
-      const D3 x = cross(sub(bb, a), sub(c, a));
-      g.area[f] = 0.5 * norm(x);
-      g.normal[f] = normalized(x);
-      g.centroid[f] = scale(add(add(a, bb), c), 1.0 / 3.0);
-    }
-  });
-  const FitOptions& o = in.options;
-  const double chord = 2 * std::sin(o.normal_sigma_deg * kPi / 360.0);
-  const double inv_2sr2 = 1 / (2 * chord * chord);
-  std::vector<D3> next(nf);
-  for (int pass = 0; pass < o.normal_filter_passes; ++pass) {
-    parallel_ranges(nf, threads, [&](unsigned, std::size_t b, std::size_t e) {
-      for (std::size_t f = b; f < e; ++f) {
-        D3 sum{0, 0, 0};
-        for (std::uint32_t v : in.faces[f]) {
-          for (std::uint32_t k = in.fan_begin[v]; k < in.fan_begin[v + 1]; ++k) {
-            const std::uint32_t h = in.fan[k];
-            const double w = std::exp(-0.5 * dist2(g.centroid[f], g.centroid[h]) -
-                                      dist2(g.normal[f], g.normal[h]) * inv_2sr2);
-            sum = add(sum, scale(g.normal[h], g.area[h] * w));
-          }
-        }
-        const D3 n = normalized(sum);
-        next[f] = n[0] == 0 && n[1] == 0 && n[2] == 0 ? g.normal[f] : n;
-      }
-    });
-    g.normal.swap(next);
-  }
-  return g;
-}
-
 // One vertex's sides: 1 (regular), 2 (crease), 3 (corner), 4+ (too many: fixed).
 struct Sides {
   int count = 1;
@@ -415,6 +349,19 @@ void validate_fit_options(const FitOptions& o) {
           o.aniso_radius);
   require(o.normal_filter_passes >= 0 && o.normal_filter_passes <= 20, "normal_filter_passes",
           "in [0, 20]", o.normal_filter_passes);
+  require(std::isfinite(o.normal_weight_deg) && o.normal_weight_deg >= 0 &&
+              o.normal_weight_deg < 180,
+          "normal_weight_deg", "in [0, 180)", o.normal_weight_deg);
+  require(std::isfinite(o.robust_scale) && o.robust_scale >= 0, "robust_scale",
+          "finite and >= 0", o.robust_scale);
+  require(o.normal_update_passes >= 0 && o.normal_update_passes <= 10, "normal_update_passes",
+          "in [0, 10]", o.normal_update_passes);
+  require(std::isfinite(o.normal_update_from) && o.normal_update_from >= 0, "normal_update_from",
+          "finite and >= 0", o.normal_update_from);
+  require(std::isfinite(o.normal_update_full) && o.normal_update_full > o.normal_update_from,
+          "normal_update_full", "finite and above normal_update_from", o.normal_update_full);
+  require(std::isfinite(o.noise_radius) && o.noise_radius >= 0 && o.noise_radius <= 10,
+          "noise_radius", "in [0, 10]", o.noise_radius);
   require(std::isfinite(o.normal_sigma_deg) && o.normal_sigma_deg > 0 && o.normal_sigma_deg < 180,
           "normal_sigma_deg", "in (0, 180)", o.normal_sigma_deg);
 }
@@ -540,12 +487,16 @@ FitInputs build_fit_inputs(const Arrays& mesh, const FitOptions& options) {
   in.params.min_fit_points =
       static_cast<std::uint32_t>(options.points_per_unknown) * fitk::kQuadricUnknowns;
   in.params.vertex_count = static_cast<std::uint32_t>(nv);
-  if (options.mode == FitMode::Anisotropic) update_fit_inputs(in, to_fit_space(in, mesh.positions));
+  // The first step fits plainly (its moves give the noise estimate); adapt_to_noise() then sets
+  // the robust scale and the normal weights.
+  in.params.robust_scale = 0.0f;
+  in.params.normal_falloff = 0.0f;
+  if (needs_filtered_normals(options)) update_fit_inputs(in, to_fit_space(in, mesh.positions));
   return in;
 }
 
 void update_fit_inputs(FitInputs& in, const std::vector<Vec3f>& pos) {
-  if (in.options.mode != FitMode::Anisotropic) return;
+  if (!needs_filtered_normals(in.options)) return;
   const std::size_t nv = in.vertices.size();
   if (pos.size() != nv) {
     std::string msg = "update_fit_inputs: ";
@@ -564,7 +515,14 @@ void update_fit_inputs(FitInputs& in, const std::vector<Vec3f>& pos) {
     }
   }
   const unsigned threads = thread_count(in.options);
-  const FaceGeometry g = face_geometry(in, pos, threads);
+  const FaceGeometry g = fit_detail::face_geometry(in, pos, threads);
+  if (in.options.filtered_frames) fit_detail::set_frame_normals(in, g, threads);
+  if (in.options.normal_update_passes > 0) in.face_normals = g.normal;
+  if (in.options.mode == FitMode::Anisotropic) fit_detail::classify_features(in, g, threads);
+}
+
+void fit_detail::classify_features(FitInputs& in, const FaceGeometry& g, unsigned threads) {
+  const std::size_t nv = in.vertices.size();
   const double cos_crease = std::cos(in.options.crease_angle_deg * kPi / 180.0);
   const double inv_radius = 1 / in.options.aniso_radius;
   const double inv_angle = 1 / (1 - cos_crease);
@@ -690,12 +648,15 @@ FitStepStats fit_step_cpu(const FitInputs& inputs, const std::vector<Vec3f>& in,
   std::vector<FitStepStats> part(threads);
   const float* pos = in.empty() ? nullptr : in[0].data();
   const FitFeature* features = inputs.features.empty() ? nullptr : inputs.features.data();
+  const float* normals = inputs.normals.size() == 3 * nv ? inputs.normals.data() : nullptr;
+  if (inputs.params.frame_normals != 0u && normals == nullptr)
+    throw std::invalid_argument("fit_step_cpu: frame_normals set but no normal per vertex");
   parallel_ranges(nv, threads, [&](unsigned th, std::size_t b, std::size_t e) {
     FitStepStats s;
     for (std::size_t v = b; v < e; ++v) {
-      const std::uint32_t st =
-          fitk::fit_vertex(static_cast<std::uint32_t>(v), inputs.params, inputs.vertices.data(),
-                           inputs.ring.data(), inputs.fit.data(), features, pos, out[v].data());
+      const std::uint32_t st = fitk::fit_vertex(
+          static_cast<std::uint32_t>(v), inputs.params, inputs.vertices.data(), inputs.ring.data(),
+          inputs.fit.data(), features, pos, out[v].data(), normals);
       count_status(s, st);
       s.max_move = std::max(s.max_move, std::sqrt(dist2(to_d(in[v]), to_d(out[v]))));
     }

@@ -52,6 +52,23 @@
 //  the cube, 1.00-1.03x on the bunny and 1.04-1.07x on the smooth shapes (which alone would gain
 //  from ever more steps).
 //
+// Robust fits (both modes; update_fit_inputs() rebuilds the filtered normals before every step,
+// mesh/fit_normals.cpp). What the normal-filtering denoisers do, applied to the quadric fits:
+//  - Filtered normals: the face normals after bilateral normal filtering (below); a vertex's is
+//    the area-weighted mean of its faces' (boundary vertices keep none). The kernel takes it as
+//    the quadric's frame normal (filtered_frames) instead of the noisy plane fit.
+//  - Normal weights: from the second step on, each fit point also weighs exp(-(1 - n.n_j) /
+//    (1 - cos normal_weight_deg)) by its filtered normal n_j: points across a crease or a fold
+//    barely bend the quadric, so isotropic fitting no longer rounds edges.
+//  - IRLS: from the second step on, one Cauchy reweighting of the quadric's samples by their
+//    residuals, scale robust_scale x the noise estimate.
+//  - Vertex update along the filtered normals (Sun et al. 2007, Zheng et al. 2011) after each
+//    kernel step, at a weight that ramps with the noise estimate (normal_update_from/_full).
+//  The first step fits plainly: its moves give the noise estimate (see "Convergence").
+//  Defaults chosen on the sphere, the lattice cube and the bunny, seed 1000 of tests/bench/
+//  quality, at noise 0.2, 0.3, 0.5; the torus, the CAD part and seed 1001 report: isotropic RMS
+//  distance 0.77-0.99x the best Open3D filter on the choosing set (was 1.09-1.18x).
+//
 // Anisotropic mode, rebuilt by update_fit_inputs() before every iteration (what depends on the
 // current normals; the isotropic mode rebuilds nothing):
 //  - Face normals n_f filtered by `normal_filter_passes` passes of bilateral normal filtering
@@ -119,10 +136,28 @@ struct FitOptions {
   // so the boundary keeps its place within the surface but loses its noise across it; true
   // keeps them exactly where they are.
   bool fix_boundary = false;
+  // Robust fits (both modes; see "Robust fits" above):
+  bool filtered_frames = true;  // quadric frames from the filtered vertex normals
+  // Fit points weigh exp(-(1 - n.n_j) / (1 - cos this)) by their filtered normals' angle to the
+  // vertex's (needs filtered_frames), (0, 180); 0: no normal weights.
+  double normal_weight_deg = 15;
+  // IRLS: Cauchy scale of the quadric refit in noise estimates, >= 0 (0: plain least squares).
+  double robust_scale = 2;
+  // Per step, passes of the vertex update that follows the filtered face normals, 0..10, at a
+  // weight that ramps with the noise estimate sigma from 0 at normal_update_from to 1 at
+  // normal_update_full (mean edges, 0 <= from < full): detailed shapes lose detail to it at low
+  // noise, all gain from it at high noise.
+  int normal_update_passes = 1;
+  double normal_update_from = 0.2;
+  double normal_update_full = 0.45;
+  // The fit radius grows with the noise: weight_sigma x (1 + noise_radius x sigma), sigma the
+  // noise estimate in mean edges, [0, 10].
+  double noise_radius = 0;
   // Anisotropic mode only:
   double crease_angle_deg = 45;  // dihedral angle of a crease (filtered normals), (0, 180)
   double aniso_radius = 4;       // distance scale of D(), mean edge lengths, > 0
-  // Bilateral normal filtering: passes (0..20) and range sigma as an angle, (0, 180). 4 passes
+  // Bilateral normal filtering (both modes: the frames and the vertex update, and the
+  // anisotropic classification): passes (0..20) and range sigma as an angle, (0, 180). 4 passes
   // at 25 deg measured best on both tests/bench/fit inputs together (noisy bunny mean distance
   // 0.1235 -> 0.1049 edges, cube p95 normal error 5.93 -> 5.69 deg, against 3 at 20): noise of
   // 0.4 edges left false creases at 20 deg; 30 deg blurs the cube's edges (p95 7.5 deg).
@@ -132,6 +167,11 @@ struct FitOptions {
 };
 
 void validate_fit_options(const FitOptions& options);
+
+// Whether the options need the filtered normals (rebuilt by update_fit_inputs() every step).
+inline bool needs_filtered_normals(const FitOptions& o) {
+  return o.mode == FitMode::Anisotropic || o.filtered_frames || o.normal_update_passes > 0;
+}
 
 // What smooth_cpu() did. Per-vertex counts are those of the last iteration.
 struct FitReport {
@@ -158,6 +198,7 @@ struct FitInputs {
   std::vector<std::uint32_t> ring;         // ordered 1-rings, FitVertex::ring_begin/count
   std::vector<std::uint32_t> fit;          // fit points: index | side mask << kSideShift
   std::vector<fitk::FitFeature> features;  // crease and corner vertices (anisotropic)
+  std::vector<float> normals;  // filtered vertex normals, xyz (filtered_frames), else empty
 
   std::array<double, 3> origin{};  // fit space = (world - origin) / scale
   double scale = 1;                // the mean edge length, world units
@@ -169,6 +210,8 @@ struct FitInputs {
   std::vector<std::uint32_t> candidates;      // anisotropic: unfiltered, same slots as `fit`
   std::vector<std::array<std::uint32_t, 3>> candidate_end;  // per vertex: ends of rings 1..3
   std::size_t boundary_vertices = 0;
+  // Filtered face normals of the last update_fit_inputs() (normal_update_passes > 0), fit space.
+  std::vector<std::array<double, 3>> face_normals;
 
   std::size_t vertex_count() const { return vertices.size(); }
 };
@@ -177,9 +220,18 @@ struct FitInputs {
 // inputs; anisotropic mode classifies the vertices from mesh.positions too.
 FitInputs build_fit_inputs(const Arrays& mesh, const FitOptions& options);
 
-// Anisotropic mode: rebuilds what depends on the normals from fit-space positions `fit_positions`
-// (one per vertex, finite). Isotropic mode: nothing to do.
+// Rebuilds what depends on the normals from fit-space positions `fit_positions` (one per vertex,
+// finite): the filtered normals (needs_filtered_normals()) and, anisotropic, the classification.
 void update_fit_inputs(FitInputs& inputs, const std::vector<Vec3f>& fit_positions);
+
+// The vertex update that follows the filtered normals (after Sun et al. 2007; Zheng et al.
+// 2011): `passes` Jacobi passes of x_v += w/|F_v| sum_f n_f (n_f . (c_f - x_v)) over v's faces f,
+// w = `weight` (1: the papers' step; 0 or less: nothing),
+// n_f the filtered normals of the last update_fit_inputs(), c_f the centroids of `pos` (fit
+// space). Fixed and boundary vertices stay. Throws std::invalid_argument on a size mismatch or
+// when the inputs hold no filtered normals.
+void follow_filtered_normals(const FitInputs& inputs, std::vector<Vec3f>& pos, int passes,
+                             double weight = 1);
 
 // World <-> fit space.
 std::vector<Vec3f> to_fit_space(const FitInputs& inputs, const std::vector<Vec3f>& world);
@@ -206,18 +258,28 @@ FitStepStats summarize_step(const std::vector<Vec3f>& in, const std::vector<Vec3
                             const std::vector<std::uint32_t>& status);
 
 // One Jacobi step by some backend: `inputs_changed` says the inputs differ from the last call's
-// (the first call, and anisotropic rebuilds), so a GPU backend uploads them again.
+// (the first call, and anisotropic rebuilds), so a GPU backend uploads them again; the uniforms
+// (params) and the filtered normals may change every step and are taken every call.
 using FitStep = std::function<FitStepStats(const FitInputs& inputs, bool inputs_changed,
                                            const std::vector<Vec3f>& in, std::vector<Vec3f>& out)>;
 
 // The part of the noise along the normals that the first step removes (see "Convergence").
-inline constexpr double kFirstStepShare = 0.64;
+inline constexpr double kFirstStepShare = 0.63;
 
 // The noise estimate from the first step, `before` -> `after` (fit space): 1.4826 x the median
 // |move . n| over the vertices that can move, n their area-weighted normal before the step, /
 // kFirstStepShare. In mean edge lengths.
 double noise_from_first_step(const FitInputs& inputs, const std::vector<Vec3f>& before,
                              const std::vector<Vec3f>& after);
+
+// After the first step (which fits plainly, so that its moves measure the noise): the robust
+// scale, the normal weights and the fit radius for noise `sigma` (mean edges, the noise
+// estimate) into in.params (FitOptions: robust_scale, normal_weight_deg, noise_radius).
+void adapt_to_noise(FitInputs& inputs, double sigma);
+
+// The weight of the vertex update that follows the filtered normals at noise `sigma` (FitOptions:
+// normal_update_from, normal_update_full); 0 for a non-finite sigma.
+double normal_update_weight(const FitOptions& options, double sigma);
 
 // The whole loop on `mesh` in place: build, then up to options.iterations steps (rebuilding the
 // anisotropic inputs before each but the first), each followed by the fidelity pull, stopping

@@ -9,6 +9,9 @@ FitStep gpu_fit_step(gpu::SurfaceFitter& fitter) {
                    std::vector<Vec3f>& out) {
     if (inputs_changed)
       fitter.set_inputs(inputs.params, inputs.vertices, inputs.ring, inputs.fit, inputs.features);
+    else
+      fitter.set_params(inputs.params);  // the loop adapts them to the noise
+    if (!inputs.normals.empty()) fitter.set_normals(inputs.normals);
     out.resize(in.size());
     std::vector<std::uint32_t> status(in.size());
     // Vec3f is std::array<float, 3>: a vector of them is 3n contiguous floats.

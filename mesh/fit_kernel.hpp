@@ -17,11 +17,13 @@
 //  1. h = mean |q_i - p|; nothing moves where h is not clearly above float resolution.
 //  2. Base level: the first ring level whose points, p included, number at least min_fit_points
 //     (by default 2 x 6, twice the quadric's unknowns), else the last level.
-//  3. Normal n: plane fit (PCA) of p and the base level's points, the eigenvector of the smallest
-//     eigenvalue of their covariance C, by 16 power iterations on trace(C) I - C started from the
-//     1-ring's vector area n0 = sum (q_i - p) x (q_{i+1} - p) (the area-weighted normal of the
-//     1-ring's faces, which does not depend on p); oriented along n0. Frame (e_x, e_y, n) by the
-//     branch-free orthonormal basis of Duff et al. (2017).
+//  3. Normal n: with FitParams::frame_normals, the vertex's filtered normal (normals[v], the
+//     host's bilateral filtering of the face normals, mesh/fit_normals.cpp) where it has length
+//     above 0.5; else the plane fit (PCA) of p and the base level's points, the eigenvector of the
+//     smallest eigenvalue of their covariance C, by 16 power iterations on trace(C) I - C started
+//     from the 1-ring's vector area n0 = sum (q_i - p) x (q_{i+1} - p) (the area-weighted normal
+//     of the 1-ring's faces, which does not depend on p); oriented along n0. Frame (e_x, e_y, n)
+//     by the branch-free orthonormal basis of Duff et al. (2017).
 //  4. Height field z = a x^2 + b xy + c y^2 + d x + e y + f by least squares over p and the fit
 //     points in that frame, each weighted by exp(-(x^2 + y^2) weight_falloff) (a Gaussian of the
 //     tangent-plane distance in units of h: near points decide the local shape, far ones only
@@ -31,6 +33,13 @@
 //     level on until the solve is well-conditioned. Fallbacks: the plane z = d x + e y + f (the
 //     lower 3x3 block of the same equations, needing at least 6 points), then z = 0 (the tangent
 //     plane through p: the vertex only slides).
+//     With frame_normals (and a usable n), each sample's weight is also multiplied by
+//     exp(-(1 - n.n_j) normal_falloff), n_j the fit point's filtered normal (1 where that is not
+//     usable): points across a crease, whose filtered normals differ, barely bend the quadric.
+//     Robust refit (FitParams::robust_scale = c > 0, fit space): when the quadric was solved, each
+//     sample's weight is multiplied by 1 / (1 + (r / c)^2) (Cauchy), r its residual to that
+//     quadric, and the same samples are solved again (one IRLS step; the first fit stays where
+//     the second is ill-conditioned). Points across a crease or an outlier then barely bend it.
 //  5. The 1-ring projected to the tangent plane, u_i = ((q_i - p).e_x, (q_i - p).e_y) / h, and
 //     its MIC centre c (mic_center(): of the centres whose inscribed circle in every edge's
 //     half-plane is within kMicSlack of the largest, the one nearest to p, which keeps a
@@ -530,6 +539,42 @@ inline uint fit_feature(const FitVertex& V, const FitFeature& F, const uint* rin
   return kStatusFeature | commit_move(V, ring, pos, p, h, max_move, origin, false, delta, out);
 }
 
+// The normal weight of fit point `idx` for a vertex of filtered normal n (step 4); 1 where the
+// point's filtered normal is not usable (length up to 0.5: a boundary vertex's, kept at 0).
+inline float normal_weight(const float* normals, uint idx, const float n[3], float falloff) {
+  const float nj[3] = {normals[3 * idx], normals[3 * idx + 1], normals[3 * idx + 2]};
+  if (!(dot3(nj, nj) > 0.25f)) return 1.0f;
+  return std::exp(-(1.0f - dot3(n, nj)) * falloff);
+}
+
+// The robust refit of step 4: the samples of p and fit points [first, end) again, each weight
+// times 1 / (1 + (r / c)^2) with r its residual to the quadric beta (local units, c =
+// params.robust_scale / h); beta becomes the refit where that is well-conditioned.
+// `normals` is null where the normal weights are off.
+inline void robust_refit(const FitParams& params, const uint* fit, const float* pos,
+                         const float* normals, const float p[3], float inv_h, uint first, uint end,
+                         const float n[3], const float ex[3], const float ey[3], float beta[6]) {
+  const float c = params.robust_scale * inv_h;
+  const float inv_c2 = 1.0f / (c * c);
+  float M[36], b[6], refit[6];
+  for (int i = 0; i < 36; ++i) M[i] = 0.0f;
+  for (int i = 0; i < 6; ++i) b[i] = 0.0f;
+  const float r0 = beta[5];  // p's residual: 0 - z(0, 0)
+  add_sample(M, b, 0.0f, 0.0f, 0.0f, 1.0f / (1.0f + r0 * r0 * inv_c2));
+  for (uint j = first; j < end; ++j) {
+    float d[3];
+    local_offset(pos, fit[j] & kIndexMask, p, inv_h, d);
+    const float x = dot3(d, ex), y = dot3(d, ey), z = dot3(d, n);
+    const float r = z - eval_height(beta, x, y);
+    float w = std::exp(-(x * x + y * y) * params.weight_falloff);
+    if (normals != nullptr)
+      w *= normal_weight(normals, fit[j] & kIndexMask, n, params.normal_falloff);
+    add_sample(M, b, x, y, z, w / (1.0f + r * r * inv_c2));
+  }
+  if (solve_block(M, b, 0, refit))
+    for (int i = 0; i < 6; ++i) beta[i] = refit[i];
+}
+
 // One Jacobi update of vertex v: reads `pos` (fit space, xyz per vertex), writes its new position
 // to out[0..2] (the old one where it stays) and returns kStatus* bits. `features` may be null
 // when no vertex has a feature.
@@ -541,9 +586,10 @@ inline bool kernel_fixed(const FitVertex& V) {
          V.ring_count > kMaxRing;
 }
 
+// `normals` (xyz per vertex) is read only with params.frame_normals and may be null otherwise.
 inline uint fit_vertex(uint v, const FitParams& params, const FitVertex* vertices, const uint* ring,
                        const uint* fit, const FitFeature* features, const float* pos,
-                       float out[3]) {
+                       float out[3], const float* normals = nullptr) {
   const FitVertex V = vertices[v];
   const float p[3] = {pos[3 * v], pos[3 * v + 1], pos[3 * v + 2]};
   out[0] = p[0];
@@ -605,7 +651,14 @@ inline uint fit_vertex(uint v, const FitParams& params, const FitVertex* vertice
     for (int t = 0; t < 3; ++t) n0[t] /= area;
   }
   float n[3], ex[3], ey[3];
-  {
+  bool filtered = false;
+  if (params.frame_normals != 0u && normals != nullptr) {
+    const float f[3] = {normals[3 * v], normals[3 * v + 1], normals[3 * v + 2]};
+    const float len = std::sqrt(dot3(f, f));
+    filtered = len > 0.5f && std::isfinite(len);
+    for (int t = 0; t < 3 && filtered; ++t) n[t] = f[t] / len;
+  }
+  if (!filtered) {
     Moments mom;
     moments_clear(mom);
     const float origin[3] = {0.0f, 0.0f, 0.0f};
@@ -619,6 +672,7 @@ inline uint fit_vertex(uint v, const FitParams& params, const FitVertex* vertice
     moments_plane(mom, n0, n, centroid);
   }
   tangent_frame(n, ex, ey);
+  const bool weigh_normals = filtered && params.normal_falloff > 0.0f;
 
   // 4. Height field, growing levels from the base one while ill-conditioned.
   float M[36], b[6], beta[6];
@@ -629,6 +683,7 @@ inline uint fit_vertex(uint v, const FitParams& params, const FitVertex* vertice
   }
   add_sample(M, b, 0.0f, 0.0f, 0.0f);
   uint count = 1;
+  uint used_end = V.fit_begin;  // one past the last fit point in the equations
   uint status = 0;
   uint start = V.fit_begin;
   for (uint l = 0; l < kMaxLevels; ++l) {
@@ -636,10 +691,14 @@ inline uint fit_vertex(uint v, const FitParams& params, const FitVertex* vertice
       float d[3];
       local_offset(pos, fit[j] & kIndexMask, p, inv_h, d);
       const float x = dot3(d, ex), y = dot3(d, ey);
-      add_sample(M, b, x, y, dot3(d, n), std::exp(-(x * x + y * y) * params.weight_falloff));
+      float w = std::exp(-(x * x + y * y) * params.weight_falloff);
+      if (weigh_normals)
+        w *= normal_weight(normals, fit[j] & kIndexMask, n, params.normal_falloff);
+      add_sample(M, b, x, y, dot3(d, n), w);
       ++count;
     }
     start = ends[l];
+    used_end = ends[l];
     if (l < base) continue;
     // The last level with points decides with the fallbacks; earlier ones only take the quadric.
     if (l + 1u == kMaxLevels || ends[l] == V.fit_end2) {
@@ -651,6 +710,9 @@ inline uint fit_vertex(uint v, const FitParams& params, const FitVertex* vertice
       break;
     }
   }
+  if (status == kStatusQuadric && params.robust_scale > 0.0f)
+    robust_refit(params, fit, pos, weigh_normals ? normals : nullptr, p, inv_h, V.fit_begin,
+                 used_end, n, ex, ey, beta);
 
   // 5. MIC of the projected 1-ring.
   float ux[kMaxRing], uy[kMaxRing];

@@ -40,6 +40,26 @@ double median_abs(std::vector<double>& values) {
 
 }  // namespace
 
+double normal_update_weight(const FitOptions& o, double sigma) {
+  if (!std::isfinite(sigma)) return 0;
+  return std::clamp((sigma - o.normal_update_from) / (o.normal_update_full - o.normal_update_from),
+                    0.0, 1.0);
+}
+
+void adapt_to_noise(FitInputs& in, double sigma) {
+  const FitOptions& o = in.options;
+  if (!(std::isfinite(sigma) && sigma > 0)) return;
+  in.params.robust_scale = static_cast<float>(o.robust_scale * sigma);
+  in.params.normal_falloff =
+      o.normal_weight_deg > 0
+          ? static_cast<float>(1.0 / (1.0 - std::cos(o.normal_weight_deg * 3.14159265358979 / 180)))
+          : 0.0f;
+  if (o.weight_sigma > 0) {
+    const double s = o.weight_sigma * (1 + o.noise_radius * sigma);
+    in.params.weight_falloff = static_cast<float>(1.0 / (2 * s * s));
+  }
+}
+
 double noise_from_first_step(const FitInputs& in, const std::vector<Vec3f>& before,
                              const std::vector<Vec3f>& after) {
   const std::vector<D3> n = normals_of(in.faces, before);
@@ -62,11 +82,17 @@ FitReport smooth(Arrays& mesh, const FitOptions& options, const FitStep& step) {
   FitReport report;
   report.stop = FitReport::Stop::Iterations;
   FitStepStats last;
+  const bool anisotropic = options.mode == FitMode::Anisotropic;
   for (int it = 0; it < options.iterations; ++it) {
-    const bool rebuilt = it > 0 && options.mode == FitMode::Anisotropic;
+    const bool rebuilt = it > 0 && needs_filtered_normals(options);
     if (rebuilt) update_fit_inputs(in, cur);
-    last = step(in, it == 0 || rebuilt, cur, next);
-    if (it == 0) report.noise_estimate = noise_from_first_step(in, cur, next);
+    last = step(in, it == 0 || (rebuilt && anisotropic), cur, next);
+    if (it == 0) {
+      report.noise_estimate = noise_from_first_step(in, cur, next);
+      adapt_to_noise(in, report.noise_estimate);
+    }
+    follow_filtered_normals(in, next, options.normal_update_passes,
+                            normal_update_weight(options, report.noise_estimate));
     if (options.fidelity > 0) {
       // The offset from the input along the normal shrinks by `fidelity` per step: a fixed point
       // balances the fit's pull against it instead of drifting (file comment of fit.hpp).

@@ -84,7 +84,16 @@ struct FitParams {
   // Weight of a fit sample at tangent-plane distance r (local units): exp(-r^2 * this); 0 for
   // unweighted least squares.
   float weight_falloff;
-  uint pad0, pad1, pad2;
+  // 1: the frame normal of step 3 is the vertex's filtered normal (the `normals` array) where
+  // that is a usable direction; 0: the plane fit's (the array is then not read).
+  uint frame_normals;
+  // Robust refit of the quadric (IRLS, one reweighting): a sample with residual r to the first
+  // fit (fit space) is weighted down by 1 / (1 + (r / robust_scale)^2); 0: plain least squares.
+  float robust_scale;
+  // Normal weights of the height-field samples (with frame_normals, where the vertex's filtered
+  // normal n is usable): a fit point whose filtered normal n_j has length above 0.5 weighs
+  // exp(-(1 - n.n_j) * this) more; 0: none.
+  float normal_falloff;
 };
 
 // fit.comp's push constants: the uniforms and the buffer device addresses (lo, hi words) of its
@@ -103,7 +112,8 @@ struct FitPush {
   // pipeline (SurfaceFitter sorts the vertices by valence class and feature, see fit.comp).
   uint list_lo, list_hi;
   uint list_count;
-  uint pad0, pad1, pad2;
+  uint normals_lo, normals_hi;  // float xyz per vertex: filtered normals (FitParams::frame_normals)
+  uint pad0;
 };
 FUSION_PUSH_BLOCK(FitPush)
 

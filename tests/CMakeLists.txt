@@ -40,6 +40,7 @@ add_subdirectory(bench)
 add_executable(mesh_tests mesh/io_test.cpp mesh/io_dialects_test.cpp mesh/check_test.cpp
                           mesh/metrics_test.cpp mesh/equalize_test.cpp mesh/subdivide_test.cpp
                           mesh/fit_test.cpp mesh/repair_test.cpp mesh/fit_converge_test.cpp
+                          mesh/fit_robust_test.cpp
                           mesh/equalize_flat_test.cpp)
 target_link_libraries(mesh_tests PRIVATE fusion_mesh GTest::gtest_main)
 gtest_discover_tests(mesh_tests DISCOVERY_MODE PRE_TEST)

@@ -87,6 +87,23 @@ void SurfaceFitter::set_inputs(const shader::FitParams& params,
   ensure(status_, n * 4, "fit status");
 }
 
+void SurfaceFitter::set_params(const shader::FitParams& params) {
+  if (params.vertex_count != params_.vertex_count)
+    throw std::invalid_argument("surface fitter: set_params() with vertex_count " +
+                                std::to_string(params.vertex_count) + " for inputs of " +
+                                std::to_string(params_.vertex_count) + " vertices");
+  params_ = params;
+}
+
+void SurfaceFitter::set_normals(std::span<const float> normals) {
+  if (!vertices_) throw std::invalid_argument("surface fitter: set_normals() before set_inputs()");
+  if (normals.size() != 3 * std::size_t(params_.vertex_count))
+    throw std::invalid_argument("surface fitter: " + std::to_string(params_.vertex_count) +
+                                " vertices need 3n normal floats, got " +
+                                std::to_string(normals.size()));
+  upload(ensure(normals_, normals.size_bytes(), "fit normals"), normals);
+}
+
 void SurfaceFitter::step(std::span<const float> in, std::span<float> out,
                          std::span<std::uint32_t> status) {
   const std::size_t n = params_.vertex_count;
@@ -97,6 +114,8 @@ void SurfaceFitter::step(std::span<const float> in, std::span<float> out,
                                 std::to_string(in.size()) + ", " + std::to_string(out.size()) +
                                 ", " + std::to_string(status.size()));
   if (n == 0) return;
+  if (params_.frame_normals != 0u && !normals_)
+    throw std::invalid_argument("surface fitter: frame_normals set but no set_normals()");
   in_->upload(in);
   shader::FitPush push{};
   push.params = params_;
@@ -111,6 +130,7 @@ void SurfaceFitter::step(std::span<const float> in, std::span<float> out,
   put(in_, push.in_lo, push.in_hi);
   put(out_, push.out_lo, push.out_hi);
   put(status_, push.status_lo, push.status_hi);
+  put(normals_ ? normals_ : in_, push.normals_lo, push.normals_hi);  // in_: never read
   // Pipelines are compiled on first use (most meshes need two or three of the four), all before
   // anything is recorded, so that a failed compilation leaves no half-recorded step behind.
   for (std::size_t p = 0; p < kPassCount; ++p)

@@ -29,6 +29,15 @@ class SurfaceFitter {
                   std::span<const std::uint32_t> ring, std::span<const std::uint32_t> fit,
                   std::span<const shader::FitFeature> features);
 
+  /// Replaces the uniforms of the next steps (the host adapts them to the noise after the first
+  /// step); the vertex count must stay that of set_inputs().
+  void set_params(const shader::FitParams& params);
+
+  /// The filtered vertex normals (xyz per vertex, fit space) that the next steps read where
+  /// params.frame_normals is set; they change every step. Throws std::invalid_argument when the
+  /// size is not 3 x the vertex count.
+  void set_normals(std::span<const float> normals);
+
   /// One Jacobi step: `in` holds xyz per vertex (fit space); writes the new positions to `out`
   /// and each vertex's FUSION_FIT_STATUS_* bits to `status`. Throws std::invalid_argument when a
   /// size does not match the inputs.
@@ -50,7 +59,7 @@ class SurfaceFitter {
   Sequence seq_;
   shader::FitParams params_{};
   std::array<std::uint32_t, kPassCount> list_offset_{}, count_{};  // into lists_
-  std::optional<Buffer> vertices_, ring_, fit_, features_, lists_, in_, out_, status_;
+  std::optional<Buffer> vertices_, ring_, fit_, features_, lists_, in_, out_, status_, normals_;
 };
 
 }  // namespace fusion::gpu

@@ -36,6 +36,7 @@
 #include "mesh/io.hpp"
 #include "mesh/metrics.hpp"
 #include "mesh/repair.hpp"
+#include "mesh/vec3.hpp"
 #include "tests/bench/bench_util.hpp"
 #include "tests/mesh/shapes.hpp"
 
@@ -94,31 +95,67 @@ mesh::Arrays cad_part() {
   return polycube(v, 8);
 }
 
+// The faces of `truth` that touch a feature vertex: one with an incident edge whose dihedral
+// angle exceeds 40 degrees (the creases and corners of the cube and the CAD part).
+std::vector<mesh::Triangle> feature_faces(const mesh::Arrays& truth) {
+  std::map<std::pair<std::uint32_t, std::uint32_t>, std::vector<std::size_t>> edge_faces;
+  for (std::size_t f = 0; f < truth.faces.size(); ++f)
+    for (int k = 0; k < 3; ++k) {
+      const std::uint32_t a = truth.faces[f][k], b = truth.faces[f][(k + 1) % 3];
+      edge_faces[{std::min(a, b), std::max(a, b)}].push_back(f);
+    }
+  const auto normal = [&](std::size_t f) {
+    const auto& t = truth.faces[f];
+    const mesh::vec::D3 a = mesh::vec::to_d(truth.positions[t[0]]);
+    return mesh::vec::cross(mesh::vec::sub(mesh::vec::to_d(truth.positions[t[1]]), a),
+                            mesh::vec::sub(mesh::vec::to_d(truth.positions[t[2]]), a));
+  };
+  std::vector<char> sharp(truth.vertex_count(), 0);
+  for (const auto& [e, fs] : edge_faces)
+    if (fs.size() == 2 && mesh::vec::angle_deg(normal(fs[0]), normal(fs[1])) > 40)
+      sharp[e.first] = sharp[e.second] = 1;
+  std::vector<mesh::Triangle> out;
+  for (const auto& t : truth.faces)
+    if (sharp[t[0]] || sharp[t[1]] || sharp[t[2]]) out.push_back(t);
+  return out;
+}
+
 struct Metrics {
-  double rms_to, mean_to, rms_from, mean_from, normal_mean, normal_p95, min_angle, p5_angle,
-      mean_min_angle;
+  double rms_to, mean_to, rms_from, mean_from, normal_mean, normal_p95, feature_mean, feature_p95,
+      min_angle, p5_angle, mean_min_angle;
 };
 
-Metrics measure(const mesh::Arrays& m, const mesh::Arrays& truth, double edge) {
+// `features`: the faces at feature vertices (feature_faces()); their normal error is reported
+// apart (0 where there are none).
+Metrics measure(const mesh::Arrays& m, const mesh::Arrays& truth, double edge,
+                const std::vector<mesh::Triangle>& features) {
   const mesh::SurfaceDistance d = mesh::surface_distance(m, truth);
   const mesh::NormalError n = mesh::face_normal_error(m, truth);
+  mesh::NormalError nf;
+  if (!features.empty()) {
+    mesh::Arrays at_features;
+    at_features.positions = m.positions;
+    at_features.faces = features;
+    nf = mesh::face_normal_error(at_features, truth);
+  }
   const mesh::AngleStats a = mesh::angle_stats(m);
-  return {d.a_to_b.rms / edge, d.a_to_b.mean / edge,
-          d.b_to_a.rms / edge, d.b_to_a.mean / edge,
-          n.mean_deg,          n.p95_deg,
-          a.min_deg,           a.p5_min_deg,
-          a.mean_min_deg};
+  return {d.a_to_b.rms / edge, d.a_to_b.mean / edge, d.b_to_a.rms / edge, d.b_to_a.mean / edge,
+          n.mean_deg,          n.p95_deg,            nf.mean_deg,         nf.p95_deg,
+          a.min_deg,           a.p5_min_deg,         a.mean_min_deg};
 }
 
 // Metric names, and whether larger is better.
 const std::vector<std::pair<const char*, bool>> kMetrics = {
-    {"distance_rms_edges", false}, {"distance_mean_edges", false}, {"truth_rms_edges", false},
-    {"truth_mean_edges", false},   {"normal_mean_deg", false},     {"normal_p95_deg", false},
-    {"min_angle_deg", true},       {"p5_min_angle_deg", true},     {"mean_min_angle_deg", true}};
+    {"distance_rms_edges", false},     {"distance_mean_edges", false},
+    {"truth_rms_edges", false},        {"truth_mean_edges", false},
+    {"normal_mean_deg", false},        {"normal_p95_deg", false},
+    {"feature_normal_mean_deg", false}, {"feature_normal_p95_deg", false},
+    {"min_angle_deg", true},           {"p5_min_angle_deg", true},
+    {"mean_min_angle_deg", true}};
 
 std::vector<double> values(const Metrics& q) {
-  return {q.rms_to,     q.mean_to,   q.rms_from, q.mean_from,     q.normal_mean,
-          q.normal_p95, q.min_angle, q.p5_angle, q.mean_min_angle};
+  return {q.rms_to,       q.mean_to,     q.rms_from,  q.mean_from, q.normal_mean,   q.normal_p95,
+          q.feature_mean, q.feature_p95, q.min_angle, q.p5_angle,  q.mean_min_angle};
 }
 
 // Open3D's filters on `noisy`: name -> smoothed mesh (same vertices and faces), or empty with
@@ -147,12 +184,47 @@ std::map<std::string, mesh::Arrays> open3d(const mesh::Arrays& noisy, std::strin
   return out;
 }
 
+// --set NAME=VALUE: one of FitOptions' numeric fields (both fusiond methods). False: unknown.
+bool set_option(mesh::FitOptions& o, const std::string& kv) {
+  const std::size_t eq = kv.find('=');
+  if (eq == std::string::npos) return false;
+  const std::string k = kv.substr(0, eq);
+  const double v = std::atof(kv.c_str() + eq + 1);
+  const std::map<std::string, double*> reals = {
+      {"robust_scale", &o.robust_scale}, {"normal_weight_deg", &o.normal_weight_deg},
+      {"normal_update_from", &o.normal_update_from}, {"normal_update_full", &o.normal_update_full},       {"noise_radius", &o.noise_radius},
+      {"weight_sigma", &o.weight_sigma},       {"normal_sigma_deg", &o.normal_sigma_deg},
+      {"relaxation", &o.relaxation},           {"crease_angle_deg", &o.crease_angle_deg},
+      {"aniso_radius", &o.aniso_radius},       {"max_move", &o.max_move}};
+  const std::map<std::string, int*> ints = {{"normal_update_passes", &o.normal_update_passes},
+                                            {"normal_filter_passes", &o.normal_filter_passes},
+                                            {"points_per_unknown", &o.points_per_unknown},
+                                            {"max_rings", &o.max_rings}};
+  if (auto r = reals.find(k); r != reals.end()) {
+    *r->second = v;
+  } else if (auto i = ints.find(k); i != ints.end()) {
+    *i->second = static_cast<int>(v);
+  } else if (k == "filtered_frames") {
+    o.filtered_frames = v != 0;
+  } else {
+    return false;
+  }
+  return true;
+}
+
+// Defaults are chosen on these members' first seed; everything else reports.
+bool for_choosing(const std::string& name, std::uint32_t seed) {
+  return seed == 1000 && (name == "sphere" || name == "cube_24" || name == "stanford_bunny");
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   int seeds = 2;
   bool with_open3d = true;
   mesh::FitOptions base;
+  std::set<std::string> only;  // --mesh: these family members only
+  bool iso = true, aniso = true;
   std::string bunny =
       std::string(FUSION_BENCH_DIR) + "/../../../shared/data/meshes/stanford-bunny.obj";
   for (int i = 1; i < argc; ++i) {
@@ -168,9 +240,21 @@ int main(int argc, char** argv) {
       base.fidelity = std::atof(argv[++i]);
     else if (!std::strcmp(argv[i], "--stop-fraction") && i + 1 < argc)
       base.stop_fraction = std::atof(argv[++i]);
-    else {
+    else if (!std::strcmp(argv[i], "--mesh") && i + 1 < argc)
+      only.insert(argv[++i]);
+    else if (!std::strcmp(argv[i], "--mode") && i + 1 < argc) {
+      const std::string m = argv[++i];
+      iso = m != "anisotropic";
+      aniso = m != "isotropic";
+    } else if (!std::strcmp(argv[i], "--set") && i + 1 < argc) {
+      if (!set_option(base, argv[++i])) {
+        std::cerr << "bench_quality: unknown --set " << argv[i] << "\n";
+        return 2;
+      }
+    } else {
       std::cerr << "usage: bench_quality [--seeds N] [--bunny PATH] [--no-open3d] [--iterations N] "
-                   "[--fidelity F] [--stop-fraction S]\n";
+                   "[--fidelity F] [--stop-fraction S] [--mesh NAME ...] [--mode isotropic|"
+                   "anisotropic|both] [--set OPTION=VALUE ...]\n";
       return 2;
     }
   }
@@ -188,10 +272,12 @@ int main(int argc, char** argv) {
     std::cout << nlohmann::json{{"bench", "quality"}, {"skipped", "no bunny at " + bunny}}.dump()
               << std::endl;
   }
-  // Worst ratio per mesh, method and metric over noises and seeds.
-  std::map<std::string, std::map<std::string, std::vector<double>>> worst;
+  // Worst ratio per mesh, role, method and metric over noises and seeds.
+  std::map<std::pair<std::string, std::string>, std::map<std::string, std::vector<double>>> worst;
   for (const auto& [name, truth] : family) {
+    if (!only.empty() && !only.count(name)) continue;
     const double edge = test::mean_edge(truth);
+    const std::vector<mesh::Triangle> features = feature_faces(truth);
     std::vector<std::array<float, 3>> normals = mesh::vertex_normals(truth);
     for (double noise : {0.2, 0.3, 0.5})
       for (int s = 0; s < seeds; ++s) {
@@ -200,8 +286,9 @@ int main(int argc, char** argv) {
         test::add_noise(noisy, normals, noise * edge, seed);
         std::map<std::string, Metrics> result;
         std::map<std::string, nlohmann::json> extra;
-        result["noisy_input"] = measure(noisy, truth, edge);
+        result["noisy_input"] = measure(noisy, truth, edge, features);
         for (mesh::FitMode mode : {mesh::FitMode::Isotropic, mesh::FitMode::Anisotropic}) {
+          if (!(mode == mesh::FitMode::Isotropic ? iso : aniso)) continue;
           mesh::Arrays m = noisy;
           mesh::FitOptions o = base;
           o.mode = mode;
@@ -209,7 +296,7 @@ int main(int argc, char** argv) {
           const mesh::FitReport r = mesh::smooth_cpu(m, o);
           const std::string method =
               mode == mesh::FitMode::Isotropic ? "fusiond_isotropic" : "fusiond_anisotropic";
-          result[method] = measure(m, truth, edge);
+          result[method] = measure(m, truth, edge, features);
           extra[method] = {{"seconds", bench::ms_since(t) / 1e3},
                            {"iterations_run", r.iterations},
                            {"noise_estimate_edges", r.noise_estimate}};
@@ -220,7 +307,7 @@ int main(int argc, char** argv) {
         if (!why.empty())
           std::cout << nlohmann::json{{"bench", "quality"}, {"mesh", name}, {"open3d", why}}.dump()
                     << std::endl;
-        for (const auto& [method, m] : peers) result[method] = measure(m, truth, edge);
+        for (const auto& [method, m] : peers) result[method] = measure(m, truth, edge, features);
         // The best Open3D value of each metric.
         std::vector<double> best(kMetrics.size(), 0);
         bool have_best = false;
@@ -236,7 +323,8 @@ int main(int argc, char** argv) {
         for (const auto& [method, q] : result) {
           nlohmann::json j = {
               {"bench", "quality"},   {"mesh", name}, {"vertices", truth.vertex_count()},
-              {"noise_edges", noise}, {"seed", seed}, {"method", method}};
+              {"noise_edges", noise}, {"seed", seed}, {"method", method},
+              {"role", for_choosing(name, seed) ? "choose" : "report"}};
           const std::vector<double> v = values(q);
           nlohmann::json ratio;
           for (std::size_t k = 0; k < v.size(); ++k) {
@@ -247,10 +335,11 @@ int main(int argc, char** argv) {
           if (extra.count(method)) j.update(extra[method]);
           std::cout << j.dump() << std::endl;
           if (!have_best || method.rfind("fusiond_", 0) != 0) continue;
-          auto& w = worst[name][method];
+          auto& w = worst[{name, for_choosing(name, seed) ? "choose" : "report"}][method];
           const bool first = w.empty();
           w.resize(kMetrics.size(), 0);
           for (std::size_t k = 0; k < v.size(); ++k) {
+            if (!(best[k] > 0)) continue;  // no feature faces
             const double r = v[k] / best[k];
             // Worst: the largest ratio for errors, the smallest for angles.
             w[k] = first ? r : kMetrics[k].second ? std::min(w[k], r) : std::max(w[k], r);
@@ -258,9 +347,12 @@ int main(int argc, char** argv) {
         }
       }
   }
-  for (const auto& [name, methods] : worst)
+  for (const auto& [key, methods] : worst)
     for (const auto& [method, w] : methods) {
-      nlohmann::json j = {{"bench", "quality_summary"}, {"mesh", name}, {"method", method}};
+      nlohmann::json j = {{"bench", "quality_summary"},
+                          {"mesh", key.first},
+                          {"role", key.second},
+                          {"method", method}};
       for (std::size_t k = 0; k < w.size(); ++k)
         j[std::string("worst_ratio_") + kMetrics[k].first] = w[k];
       std::cout << j.dump() << std::endl;

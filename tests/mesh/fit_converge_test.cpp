@@ -94,6 +94,9 @@ TEST(FitConverge, RulesCanBeTurnedOffAndAreValidated) {
   FitOptions o;
   o.stop_fraction = 0;
   o.fidelity = 0;
+  o.filtered_frames = false;  // and none of the robust fits' extra work between steps
+  o.normal_update_passes = 0;
+  o.robust_scale = 0;
   o.tolerance = 0;
   o.iterations = 7;
   const FitReport r = smooth_cpu(plain, o);

@@ -740,9 +740,21 @@ TEST(FitSmooth, AnisotropicKeepsTheCubesEdgesWhereIsotropicRoundsThem) {
   add_noise(noisy, vertex_normals(c.mesh), 0.1 * h, 99);
   const CubeErrors e0 = cube_errors(c, noisy);
 
+  // The plain quadric (no normal weights, no update along the filtered normals) rounds the
+  // edges; the default isotropic fit, whose normal weights keep points across an edge out of
+  // the quadric, keeps them better.
   Arrays iso = noisy;
-  smooth_cpu(iso, FitOptions{});
+  FitOptions plain;
+  plain.normal_weight_deg = 0;
+  plain.normal_update_passes = 0;
+  smooth_cpu(iso, plain);
   const CubeErrors ei = cube_errors(c, iso);
+  Arrays iso_default = noisy;
+  smooth_cpu(iso_default, FitOptions{});
+  const CubeErrors ed = cube_errors(c, iso_default);
+  std::printf("cube near edges (mean deg): plain isotropic %.2f, default isotropic %.2f\n",
+              ei.near_mean, ed.near_mean);
+  EXPECT_LT(ed.near_mean, 0.8 * ei.near_mean);
 
   Arrays aniso = noisy;
   FitOptions o;
