@@ -34,8 +34,8 @@
 //     lower 3x3 block of the same equations, needing at least 6 points), then z = 0 (the tangent
 //     plane through p: the vertex only slides).
 //     With frame_normals (and a usable n), each sample's weight is also multiplied by
-//     exp(-(1 - n.n_j) normal_falloff), n_j the fit point's filtered normal (1 where that is not
-//     usable): points across a crease, whose filtered normals differ, barely bend the quadric.
+//     max(exp(-(1 - n.n_j) normal_falloff), kMinNormalWeight), n_j the fit point's filtered
+//     normal (1 where that is not usable): points across a crease barely bend the quadric.
 //     Robust refit (FitParams::robust_scale = c > 0, fit space): when the quadric was solved, each
 //     sample's weight is multiplied by 1 / (1 + (r / c)^2) (Cauchy), r its residual to that
 //     quadric, and the same samples are solved again (one IRLS step; the first fit stays where
@@ -100,6 +100,7 @@ constexpr float kMinCornerDet = FUSION_FIT_MIN_CORNER_DET;
 constexpr float kMinScaleRel = FUSION_FIT_MIN_SCALE_REL;
 constexpr float kFeatureDamping = FUSION_FIT_FEATURE_DAMPING;
 constexpr int kGuardHalvings = FUSION_FIT_GUARD_HALVINGS;
+constexpr float kMinNormalWeight = FUSION_FIT_MIN_NORMAL_WEIGHT;
 
 constexpr uint kFlagBoundary = FUSION_FIT_FLAG_BOUNDARY;
 constexpr uint kFlagIsolated = FUSION_FIT_FLAG_ISOLATED;
@@ -154,7 +155,7 @@ inline void tangent_frame(const float n[3], float ex[3], float ey[3]) {
   cross3(n, ex, ey);
 }
 
-// --- least squares --------------------------------------------------------------------------
+// --- least squares (shaders/fit_quadric.glsl) -----------------------------------------------
 
 // Adds the sample z = f(x, y) to the normal equations M beta = b of the basis
 // (x^2, xy, y^2, x, y, 1); only M's upper triangle (row-major 6x6) is written.
@@ -230,7 +231,7 @@ inline float eval_height(const float beta[6], float x, float y) {
   return beta[0] * x * x + beta[1] * x * y + beta[2] * y * y + beta[3] * x + beta[4] * y + beta[5];
 }
 
-// --- maximum inscribed circle ---------------------------------------------------------------
+// --- maximum inscribed circle (shaders/fit_mic.glsl) ----------------------------------------
 
 // The optimum projection target in the plane: a centre (cx, cy) whose inscribed circle, radius
 // r, in the closed polygon u_0..u_{n-1} (counter-clockwise; the inside of edge u_i -> u_{i+1} is
@@ -345,7 +346,7 @@ inline bool mic_center(const float ux[kMaxRing], const float uy[kMaxRing], uint 
   return true;
 }
 
-// --- the kernel -------------------------------------------------------------------------------
+// --- plane fits (shaders/fit_plane.glsl) ----------------------------------------------------
 
 // Raw moments of a point set (local units) for a plane fit: count, sums, sums of products.
 struct Moments {
@@ -400,6 +401,8 @@ inline void moments_plane(const Moments& m, const float start[3], float n[3], fl
   }
   for (int a = 0; a < 3; ++a) n[a] = v[a] / len;
 }
+
+// --- flip guard (shaders/fit_guard.glsl) ----------------------------------------------------
 
 // How many incident triangles (p + h delta, q_i, q_{i+1}) of an interior vertex face against
 // their reference: `ref` for all (use_ref), else each triangle's own normal with the vertex at p.
@@ -466,6 +469,8 @@ inline uint commit_move(const FitVertex& V, const uint* ring, const float* pos, 
   for (int k = 0; k < 3; ++k) out[k] = q[k];
   return status;
 }
+
+// --- features (shaders/fit_feature.glsl) ----------------------------------------------------
 
 // Crease and corner vertices (see the header comment).
 inline uint fit_feature(const FitVertex& V, const FitFeature& F, const uint* ring, const uint* fit,
@@ -539,12 +544,16 @@ inline uint fit_feature(const FitVertex& V, const FitFeature& F, const uint* rin
   return kStatusFeature | commit_move(V, ring, pos, p, h, max_move, origin, false, delta, out);
 }
 
+// --- the kernel (shaders/fit.comp) ----------------------------------------------------------
+
 // The normal weight of fit point `idx` for a vertex of filtered normal n (step 4); 1 where the
-// point's filtered normal is not usable (length up to 0.5: a boundary vertex's, kept at 0).
+// point's filtered normal is not usable (length up to 0.5: a boundary vertex's, kept at 0). At
+// least kMinNormalWeight: with nearly all points weighted down to nothing (a coarse, strongly
+// curved ring) the normal equations turn so ill-conditioned that float rounding decides.
 inline float normal_weight(const float* normals, uint idx, const float n[3], float falloff) {
   const float nj[3] = {normals[3 * idx], normals[3 * idx + 1], normals[3 * idx + 2]};
   if (!(dot3(nj, nj) > 0.25f)) return 1.0f;
-  return std::exp(-(1.0f - dot3(n, nj)) * falloff);
+  return std::fmax(std::exp(-(1.0f - dot3(n, nj)) * falloff), kMinNormalWeight);
 }
 
 // The robust refit of step 4: the samples of p and fit points [first, end) again, each weight

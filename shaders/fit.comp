@@ -73,6 +73,7 @@ const float kMinCornerDet = FUSION_FIT_MIN_CORNER_DET;
 const float kMinScaleRel = FUSION_FIT_MIN_SCALE_REL;
 const float kFeatureDamping = FUSION_FIT_FEATURE_DAMPING;
 const int kGuardHalvings = FUSION_FIT_GUARD_HALVINGS;
+const float kMinNormalWeight = FUSION_FIT_MIN_NORMAL_WEIGHT;
 const uint kFixedFlags = FUSION_FIT_FLAG_PINNED | FUSION_FIT_FLAG_ISOLATED |
                          FUSION_FIT_FLAG_HIGH_VALENCE | FUSION_FIT_FLAG_FIXED_FEATURE;
 
@@ -114,7 +115,7 @@ void height_sample(vec3 d, float w, vec3 n, vec3 ex, vec3 ey) {
 float normal_weight(uint idx, vec3 n) {
   vec3 nj = vec3(normals[3u * idx], normals[3u * idx + 1u], normals[3u * idx + 2u]);
   if (!(dot(nj, nj) > 0.25)) return 1.0;
-  return exp(-(1.0 - dot(n, nj)) * params.normal_falloff);
+  return max(exp(-(1.0 - dot(n, nj)) * params.normal_falloff), kMinNormalWeight);
 }
 
 // The robust refit of step 4 (robust_refit() in mesh/fit_kernel.hpp): p and the fit points up to

@@ -246,6 +246,11 @@ EnhanceResult enhance(mesh::Arrays& m, const EnhanceOptions& o) {
     stage["device"] = device;
     stage["iterations"] = rep.iterations;
     stage["last_max_move_edges"] = rep.last_max_move;
+    stage["noise_estimate_edges"] = rep.noise_estimate;
+    const char* stop = rep.stop == mesh::FitReport::Stop::Noise       ? "noise"
+                       : rep.stop == mesh::FitReport::Stop::Tolerance ? "tolerance"
+                                                                      : "iterations";
+    stage["stop"] = stop;
     stage["plane_fallbacks"] = rep.plane_fallbacks;
     stage["tangled"] = rep.tangled;
     stage["crease_vertices"] = rep.crease_vertices;
@@ -253,12 +258,14 @@ EnhanceResult enhance(mesh::Arrays& m, const EnhanceOptions& o) {
     stage["boundary_vertices"] = rep.boundary_vertices;
     stage["fixed_vertices"] = rep.fixed_vertices;
     stage["ms"] = ms_since(t0);
-    char line[240];
+    char line[320];
     std::snprintf(line, sizeof line,
-                  "smooth: %s quadric fitting on %s: %d iteration%s, last largest move %.2g mean "
-                  "edges, %zu boundary and %zu crease vertices, in %.0f ms",
+                  "smooth: %s quadric fitting on %s: %d iteration%s (stopped by %s), noise "
+                  "estimate %.2g and last largest move %.2g mean edges, %zu boundary and %zu "
+                  "crease vertices, in %.0f ms",
                   aniso ? "anisotropic" : "isotropic", device.c_str(), rep.iterations,
-                  rep.iterations == 1 ? "" : "s", rep.last_max_move, rep.boundary_vertices,
+                  rep.iterations == 1 ? "" : "s", stop, rep.noise_estimate, rep.last_max_move,
+                  rep.boundary_vertices,
                   rep.crease_vertices, stage["ms"].get<double>());
     r.log.push_back(line);
     r.stats["stages"].push_back(stage);

@@ -11,9 +11,13 @@
 // angle), so ratio < 1 beats every peer in distances and normals, > 1 in angles.
 //
 //   bench/bench_quality [--seeds N] [--bunny PATH] [--no-open3d] [--iterations N]
-//                       [--fidelity F] [--stop-fraction S]
-// The last three override FitOptions' defaults for both fusiond methods (e.g. 10, 0, 0: the
-// plain loop of before the stopping rule).
+//                       [--fidelity F] [--stop-fraction S] [--mesh NAME ...] [--noise N]
+//                       [--mode isotropic|anisotropic|both] [--set OPTION=VALUE ...]
+// --iterations, --fidelity, --stop-fraction and --set override FitOptions' defaults for both
+// fusiond methods (e.g. 10, 0, 0: the plain loop of before the stopping rule). Normal error at
+// feature vertices (an incident edge of the truth sharper than 40 degrees) is reported apart.
+// Each line says its role: the sphere, the cube and the bunny at seed 1000 chose the defaults
+// ("choose"); everything else reports.
 // Prints JSON lines: one per mesh, noise, seed and method, then one summary per mesh and method
 // (the worst ratio over noises and seeds).
 
@@ -191,11 +195,17 @@ bool set_option(mesh::FitOptions& o, const std::string& kv) {
   const std::string k = kv.substr(0, eq);
   const double v = std::atof(kv.c_str() + eq + 1);
   const std::map<std::string, double*> reals = {
-      {"robust_scale", &o.robust_scale}, {"normal_weight_deg", &o.normal_weight_deg},
-      {"normal_update_from", &o.normal_update_from}, {"normal_update_full", &o.normal_update_full},       {"noise_radius", &o.noise_radius},
-      {"weight_sigma", &o.weight_sigma},       {"normal_sigma_deg", &o.normal_sigma_deg},
-      {"relaxation", &o.relaxation},           {"crease_angle_deg", &o.crease_angle_deg},
-      {"aniso_radius", &o.aniso_radius},       {"max_move", &o.max_move}};
+      {"robust_scale", &o.robust_scale},
+      {"normal_weight_deg", &o.normal_weight_deg},
+      {"normal_update_from", &o.normal_update_from},
+      {"normal_update_full", &o.normal_update_full},
+      {"noise_radius", &o.noise_radius},
+      {"weight_sigma", &o.weight_sigma},
+      {"normal_sigma_deg", &o.normal_sigma_deg},
+      {"relaxation", &o.relaxation},
+      {"crease_angle_deg", &o.crease_angle_deg},
+      {"aniso_radius", &o.aniso_radius},
+      {"max_move", &o.max_move}};
   const std::map<std::string, int*> ints = {{"normal_update_passes", &o.normal_update_passes},
                                             {"normal_filter_passes", &o.normal_filter_passes},
                                             {"points_per_unknown", &o.points_per_unknown},
@@ -225,6 +235,7 @@ int main(int argc, char** argv) {
   mesh::FitOptions base;
   std::set<std::string> only;  // --mesh: these family members only
   bool iso = true, aniso = true;
+  std::vector<double> noises = {0.2, 0.3, 0.5};  // --noise: this level only
   std::string bunny =
       std::string(FUSION_BENCH_DIR) + "/../../../shared/data/meshes/stanford-bunny.obj";
   for (int i = 1; i < argc; ++i) {
@@ -242,6 +253,8 @@ int main(int argc, char** argv) {
       base.stop_fraction = std::atof(argv[++i]);
     else if (!std::strcmp(argv[i], "--mesh") && i + 1 < argc)
       only.insert(argv[++i]);
+    else if (!std::strcmp(argv[i], "--noise") && i + 1 < argc)
+      noises = {std::atof(argv[++i])};
     else if (!std::strcmp(argv[i], "--mode") && i + 1 < argc) {
       const std::string m = argv[++i];
       iso = m != "anisotropic";
@@ -253,8 +266,8 @@ int main(int argc, char** argv) {
       }
     } else {
       std::cerr << "usage: bench_quality [--seeds N] [--bunny PATH] [--no-open3d] [--iterations N] "
-                   "[--fidelity F] [--stop-fraction S] [--mesh NAME ...] [--mode isotropic|"
-                   "anisotropic|both] [--set OPTION=VALUE ...]\n";
+                   "[--fidelity F] [--stop-fraction S] [--mesh NAME ...] [--noise N] [--mode "
+                   "isotropic|anisotropic|both] [--set OPTION=VALUE ...]\n";
       return 2;
     }
   }
@@ -279,7 +292,7 @@ int main(int argc, char** argv) {
     const double edge = test::mean_edge(truth);
     const std::vector<mesh::Triangle> features = feature_faces(truth);
     std::vector<std::array<float, 3>> normals = mesh::vertex_normals(truth);
-    for (double noise : {0.2, 0.3, 0.5})
+    for (double noise : noises)
       for (int s = 0; s < seeds; ++s) {
         const std::uint32_t seed = 1000 + static_cast<std::uint32_t>(s);
         mesh::Arrays noisy = truth;

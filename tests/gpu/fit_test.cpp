@@ -48,9 +48,17 @@ Agreement compare_step(gpu::SurfaceFitter& fitter, const mesh::FitInputs& inputs
 
 // `steps` Jacobi steps, each compared on the same inputs and then taken from the CPU's result
 // (rebuilding the anisotropic inputs between steps as the loop does).
+// sigma > 0: the uniforms of the loop's later steps for that noise estimate (robust refit and
+// normal weights on, mesh::adapt_to_noise()).
 void expect_steps_agree(gpu::SurfaceFitter& fitter, const Arrays& m, const mesh::FitOptions& o,
-                        int steps) {
+                        int steps, double sigma = 0) {
   mesh::FitInputs inputs = mesh::build_fit_inputs(m, o);
+  if (sigma > 0) {
+    mesh::adapt_to_noise(inputs, sigma);
+    EXPECT_GT(inputs.params.robust_scale, 0.0f);
+    EXPECT_GT(inputs.params.normal_falloff, 0.0f);
+    EXPECT_EQ(inputs.params.frame_normals, 1u);
+  }
   std::vector<Vec3f> pos = mesh::to_fit_space(inputs, m.positions);
   for (int step = 0; step < steps; ++step) {
     if (step > 0) mesh::update_fit_inputs(inputs, pos);
@@ -71,6 +79,20 @@ TEST_F(GpuTest, FitStepMatchesTheCpuOracleOnANoisySphere) {
   add_noise(m, mesh::vertex_normals(m), 0.3 * mean_edge(m), 7);
   gpu::SurfaceFitter fitter(ctx);
   expect_steps_agree(fitter, m, {}, 3);
+}
+
+// The later steps' kernel: filtered frames, normal weights and the robust refit.
+TEST_F(GpuTest, FitStepMatchesTheCpuOracleWithRobustFits) {
+  Arrays m = icosphere(3, 1.0);
+  add_noise(m, mesh::vertex_normals(m), 0.3 * mean_edge(m), 8);
+  gpu::SurfaceFitter fitter(ctx);
+  expect_steps_agree(fitter, m, {}, 3, 0.3);
+  Cube c = cube(6);
+  add_noise(c.mesh, mesh::vertex_normals(c.mesh), 0.1 * mean_edge(c.mesh), 4);
+  mesh::FitOptions o;
+  o.mode = mesh::FitMode::Anisotropic;
+  expect_steps_agree(fitter, c.mesh, o, 2, 0.1);
+  expect_steps_agree(fitter, c.mesh, {}, 2, 0.1);  // isotropic across the creases
 }
 
 // The shader unrolls rings of up to 8 and falls back to loops above that (shaders/fit.comp):
@@ -94,6 +116,7 @@ TEST_F(GpuTest, FitStepMatchesTheCpuOracleOnRingsOfEveryValence) {
     EXPECT_EQ(moved_by_valence[k], 1) << "no free vertex of valence " << k;
   gpu::SurfaceFitter fitter(ctx);
   expect_steps_agree(fitter, m, {}, 2);
+  expect_steps_agree(fitter, m, {}, 2, 0.1);
 }
 
 // Boundary vertices take the open-fan path (normal-only moves, no closing triangle).
@@ -103,6 +126,7 @@ TEST_F(GpuTest, FitStepMatchesTheCpuOracleOnAnOpenSurface) {
   ASSERT_GT(mesh::build_fit_inputs(m, {}).boundary_vertices, 80u);
   gpu::SurfaceFitter fitter(ctx);
   expect_steps_agree(fitter, m, {}, 2);
+  expect_steps_agree(fitter, m, {}, 2, 0.2);
 }
 
 TEST_F(GpuTest, FitStepMatchesTheCpuOracleOnANoisyCubeAnisotropically) {
@@ -148,12 +172,18 @@ TEST_F(GpuTest, SurfaceFitterRefusesMismatchedSizes) {
   bad.vertex_count += 1;
   EXPECT_THROW(fitter.set_inputs(bad, inputs.vertices, inputs.ring, inputs.fit, inputs.features),
                std::invalid_argument);
+  EXPECT_THROW(fitter.set_normals(inputs.normals), std::invalid_argument);  // no inputs yet
   fitter.set_inputs(inputs.params, inputs.vertices, inputs.ring, inputs.fit, inputs.features);
   EXPECT_THROW(fitter.step(in, out, status), std::invalid_argument);  // 3 vertices, not 12
   std::vector<float> in12(36), out12(36);
   std::vector<std::uint32_t> status12(12);
   for (std::size_t v = 0; v < 12; ++v)
     for (int k = 0; k < 3; ++k) in12[3 * v + k] = m.positions[v][k];
+  ASSERT_EQ(inputs.params.frame_normals, 1u);
+  EXPECT_THROW(fitter.step(in12, out12, status12), std::invalid_argument);  // normals missing
+  EXPECT_THROW(fitter.set_normals(in), std::invalid_argument);              // 3 normals, not 12
+  EXPECT_THROW(fitter.set_params(bad), std::invalid_argument);
+  fitter.set_normals(inputs.normals);
   fitter.step(in12, out12, status12);
   for (float x : out12) EXPECT_TRUE(std::isfinite(x));
 }
