@@ -1,7 +1,8 @@
 // tests/bench/fit: throughput of the surface-fitting CPU oracle (mesh/fit.hpp) on noisy wavy
 // height fields of about 100k and 1M vertices: build_fit_inputs(), one fit_step_cpu() Jacobi step
-// (vertex updates per second) and, for the anisotropic mode, the per-iteration
-// update_fit_inputs() rebuild; and the same step on the GPU (shaders/fit.comp through
+// (vertex updates per second), the later steps' robust kernel (normal weights and IRLS on), the
+// per-iteration update_fit_inputs() rebuild (filtered normals; anisotropic: classification) and
+// the vertex update along the filtered normals; and the same steps on the GPU (shaders/fit.comp through
 // gpu::SurfaceFitter: whole step with the position transfers, and the kernel's own GPU time), with
 // its ratio to the CPU step measured in the same run.
 // Then quality against Open3D 0.16's filter_smooth_taubin / _laplacian / _simple (Debian's
@@ -151,7 +152,8 @@ void bench_speed(const std::string& name, const mesh::Arrays& m, int runs, unsig
     mesh::FitOptions o;
     o.mode = mode;
     o.threads = threads;
-    std::vector<double> build_s, step_s, update_s, gpu_step_s, gpu_kernel_s;
+    std::vector<double> build_s, step_s, update_s, gpu_step_s, gpu_kernel_s, robust_s,
+        gpu_robust_s, gpu_robust_kernel_s, follow_s;
     mesh::FitStepStats stats;
     for (int r = 0; r < runs; ++r) {
       auto t = Clock::now();
@@ -170,11 +172,25 @@ void bench_speed(const std::string& name, const mesh::Arrays& m, int runs, unsig
       gpu_step(in, false, pos, gpu_out);
       gpu_step_s.push_back(ms_since(t) / 1e3);
       gpu_kernel_s.push_back(fitter.last_ms() / 1e3);
-      if (mode == mesh::FitMode::Anisotropic) {
-        t = Clock::now();
-        mesh::update_fit_inputs(in, out);
-        update_s.push_back(ms_since(t) / 1e3);
-      }
+      // The later steps' kernel (normal weights and the robust refit on, mesh::adapt_to_noise())
+      // and the host's work between steps: the filtered normals (and, anisotropic, the
+      // classification) and the vertex update that follows them.
+      mesh::adapt_to_noise(in, 0.3);
+      std::vector<mesh::Vec3f> robust_out;
+      t = Clock::now();
+      mesh::fit_step_cpu(in, pos, robust_out);
+      robust_s.push_back(ms_since(t) / 1e3);
+      gpu_step(in, false, pos, gpu_out);  // the new uniforms' first dispatch
+      t = Clock::now();
+      gpu_step(in, false, pos, gpu_out);
+      gpu_robust_s.push_back(ms_since(t) / 1e3);
+      gpu_robust_kernel_s.push_back(fitter.last_ms() / 1e3);
+      t = Clock::now();
+      mesh::update_fit_inputs(in, out);
+      update_s.push_back(ms_since(t) / 1e3);
+      t = Clock::now();
+      mesh::follow_filtered_normals(in, out, o.normal_update_passes);
+      follow_s.push_back(ms_since(t) / 1e3);
     }
     const double step = median(step_s);
     nlohmann::json j = {{"bench", "fit"},
@@ -190,12 +206,19 @@ void bench_speed(const std::string& name, const mesh::Arrays& m, int runs, unsig
                         {"plane", stats.plane + stats.tangent},
                         {"feature", stats.feature},
                         {"tangled", stats.tangled}};
-    if (!update_s.empty()) j["update_s"] = median(update_s);
+    j["update_s"] = median(update_s);  // filtered normals (+ anisotropic classification)
     j["gpu_device"] = fitter.context()->info().name;
     j["gpu_step_s"] = median(gpu_step_s);
     j["gpu_kernel_s"] = median(gpu_kernel_s);
     j["gpu_vertex_updates_per_s"] = double(m.positions.size()) / median(gpu_step_s);
     j["gpu_over_cpu_speed"] = step / median(gpu_step_s);
+    // Steps after the first (robust kernel) and the host's per-step work.
+    j["robust_step_s"] = median(robust_s);
+    j["robust_vertex_updates_per_s"] = double(m.positions.size()) / median(robust_s);
+    j["gpu_robust_step_s"] = median(gpu_robust_s);
+    j["gpu_robust_kernel_s"] = median(gpu_robust_kernel_s);
+    j["gpu_robust_vertex_updates_per_s"] = double(m.positions.size()) / median(gpu_robust_s);
+    j["follow_normals_s"] = median(follow_s);
     std::cout << j.dump() << std::endl;
   }
 }
