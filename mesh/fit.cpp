@@ -27,6 +27,7 @@ using fit_detail::normalized;
 using fit_detail::parallel_ranges;
 using fit_detail::thread_count;
 using fit_detail::FaceGeometry;
+using fit_detail::require_one_per_vertex;
 
 bool finite3(const Vec3f& v) {
   return std::isfinite(v[0]) && std::isfinite(v[1]) && std::isfinite(v[2]);
@@ -498,14 +499,7 @@ FitInputs build_fit_inputs(const Arrays& mesh, const FitOptions& options) {
 void update_fit_inputs(FitInputs& in, const std::vector<Vec3f>& pos) {
   if (!needs_filtered_normals(in.options)) return;
   const std::size_t nv = in.vertices.size();
-  if (pos.size() != nv) {
-    std::string msg = "update_fit_inputs: ";
-    msg += std::to_string(pos.size());
-    msg += " positions for ";
-    msg += std::to_string(nv);
-    msg += " vertices";
-    throw std::invalid_argument(msg);
-  }
+  require_one_per_vertex("update_fit_inputs", pos.size(), nv);
   for (std::size_t v = 0; v < nv; ++v) {
     if (!finite3(pos[v])) {
       std::string msg = "update_fit_inputs: position ";
@@ -626,14 +620,7 @@ std::vector<Vec3f> from_fit_space(const FitInputs& in, const std::vector<Vec3f>&
 FitStepStats fit_step_cpu(const FitInputs& inputs, const std::vector<Vec3f>& in,
                           std::vector<Vec3f>& out) {
   const std::size_t nv = inputs.vertices.size();
-  if (in.size() != nv) {
-    std::string msg = "fit_step_cpu: ";
-    msg += std::to_string(in.size());
-    msg += " positions for ";
-    msg += std::to_string(nv);
-    msg += " vertices";
-    throw std::invalid_argument(msg);
-  }
+  require_one_per_vertex("fit_step_cpu", in.size(), nv);
   if (&in == &out) throw std::invalid_argument("fit_step_cpu: `out` must not be `in`");
   for (std::size_t v = 0; v < nv; ++v) {
     if (!finite3(in[v])) {

@@ -4,6 +4,8 @@
 
 #include <algorithm>
 #include <cstddef>
+#include <stdexcept>
+#include <string>
 #include <thread>
 #include <vector>
 
@@ -32,6 +34,18 @@ void parallel_ranges(std::size_t n, unsigned threads, const Fn& fn) {
                        [&](std::size_t range, std::size_t begin, std::size_t end) {
                          fn(static_cast<unsigned>(range), begin, end);
                        });
+}
+
+// Throws std::invalid_argument "<who>: <got> positions for <nv> vertices" unless got == nv.
+inline void require_one_per_vertex(const char* who, std::size_t got, std::size_t nv) {
+  if (got == nv) return;
+  std::string msg = who;
+  msg += ": ";
+  msg += std::to_string(got);
+  msg += " positions for ";
+  msg += std::to_string(nv);
+  msg += " vertices";
+  throw std::invalid_argument(msg);
 }
 
 inline vec::D3 normalized(const vec::D3& v) {

@@ -81,14 +81,7 @@ void set_frame_normals(FitInputs& in, const FaceGeometry& g, unsigned threads) {
 void follow_filtered_normals(const FitInputs& in, std::vector<Vec3f>& pos, int passes,
                              double weight) {
   const std::size_t nv = in.vertices.size();
-  if (pos.size() != nv) {
-    std::string msg = "follow_filtered_normals: ";
-    msg += std::to_string(pos.size());
-    msg += " positions for ";
-    msg += std::to_string(nv);
-    msg += " vertices";
-    throw std::invalid_argument(msg);
-  }
+  fit_detail::require_one_per_vertex("follow_filtered_normals", pos.size(), nv);
   if (passes <= 0 || !(weight > 0)) return;
   if (in.face_normals.size() != in.faces.size())
     throw std::invalid_argument("follow_filtered_normals: the inputs hold no filtered normals");

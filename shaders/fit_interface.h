@@ -27,7 +27,7 @@ namespace fusion::shader {
 #define FUSION_FIT_MIN_SCALE_REL 1e-6f    // h must exceed this times (1 + max |p_k|)
 #define FUSION_FIT_FEATURE_DAMPING 0.05f  // feature: Tikhonov weight of the side-plane solve
 #define FUSION_FIT_GUARD_HALVINGS 4       // flip guard: halve the move at most this often
-#define FUSION_FIT_MIN_NORMAL_WEIGHT 0.02f // normal weights: floor (keeps the fit conditioned)
+#define FUSION_FIT_MIN_NORMAL_WEIGHT 0.005f // normal weights: floor (keeps the fit conditioned)
 
 // FitVertex::flags: isolated, high-valence, unresolvable feature and pinned vertices are fixed.
 // Boundary vertices (an open fan) move only along their normal, onto their quadric.
