@@ -231,120 +231,13 @@ inline float eval_height(const float beta[6], float x, float y) {
   return beta[0] * x * x + beta[1] * x * y + beta[2] * y * y + beta[3] * x + beta[4] * y + beta[5];
 }
 
-// --- maximum inscribed circle (shaders/fit_mic.glsl) ----------------------------------------
+// --- maximum inscribed circle: mesh/fit_kernel_mic.hpp (shaders/fit_mic.glsl) --------------
 
-// The optimum projection target in the plane: a centre (cx, cy) whose inscribed circle, radius
-// r, in the closed polygon u_0..u_{n-1} (counter-clockwise; the inside of edge u_i -> u_{i+1} is
-// on its left) is within kMicSlack of the largest, taking of those centres the one nearest to the
-// reference point (px, py) (the vertex's current position).
-//  - The largest radius: maximise r subject to s_i(c) = m_i.(c - u_i) >= r, m_i the edge's inward
-//    unit normal. That linear programme's optimum r* is at a vertex of the polyhedron {(c, r)},
-//    where three constraints are tight, so every triple of edges is solved (Cramer) and kept when
-//    it satisfies all constraints (within kFeasibleTol).
-//  - Why not the Chebyshev centre itself: it need not be unique and jumps with tiny changes of
-//    the polygon (two nearly parallel edges, as in every regular grid's hexagon, leave a whole
-//    segment of near-optimal centres), so Jacobi steps never settle. The set K = {c: s_i(c) >=
-//    rho}, rho = r* - (kMicSlack |r*| + kFeasibleTol), is convex, contains a disc around the
-//    optimum and moves continuously with the polygon, and so does the point of K nearest to
-//    (px, py): that point itself when inside, else the foot of its perpendicular on an edge line
-//    of K or a corner of K (two lines), whichever is feasible and nearest (O(n^3)).
-//  - Non-convex (star-shaped) polygons: K lies in the polygon's kernel, so every triangle
-//    (c, u_i, u_{i+1}) is positively oriented when r* > 0. r* <= 0 says the kernel is empty; c
-//    then (nearly) minimises the largest violation.
-// r = min_i s_i(c) >= rho. Edges shorter than kMinEdge are ignored. Returns false, c = 0 and
-// r = 0, without three usable, non-parallel edges. O(n^4): fine for n <= kMaxRing.
-inline bool mic_center(const float ux[kMaxRing], const float uy[kMaxRing], uint n, float px,
-                       float py, float* cx, float* cy, float* r) {
-  float mx[kMaxRing], my[kMaxRing], g[kMaxRing];
-  uint m = 0;
-  *cx = 0.0f;
-  *cy = 0.0f;
-  *r = 0.0f;
-  if (n > kMaxRing) n = kMaxRing;
-  for (uint i = 0; i < n; ++i) {
-    const uint j = i + 1 < n ? i + 1 : 0u;
-    const float dx = ux[j] - ux[i], dy = uy[j] - uy[i];
-    const float len = std::sqrt(dx * dx + dy * dy);
-    if (!(len > kMinEdge)) continue;
-    mx[m] = -dy / len;
-    my[m] = dx / len;
-    g[m] = mx[m] * ux[i] + my[m] * uy[i];
-    ++m;
-  }
-  if (m < 3) return false;
-  // The optimum r* over the vertices of {(c, r): s_i(c) >= r}.
-  float best = 0.0f;
-  bool found = false;
-  for (uint a = 0; a < m; ++a) {
-    for (uint b = a + 1; b < m; ++b) {
-      for (uint c = b + 1; c < m; ++c) {
-        // [m_a -1; m_b -1; m_c -1] (x, y, r) = (g_a, g_b, g_c)
-        const float det =
-            mx[a] * (-my[b] + my[c]) - my[a] * (-mx[b] + mx[c]) - (mx[b] * my[c] - my[b] * mx[c]);
-        if (!(std::fabs(det) > kMinDet)) continue;
-        const float dxs =
-            g[a] * (-my[b] + my[c]) - my[a] * (-g[b] + g[c]) - (g[b] * my[c] - my[b] * g[c]);
-        const float dys =
-            mx[a] * (-g[b] + g[c]) - g[a] * (-mx[b] + mx[c]) - (mx[b] * g[c] - g[b] * mx[c]);
-        const float drs = mx[a] * (my[b] * g[c] - g[b] * my[c]) -
-                          my[a] * (mx[b] * g[c] - g[b] * mx[c]) +
-                          g[a] * (mx[b] * my[c] - my[b] * mx[c]);
-        const float x = dxs / det, y = dys / det, rr = drs / det;
-        if (!(std::isfinite(x) && std::isfinite(y) && std::isfinite(rr))) continue;
-        if (found && !(rr > best)) continue;
-        bool feasible = true;
-        for (uint l = 0; l < m && feasible; ++l)
-          feasible = mx[l] * x + my[l] * y - g[l] >= rr - kFeasibleTol;
-        if (!feasible) continue;
-        best = rr;
-        found = true;
-      }
-    }
-  }
-  if (!found) return false;
-  // The point of K = {c: s_i(c) >= rho} nearest to (px, py): (px, py) itself, the foot of its
-  // perpendicular on an edge line of K, or a corner of K (two lines meeting).
-  const float rho = best - (kMicSlack * std::fabs(best) + kFeasibleTol);
-  float bx = 0.0f, by = 0.0f, bd = 3.0e38f;
-  bool have = false;
-  for (uint a = 0; a <= m; ++a) {
-    for (uint b = a; b <= m; ++b) {
-      float x = px, y = py;
-      if (a < m && b == a) {  // foot on line a
-        const float t = g[a] + rho - (mx[a] * px + my[a] * py);
-        x = px + t * mx[a];
-        y = py + t * my[a];
-      } else if (a < m && b < m) {  // corner of lines a and b
-        const float det = mx[a] * my[b] - my[a] * mx[b];
-        if (!(std::fabs(det) > kMinDet)) continue;
-        const float ga = g[a] + rho, gb = g[b] + rho;
-        x = (ga * my[b] - my[a] * gb) / det;
-        y = (mx[a] * gb - ga * mx[b]) / det;
-      } else if (a < m) {
-        continue;  // (a, m) pairs: nothing
-      }
-      if (!(std::isfinite(x) && std::isfinite(y))) continue;
-      const float d = (x - px) * (x - px) + (y - py) * (y - py);
-      if (have && !(d < bd)) continue;
-      bool feasible = true;
-      for (uint l = 0; l < m && feasible; ++l)
-        feasible = mx[l] * x + my[l] * y - g[l] >= rho - kFeasibleTol;
-      if (!feasible) continue;
-      bx = x;
-      by = y;
-      bd = d;
-      have = true;
-    }
-  }
-  if (!have) return false;
-  float rad = mx[0] * bx + my[0] * by - g[0];
-  for (uint l = 1; l < m; ++l) rad = std::fmin(rad, mx[l] * bx + my[l] * by - g[l]);
-  if (!std::isfinite(rad)) return false;
-  *cx = bx;
-  *cy = by;
-  *r = rad;
-  return true;
-}
+}  // namespace fusion::mesh::fitk
+
+#include "mesh/fit_kernel_mic.hpp"
+
+namespace fusion::mesh::fitk {
 
 // --- plane fits (shaders/fit_plane.glsl) ----------------------------------------------------
 
@@ -470,79 +363,13 @@ inline uint commit_move(const FitVertex& V, const uint* ring, const float* pos, 
   return status;
 }
 
-// --- features (shaders/fit_feature.glsl) ----------------------------------------------------
+// --- features: mesh/fit_kernel_feature.hpp (shaders/fit_feature.glsl) ----------------------
 
-// Crease and corner vertices (see the header comment).
-inline uint fit_feature(const FitVertex& V, const FitFeature& F, const uint* ring, const uint* fit,
-                        const float* pos, const float p[3], float h, float max_move,
-                        float relaxation, float out[3]) {
-  const float inv_h = 1.0f / h;
-  const uint sides = F.sides == 3u ? 3u : 2u;
-  Moments mom[3];
-  const float origin[3] = {0.0f, 0.0f, 0.0f};
-  for (uint s = 0; s < 3; ++s) {
-    moments_clear(mom[s]);
-    moments_add(mom[s], origin);  // p itself is on every side
-  }
-  for (uint j = V.fit_begin; j < V.fit_end2; ++j) {
-    const uint e = fit[j];
-    float d[3];
-    local_offset(pos, e & kIndexMask, p, inv_h, d);
-    for (uint s = 0; s < sides; ++s)
-      if (((e >> kSideShift) & (1u << s)) != 0u) moments_add(mom[s], d);
-  }
-  // Side planes n_s.x = off_s (local units, p at the origin), normals started from the host's.
-  float N[9], off[3];
-  for (uint s = 0; s < 3; ++s) {
-    off[s] = 0.0f;
-    for (int k = 0; k < 3; ++k) N[3 * s + k] = 0.0f;
-    if (s >= sides) continue;
-    float c[3];
-    moments_plane(mom[s], &F.normal[3 * s], &N[3 * s], c);
-    off[s] = dot3(&N[3 * s], c);
-  }
-  // delta = sum_s alpha_s n_s with G alpha = off, G the Gram matrix n_s.n_t: the point of the
-  // planes' intersection (line or point) closest to p.
-  float G[9];
-  for (uint s = 0; s < 3; ++s)
-    for (uint t = 0; t < 3; ++t)
-      G[s * 3 + t] = (s < sides && t < sides) ? dot3(&N[3 * s], &N[3 * t]) : (s == t ? 1.0f : 0.0f);
-  const float det0 = G[0] * (G[4] * G[8] - G[5] * G[7]) - G[1] * (G[3] * G[8] - G[5] * G[6]) +
-                     G[2] * (G[3] * G[7] - G[4] * G[6]);
-  if (!(det0 > (sides == 3u ? kMinCornerDet : kMinPivot))) return kStatusFeature | kStatusFixed;
-  // Damped: delta = N^T (N N^T + lambda I)^-1 off minimises sum_s (n_s.delta - off_s)^2 +
-  // lambda |delta|^2, which keeps noisy, nearly dependent planes from flinging p away.
-  for (uint s = 0; s < sides; ++s) G[s * 3 + s] += kFeatureDamping;
-  const float det = G[0] * (G[4] * G[8] - G[5] * G[7]) - G[1] * (G[3] * G[8] - G[5] * G[6]) +
-                    G[2] * (G[3] * G[7] - G[4] * G[6]);
-  float alpha[3];
-  for (int c = 0; c < 3; ++c) {  // Cramer: replace column c by off
-    float A[9];
-    for (int k = 0; k < 9; ++k) A[k] = G[k];
-    for (int rr = 0; rr < 3; ++rr) A[rr * 3 + c] = off[rr];
-    alpha[c] = (A[0] * (A[4] * A[8] - A[5] * A[7]) - A[1] * (A[3] * A[8] - A[5] * A[6]) +
-                A[2] * (A[3] * A[7] - A[4] * A[6])) /
-               det;
-  }
-  float delta[3] = {0.0f, 0.0f, 0.0f};
-  for (uint s = 0; s < sides; ++s)
-    for (int k = 0; k < 3; ++k) delta[k] += alpha[s] * N[3 * s + k];
-  if (sides == 2u && F.crease_slot0 < V.ring_count && F.crease_slot1 < V.ring_count) {
-    float qa[3], qb[3];
-    local_offset(pos, ring[V.ring_begin + F.crease_slot0], p, inv_h, qa);
-    local_offset(pos, ring[V.ring_begin + F.crease_slot1], p, inv_h, qb);
-    float mid[3];
-    for (int k = 0; k < 3; ++k) mid[k] = 0.5f * (qa[k] + qb[k]) - delta[k];
-    // The crease direction of the fitted planes (the host's where they are parallel).
-    float t[3];
-    cross3(&N[0], &N[3], t);
-    const float tl = std::sqrt(dot3(t, t));
-    for (int k = 0; k < 3; ++k) t[k] = tl > 1e-3f ? t[k] / tl : F.direction[k];
-    const float slide = relaxation * dot3(mid, t);
-    for (int k = 0; k < 3; ++k) delta[k] += slide * t[k];
-  }
-  return kStatusFeature | commit_move(V, ring, pos, p, h, max_move, origin, false, delta, out);
-}
+}  // namespace fusion::mesh::fitk
+
+#include "mesh/fit_kernel_feature.hpp"
+
+namespace fusion::mesh::fitk {
 
 // --- the kernel (shaders/fit.comp) ----------------------------------------------------------
 

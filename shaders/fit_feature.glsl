@@ -1,5 +1,5 @@
 // Crease and corner vertices.
-// Pairs with the section "features" of mesh/fit_kernel.hpp: the same operations in the
+// Pairs with mesh/fit_kernel_feature.hpp (the kernel's features): the same operations in the
 // same order. Included by fit.comp, which defines the buffers, constants and helpers used here.
 
 vec3 feature_normal(FitFeature F, uint s) {

@@ -1,8 +1,8 @@
 // The maximum inscribed circle of the projected 1-ring (step 5).
-// Pairs with the section "maximum inscribed circle" of mesh/fit_kernel.hpp: the same operations
+// Pairs with mesh/fit_kernel_mic.hpp (the kernel's maximum inscribed circle): the same operations
 // in the same order. Included by fit.comp, which defines the buffers, constants and helpers used.
 
-// --- maximum inscribed circle (see mic_center() in mesh/fit_kernel.hpp) --------------------
+// --- maximum inscribed circle (mic_center() in mesh/fit_kernel_mic.hpp) --------------------
 float ux[kMaxRing], uy[kMaxRing];
 
 bool mic_center(uint n, float px, float py, out float cx, out float cy, out float r) {
