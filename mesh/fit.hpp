@@ -67,7 +67,9 @@
 //  The first step fits plainly: its moves give the noise estimate (see "Convergence").
 //  Defaults chosen on the sphere, the lattice cube and the bunny, seed 1000 of tests/bench/
 //  quality, at noise 0.2, 0.3, 0.5; the torus, the CAD part and seed 1001 report: isotropic RMS
-//  distance 0.77-0.99x the best Open3D filter on the choosing set (was 1.09-1.18x).
+//  distance 0.85-0.99x the best Open3D filter on the choosing set, 0.83-1.05x on the rest (was
+//  1.09-1.37x). The floor on the normal weights (GPU/CPU agreement) costs the creased meshes
+//  most: without it the cube's worst was 0.85x and the CAD part's 0.99x.
 //
 // Anisotropic mode, rebuilt by update_fit_inputs() before every iteration (what depends on the
 // current normals; the isotropic mode rebuilds nothing):
