@@ -17,11 +17,13 @@
 //  1. h = mean |q_i - p|; nothing moves where h is not clearly above float resolution.
 //  2. Base level: the first ring level whose points, p included, number at least min_fit_points
 //     (by default 2 x 6, twice the quadric's unknowns), else the last level.
-//  3. Normal n: plane fit (PCA) of p and the base level's points, the eigenvector of the smallest
-//     eigenvalue of their covariance C, by 16 power iterations on trace(C) I - C started from the
-//     1-ring's vector area n0 = sum (q_i - p) x (q_{i+1} - p) (the area-weighted normal of the
-//     1-ring's faces, which does not depend on p); oriented along n0. Frame (e_x, e_y, n) by the
-//     branch-free orthonormal basis of Duff et al. (2017).
+//  3. Normal n: with FitParams::frame_normals, the vertex's filtered normal (normals[v], the
+//     host's bilateral filtering of the face normals, mesh/fit_normals.cpp) where it has length
+//     above 0.5; else the plane fit (PCA) of p and the base level's points, the eigenvector of the
+//     smallest eigenvalue of their covariance C, by 16 power iterations on trace(C) I - C started
+//     from the 1-ring's vector area n0 = sum (q_i - p) x (q_{i+1} - p) (the area-weighted normal
+//     of the 1-ring's faces, which does not depend on p); oriented along n0. Frame (e_x, e_y, n)
+//     by the branch-free orthonormal basis of Duff et al. (2017).
 //  4. Height field z = a x^2 + b xy + c y^2 + d x + e y + f by least squares over p and the fit
 //     points in that frame, each weighted by exp(-(x^2 + y^2) weight_falloff) (a Gaussian of the
 //     tangent-plane distance in units of h: near points decide the local shape, far ones only
@@ -31,6 +33,13 @@
 //     level on until the solve is well-conditioned. Fallbacks: the plane z = d x + e y + f (the
 //     lower 3x3 block of the same equations, needing at least 6 points), then z = 0 (the tangent
 //     plane through p: the vertex only slides).
+//     With frame_normals (and a usable n), each sample's weight is also multiplied by
+//     max(exp(-(1 - n.n_j) normal_falloff), kMinNormalWeight), n_j the fit point's filtered
+//     normal (1 where that is not usable): points across a crease barely bend the quadric.
+//     Robust refit (FitParams::robust_scale = c > 0, fit space): when the quadric was solved, each
+//     sample's weight is multiplied by 1 / (1 + (r / c)^2) (Cauchy), r its residual to that
+//     quadric, and the same samples are solved again (one IRLS step; the first fit stays where
+//     the second is ill-conditioned). Points across a crease or an outlier then barely bend it.
 //  5. The 1-ring projected to the tangent plane, u_i = ((q_i - p).e_x, (q_i - p).e_y) / h, and
 //     its MIC centre c (mic_center(): of the centres whose inscribed circle in every edge's
 //     half-plane is within kMicSlack of the largest, the one nearest to p, which keeps a
@@ -91,6 +100,7 @@ constexpr float kMinCornerDet = FUSION_FIT_MIN_CORNER_DET;
 constexpr float kMinScaleRel = FUSION_FIT_MIN_SCALE_REL;
 constexpr float kFeatureDamping = FUSION_FIT_FEATURE_DAMPING;
 constexpr int kGuardHalvings = FUSION_FIT_GUARD_HALVINGS;
+constexpr float kMinNormalWeight = FUSION_FIT_MIN_NORMAL_WEIGHT;
 
 constexpr uint kFlagBoundary = FUSION_FIT_FLAG_BOUNDARY;
 constexpr uint kFlagIsolated = FUSION_FIT_FLAG_ISOLATED;
@@ -145,7 +155,7 @@ inline void tangent_frame(const float n[3], float ex[3], float ey[3]) {
   cross3(n, ex, ey);
 }
 
-// --- least squares --------------------------------------------------------------------------
+// --- least squares (shaders/fit_quadric.glsl) -----------------------------------------------
 
 // Adds the sample z = f(x, y) to the normal equations M beta = b of the basis
 // (x^2, xy, y^2, x, y, 1); only M's upper triangle (row-major 6x6) is written.
@@ -221,122 +231,15 @@ inline float eval_height(const float beta[6], float x, float y) {
   return beta[0] * x * x + beta[1] * x * y + beta[2] * y * y + beta[3] * x + beta[4] * y + beta[5];
 }
 
-// --- maximum inscribed circle ---------------------------------------------------------------
+// --- maximum inscribed circle: mesh/fit_kernel_mic.hpp (shaders/fit_mic.glsl) --------------
 
-// The optimum projection target in the plane: a centre (cx, cy) whose inscribed circle, radius
-// r, in the closed polygon u_0..u_{n-1} (counter-clockwise; the inside of edge u_i -> u_{i+1} is
-// on its left) is within kMicSlack of the largest, taking of those centres the one nearest to the
-// reference point (px, py) (the vertex's current position).
-//  - The largest radius: maximise r subject to s_i(c) = m_i.(c - u_i) >= r, m_i the edge's inward
-//    unit normal. That linear programme's optimum r* is at a vertex of the polyhedron {(c, r)},
-//    where three constraints are tight, so every triple of edges is solved (Cramer) and kept when
-//    it satisfies all constraints (within kFeasibleTol).
-//  - Why not the Chebyshev centre itself: it need not be unique and jumps with tiny changes of
-//    the polygon (two nearly parallel edges, as in every regular grid's hexagon, leave a whole
-//    segment of near-optimal centres), so Jacobi steps never settle. The set K = {c: s_i(c) >=
-//    rho}, rho = r* - (kMicSlack |r*| + kFeasibleTol), is convex, contains a disc around the
-//    optimum and moves continuously with the polygon, and so does the point of K nearest to
-//    (px, py): that point itself when inside, else the foot of its perpendicular on an edge line
-//    of K or a corner of K (two lines), whichever is feasible and nearest (O(n^3)).
-//  - Non-convex (star-shaped) polygons: K lies in the polygon's kernel, so every triangle
-//    (c, u_i, u_{i+1}) is positively oriented when r* > 0. r* <= 0 says the kernel is empty; c
-//    then (nearly) minimises the largest violation.
-// r = min_i s_i(c) >= rho. Edges shorter than kMinEdge are ignored. Returns false, c = 0 and
-// r = 0, without three usable, non-parallel edges. O(n^4): fine for n <= kMaxRing.
-inline bool mic_center(const float ux[kMaxRing], const float uy[kMaxRing], uint n, float px,
-                       float py, float* cx, float* cy, float* r) {
-  float mx[kMaxRing], my[kMaxRing], g[kMaxRing];
-  uint m = 0;
-  *cx = 0.0f;
-  *cy = 0.0f;
-  *r = 0.0f;
-  if (n > kMaxRing) n = kMaxRing;
-  for (uint i = 0; i < n; ++i) {
-    const uint j = i + 1 < n ? i + 1 : 0u;
-    const float dx = ux[j] - ux[i], dy = uy[j] - uy[i];
-    const float len = std::sqrt(dx * dx + dy * dy);
-    if (!(len > kMinEdge)) continue;
-    mx[m] = -dy / len;
-    my[m] = dx / len;
-    g[m] = mx[m] * ux[i] + my[m] * uy[i];
-    ++m;
-  }
-  if (m < 3) return false;
-  // The optimum r* over the vertices of {(c, r): s_i(c) >= r}.
-  float best = 0.0f;
-  bool found = false;
-  for (uint a = 0; a < m; ++a) {
-    for (uint b = a + 1; b < m; ++b) {
-      for (uint c = b + 1; c < m; ++c) {
-        // [m_a -1; m_b -1; m_c -1] (x, y, r) = (g_a, g_b, g_c)
-        const float det =
-            mx[a] * (-my[b] + my[c]) - my[a] * (-mx[b] + mx[c]) - (mx[b] * my[c] - my[b] * mx[c]);
-        if (!(std::fabs(det) > kMinDet)) continue;
-        const float dxs =
-            g[a] * (-my[b] + my[c]) - my[a] * (-g[b] + g[c]) - (g[b] * my[c] - my[b] * g[c]);
-        const float dys =
-            mx[a] * (-g[b] + g[c]) - g[a] * (-mx[b] + mx[c]) - (mx[b] * g[c] - g[b] * mx[c]);
-        const float drs = mx[a] * (my[b] * g[c] - g[b] * my[c]) -
-                          my[a] * (mx[b] * g[c] - g[b] * mx[c]) +
-                          g[a] * (mx[b] * my[c] - my[b] * mx[c]);
-        const float x = dxs / det, y = dys / det, rr = drs / det;
-        if (!(std::isfinite(x) && std::isfinite(y) && std::isfinite(rr))) continue;
-        if (found && !(rr > best)) continue;
-        bool feasible = true;
-        for (uint l = 0; l < m && feasible; ++l)
-          feasible = mx[l] * x + my[l] * y - g[l] >= rr - kFeasibleTol;
-        if (!feasible) continue;
-        best = rr;
-        found = true;
-      }
-    }
-  }
-  if (!found) return false;
-  // The point of K = {c: s_i(c) >= rho} nearest to (px, py): (px, py) itself, the foot of its
-  // perpendicular on an edge line of K, or a corner of K (two lines meeting).
-  const float rho = best - (kMicSlack * std::fabs(best) + kFeasibleTol);
-  float bx = 0.0f, by = 0.0f, bd = 3.0e38f;
-  bool have = false;
-  for (uint a = 0; a <= m; ++a) {
-    for (uint b = a; b <= m; ++b) {
-      float x = px, y = py;
-      if (a < m && b == a) {  // foot on line a
-        const float t = g[a] + rho - (mx[a] * px + my[a] * py);
-        x = px + t * mx[a];
-        y = py + t * my[a];
-      } else if (a < m && b < m) {  // corner of lines a and b
-        const float det = mx[a] * my[b] - my[a] * mx[b];
-        if (!(std::fabs(det) > kMinDet)) continue;
-        const float ga = g[a] + rho, gb = g[b] + rho;
-        x = (ga * my[b] - my[a] * gb) / det;
-        y = (mx[a] * gb - ga * mx[b]) / det;
-      } else if (a < m) {
-        continue;  // (a, m) pairs: nothing
-      }
-      if (!(std::isfinite(x) && std::isfinite(y))) continue;
-      const float d = (x - px) * (x - px) + (y - py) * (y - py);
-      if (have && !(d < bd)) continue;
-      bool feasible = true;
-      for (uint l = 0; l < m && feasible; ++l)
-        feasible = mx[l] * x + my[l] * y - g[l] >= rho - kFeasibleTol;
-      if (!feasible) continue;
-      bx = x;
-      by = y;
-      bd = d;
-      have = true;
-    }
-  }
-  if (!have) return false;
-  float rad = mx[0] * bx + my[0] * by - g[0];
-  for (uint l = 1; l < m; ++l) rad = std::fmin(rad, mx[l] * bx + my[l] * by - g[l]);
-  if (!std::isfinite(rad)) return false;
-  *cx = bx;
-  *cy = by;
-  *r = rad;
-  return true;
-}
+}  // namespace fusion::mesh::fitk
 
-// --- the kernel -------------------------------------------------------------------------------
+#include "mesh/fit_kernel_mic.hpp"
+
+namespace fusion::mesh::fitk {
+
+// --- plane fits (shaders/fit_plane.glsl) ----------------------------------------------------
 
 // Raw moments of a point set (local units) for a plane fit: count, sums, sums of products.
 struct Moments {
@@ -391,6 +294,8 @@ inline void moments_plane(const Moments& m, const float start[3], float n[3], fl
   }
   for (int a = 0; a < 3; ++a) n[a] = v[a] / len;
 }
+
+// --- flip guard (shaders/fit_guard.glsl) ----------------------------------------------------
 
 // How many incident triangles (p + h delta, q_i, q_{i+1}) of an interior vertex face against
 // their reference: `ref` for all (use_ref), else each triangle's own normal with the vertex at p.
@@ -458,76 +363,52 @@ inline uint commit_move(const FitVertex& V, const uint* ring, const float* pos, 
   return status;
 }
 
-// Crease and corner vertices (see the header comment).
-inline uint fit_feature(const FitVertex& V, const FitFeature& F, const uint* ring, const uint* fit,
-                        const float* pos, const float p[3], float h, float max_move,
-                        float relaxation, float out[3]) {
-  const float inv_h = 1.0f / h;
-  const uint sides = F.sides == 3u ? 3u : 2u;
-  Moments mom[3];
-  const float origin[3] = {0.0f, 0.0f, 0.0f};
-  for (uint s = 0; s < 3; ++s) {
-    moments_clear(mom[s]);
-    moments_add(mom[s], origin);  // p itself is on every side
-  }
-  for (uint j = V.fit_begin; j < V.fit_end2; ++j) {
-    const uint e = fit[j];
+// --- features: mesh/fit_kernel_feature.hpp (shaders/fit_feature.glsl) ----------------------
+
+}  // namespace fusion::mesh::fitk
+
+#include "mesh/fit_kernel_feature.hpp"
+
+namespace fusion::mesh::fitk {
+
+// --- the kernel (shaders/fit.comp) ----------------------------------------------------------
+
+// The normal weight of fit point `idx` for a vertex of filtered normal n (step 4); 1 where the
+// point's filtered normal is not usable (length up to 0.5: a boundary vertex's, kept at 0). At
+// least kMinNormalWeight: with nearly all points weighted down to nothing (a coarse, strongly
+// curved ring) the normal equations turn so ill-conditioned that float rounding decides.
+inline float normal_weight(const float* normals, uint idx, const float n[3], float falloff) {
+  const float nj[3] = {normals[3 * idx], normals[3 * idx + 1], normals[3 * idx + 2]};
+  if (!(dot3(nj, nj) > 0.25f)) return 1.0f;
+  return std::fmax(std::exp(-(1.0f - dot3(n, nj)) * falloff), kMinNormalWeight);
+}
+
+// The robust refit of step 4: the samples of p and fit points [first, end) again, each weight
+// times 1 / (1 + (r / c)^2) with r its residual to the quadric beta (local units, c =
+// params.robust_scale / h); beta becomes the refit where that is well-conditioned.
+// `normals` is null where the normal weights are off.
+inline void robust_refit(const FitParams& params, const uint* fit, const float* pos,
+                         const float* normals, const float p[3], float inv_h, uint first, uint end,
+                         const float n[3], const float ex[3], const float ey[3], float beta[6]) {
+  const float c = params.robust_scale * inv_h;
+  const float inv_c2 = 1.0f / (c * c);
+  float M[36], b[6], refit[6];
+  for (int i = 0; i < 36; ++i) M[i] = 0.0f;
+  for (int i = 0; i < 6; ++i) b[i] = 0.0f;
+  const float r0 = beta[5];  // p's residual: 0 - z(0, 0)
+  add_sample(M, b, 0.0f, 0.0f, 0.0f, 1.0f / (1.0f + r0 * r0 * inv_c2));
+  for (uint j = first; j < end; ++j) {
     float d[3];
-    local_offset(pos, e & kIndexMask, p, inv_h, d);
-    for (uint s = 0; s < sides; ++s)
-      if (((e >> kSideShift) & (1u << s)) != 0u) moments_add(mom[s], d);
+    local_offset(pos, fit[j] & kIndexMask, p, inv_h, d);
+    const float x = dot3(d, ex), y = dot3(d, ey), z = dot3(d, n);
+    const float r = z - eval_height(beta, x, y);
+    float w = std::exp(-(x * x + y * y) * params.weight_falloff);
+    if (normals != nullptr)
+      w *= normal_weight(normals, fit[j] & kIndexMask, n, params.normal_falloff);
+    add_sample(M, b, x, y, z, w / (1.0f + r * r * inv_c2));
   }
-  // Side planes n_s.x = off_s (local units, p at the origin), normals started from the host's.
-  float N[9], off[3];
-  for (uint s = 0; s < 3; ++s) {
-    off[s] = 0.0f;
-    for (int k = 0; k < 3; ++k) N[3 * s + k] = 0.0f;
-    if (s >= sides) continue;
-    float c[3];
-    moments_plane(mom[s], &F.normal[3 * s], &N[3 * s], c);
-    off[s] = dot3(&N[3 * s], c);
-  }
-  // delta = sum_s alpha_s n_s with G alpha = off, G the Gram matrix n_s.n_t: the point of the
-  // planes' intersection (line or point) closest to p.
-  float G[9];
-  for (uint s = 0; s < 3; ++s)
-    for (uint t = 0; t < 3; ++t)
-      G[s * 3 + t] = (s < sides && t < sides) ? dot3(&N[3 * s], &N[3 * t]) : (s == t ? 1.0f : 0.0f);
-  const float det0 = G[0] * (G[4] * G[8] - G[5] * G[7]) - G[1] * (G[3] * G[8] - G[5] * G[6]) +
-                     G[2] * (G[3] * G[7] - G[4] * G[6]);
-  if (!(det0 > (sides == 3u ? kMinCornerDet : kMinPivot))) return kStatusFeature | kStatusFixed;
-  // Damped: delta = N^T (N N^T + lambda I)^-1 off minimises sum_s (n_s.delta - off_s)^2 +
-  // lambda |delta|^2, which keeps noisy, nearly dependent planes from flinging p away.
-  for (uint s = 0; s < sides; ++s) G[s * 3 + s] += kFeatureDamping;
-  const float det = G[0] * (G[4] * G[8] - G[5] * G[7]) - G[1] * (G[3] * G[8] - G[5] * G[6]) +
-                    G[2] * (G[3] * G[7] - G[4] * G[6]);
-  float alpha[3];
-  for (int c = 0; c < 3; ++c) {  // Cramer: replace column c by off
-    float A[9];
-    for (int k = 0; k < 9; ++k) A[k] = G[k];
-    for (int rr = 0; rr < 3; ++rr) A[rr * 3 + c] = off[rr];
-    alpha[c] = (A[0] * (A[4] * A[8] - A[5] * A[7]) - A[1] * (A[3] * A[8] - A[5] * A[6]) +
-                A[2] * (A[3] * A[7] - A[4] * A[6])) /
-               det;
-  }
-  float delta[3] = {0.0f, 0.0f, 0.0f};
-  for (uint s = 0; s < sides; ++s)
-    for (int k = 0; k < 3; ++k) delta[k] += alpha[s] * N[3 * s + k];
-  if (sides == 2u && F.crease_slot0 < V.ring_count && F.crease_slot1 < V.ring_count) {
-    float qa[3], qb[3];
-    local_offset(pos, ring[V.ring_begin + F.crease_slot0], p, inv_h, qa);
-    local_offset(pos, ring[V.ring_begin + F.crease_slot1], p, inv_h, qb);
-    float mid[3];
-    for (int k = 0; k < 3; ++k) mid[k] = 0.5f * (qa[k] + qb[k]) - delta[k];
-    // The crease direction of the fitted planes (the host's where they are parallel).
-    float t[3];
-    cross3(&N[0], &N[3], t);
-    const float tl = std::sqrt(dot3(t, t));
-    for (int k = 0; k < 3; ++k) t[k] = tl > 1e-3f ? t[k] / tl : F.direction[k];
-    const float slide = relaxation * dot3(mid, t);
-    for (int k = 0; k < 3; ++k) delta[k] += slide * t[k];
-  }
-  return kStatusFeature | commit_move(V, ring, pos, p, h, max_move, origin, false, delta, out);
+  if (solve_block(M, b, 0, refit))
+    for (int i = 0; i < 6; ++i) beta[i] = refit[i];
 }
 
 // One Jacobi update of vertex v: reads `pos` (fit space, xyz per vertex), writes its new position
@@ -541,9 +422,10 @@ inline bool kernel_fixed(const FitVertex& V) {
          V.ring_count > kMaxRing;
 }
 
+// `normals` (xyz per vertex) is read only with params.frame_normals and may be null otherwise.
 inline uint fit_vertex(uint v, const FitParams& params, const FitVertex* vertices, const uint* ring,
                        const uint* fit, const FitFeature* features, const float* pos,
-                       float out[3]) {
+                       float out[3], const float* normals = nullptr) {
   const FitVertex V = vertices[v];
   const float p[3] = {pos[3 * v], pos[3 * v + 1], pos[3 * v + 2]};
   out[0] = p[0];
@@ -605,7 +487,14 @@ inline uint fit_vertex(uint v, const FitParams& params, const FitVertex* vertice
     for (int t = 0; t < 3; ++t) n0[t] /= area;
   }
   float n[3], ex[3], ey[3];
-  {
+  bool filtered = false;
+  if (params.frame_normals != 0u && normals != nullptr) {
+    const float f[3] = {normals[3 * v], normals[3 * v + 1], normals[3 * v + 2]};
+    const float len = std::sqrt(dot3(f, f));
+    filtered = len > 0.5f && std::isfinite(len);
+    for (int t = 0; t < 3 && filtered; ++t) n[t] = f[t] / len;
+  }
+  if (!filtered) {
     Moments mom;
     moments_clear(mom);
     const float origin[3] = {0.0f, 0.0f, 0.0f};
@@ -619,6 +508,7 @@ inline uint fit_vertex(uint v, const FitParams& params, const FitVertex* vertice
     moments_plane(mom, n0, n, centroid);
   }
   tangent_frame(n, ex, ey);
+  const bool weigh_normals = filtered && params.normal_falloff > 0.0f;
 
   // 4. Height field, growing levels from the base one while ill-conditioned.
   float M[36], b[6], beta[6];
@@ -629,6 +519,7 @@ inline uint fit_vertex(uint v, const FitParams& params, const FitVertex* vertice
   }
   add_sample(M, b, 0.0f, 0.0f, 0.0f);
   uint count = 1;
+  uint used_end = V.fit_begin;  // one past the last fit point in the equations
   uint status = 0;
   uint start = V.fit_begin;
   for (uint l = 0; l < kMaxLevels; ++l) {
@@ -636,10 +527,14 @@ inline uint fit_vertex(uint v, const FitParams& params, const FitVertex* vertice
       float d[3];
       local_offset(pos, fit[j] & kIndexMask, p, inv_h, d);
       const float x = dot3(d, ex), y = dot3(d, ey);
-      add_sample(M, b, x, y, dot3(d, n), std::exp(-(x * x + y * y) * params.weight_falloff));
+      float w = std::exp(-(x * x + y * y) * params.weight_falloff);
+      if (weigh_normals)
+        w *= normal_weight(normals, fit[j] & kIndexMask, n, params.normal_falloff);
+      add_sample(M, b, x, y, dot3(d, n), w);
       ++count;
     }
     start = ends[l];
+    used_end = ends[l];
     if (l < base) continue;
     // The last level with points decides with the fallbacks; earlier ones only take the quadric.
     if (l + 1u == kMaxLevels || ends[l] == V.fit_end2) {
@@ -651,6 +546,9 @@ inline uint fit_vertex(uint v, const FitParams& params, const FitVertex* vertice
       break;
     }
   }
+  if (status == kStatusQuadric && params.robust_scale > 0.0f)
+    robust_refit(params, fit, pos, weigh_normals ? normals : nullptr, p, inv_h, V.fit_begin,
+                 used_end, n, ex, ey, beta);
 
   // 5. MIC of the projected 1-ring.
   float ux[kMaxRing], uy[kMaxRing];
