@@ -54,6 +54,9 @@ const char* kUsage =
     "  --read-timeout S       drop a client that stalls S seconds mid-request (default 30)\n"
     "  --write-timeout S      drop a client that does not read for S seconds (default 30)\n"
     "  --max-attempts N       a job that the daemon died during N times is failed (default 3)\n"
+    "  --quarantine-unknown yes  start even when more files than a crash leaves have no row in\n"
+    "                         the database (a lost or damaged -wal): they are moved to\n"
+    "                         DATA/quarantine/<time>, never deleted (default no: refuse to start)\n"
     "  --device NAME|INDEX    Vulkan device (as FUSION_VK_DEVICE)\n"
     "  --port-file FILE       write the bound port there once listening (for --listen ...:0)\n"
     "  --token-file FILE      require 'Authorization: Bearer TOKEN' on /v1 and /metrics: lines\n"
@@ -94,6 +97,7 @@ struct Config {
   int read_timeout = 30;
   int write_timeout = 30;
   int max_attempts = 3;
+  bool quarantine_unknown = false;
   std::string device;
   std::string port_file;
   std::string token_file;
@@ -142,7 +146,11 @@ void apply(Config& c, const std::string& name, const std::string& value) {
     c.write_timeout = to_int(name, value, 1, 3600);
   else if (name == "max-attempts")
     c.max_attempts = to_int(name, value, 1, 100);
-  else if (name == "device")
+  else if (name == "quarantine-unknown") {
+    if (value != "yes" && value != "no")
+      throw std::invalid_argument("--quarantine-unknown: '" + value + "' is not yes or no");
+    c.quarantine_unknown = value == "yes";
+  } else if (name == "device")
     c.device = value;
   else if (name == "port-file")
     c.port_file = value;
@@ -263,11 +271,16 @@ int run(int argc, char** argv) {
 
   store::StoreOptions sto;
   sto.max_attempts = c.max_attempts;
+  sto.quarantine_any = c.quarantine_unknown;
   store::Store store(c.data, sto);
   store::Recovery rec = store.recover();
   std::cerr << "fusiond: store " << store.data_dir().string() << ": " << rec.requeued
             << " interrupted jobs re-queued, " << rec.failed << " failed after " << c.max_attempts
-            << " attempts, " << rec.swept_files + rec.swept_dirs << " stray files removed\n";
+            << " attempts, " << rec.removed_temporaries << " unfinished temporaries removed\n";
+  if (!rec.quarantine.empty())
+    std::cerr << "fusiond: WARNING: " << rec.quarantined_dirs << " record directories and "
+              << rec.quarantined_files << " frame files had no row in the database; moved to "
+              << (store.data_dir() / rec.quarantine).string() << " (nothing deleted)\n";
 
   std::shared_ptr<gpu::Context> ctx;
   std::string ctx_error;

@@ -71,7 +71,8 @@ add_test(NAME cli.kinect COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/kinect_cli.sh $
                                  $<TARGET_FILE:kinect_synth>)
 
 # fusiond: the store (no GPU), the API as plain functions, and the service over loopback HTTP.
-add_executable(server_tests server/store_test.cpp server/api_test.cpp server/errors_test.cpp)
+add_executable(server_tests server/store_test.cpp server/recovery_test.cpp server/api_test.cpp
+                            server/errors_test.cpp)
 target_link_libraries(server_tests PRIVATE fusion_service fusion_synthetic GTest::gtest_main)
 gtest_discover_tests(server_tests DISCOVERY_MODE PRE_TEST)
 

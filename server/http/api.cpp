@@ -136,7 +136,13 @@ Response Api::readyz() {
   if (!context_) throw ApiError(503, "not_ready", "no Vulkan device: " + context_error_);
   if (auto why = store_.check_writable())
     throw ApiError(503, "not_ready", "the store is not writable: " + *why);
-  return json_response(200, {{"status", "ready"}, {"device", context_->info().name}});
+  nlohmann::json body = {{"status", "ready"}, {"device", context_->info().name}};
+  const store::Recovery rec = store_.last_recovery();
+  if (!rec.quarantine.empty())
+    body["quarantine"] = {{"path", rec.quarantine},
+                          {"directories", rec.quarantined_dirs},
+                          {"files", rec.quarantined_files}};
+  return json_response(200, body);
 }
 
 Response Api::metrics() {
@@ -150,6 +156,14 @@ Response Api::metrics() {
   o << "# HELP fusiond_bytes_stored Bytes under the data directory.\n"
        "# TYPE fusiond_bytes_stored gauge\n"
     << "fusiond_bytes_stored " << store_.bytes_stored() << "\n";
+  const store::Recovery rec = store_.last_recovery();
+  o << "# HELP fusiond_store_quarantined What start-up moved to the quarantine (no row).\n"
+       "# TYPE fusiond_store_quarantined gauge\n"
+    << "fusiond_store_quarantined{what=\"directories\"} " << rec.quarantined_dirs << "\n"
+    << "fusiond_store_quarantined{what=\"files\"} " << rec.quarantined_files << "\n";
+  o << "# HELP fusiond_store_checkpoints WAL checkpoints into fusiond.db since start.\n"
+       "# TYPE fusiond_store_checkpoints counter\n"
+    << "fusiond_store_checkpoints " << store_.checkpoints() << "\n";
   o << "# HELP fusiond_workers_busy Jobs running now.\n# TYPE fusiond_workers_busy gauge\n"
     << "fusiond_workers_busy " << (workers_ ? workers_->busy() : 0) << "\n";
   o << "# HELP fusiond_device_info The Vulkan device jobs run on.\n"

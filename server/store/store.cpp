@@ -1,5 +1,7 @@
 #include "server/store/store.hpp"
 
+#include "server/store/sqlite.hpp"
+
 #include <fcntl.h>
 #include <sqlite3.h>
 #include <unistd.h>
@@ -15,11 +17,6 @@
 namespace fusion::store {
 namespace {
 
-namespace fs = std::filesystem;
-
-double now_s() {
-  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
 
 std::string random_hex(int bytes) {
   static thread_local std::mt19937_64 rng = [] {
@@ -67,129 +64,7 @@ CREATE TABLE IF NOT EXISTS frames(
 
 }  // namespace
 
-// One SQLite connection and the statement helpers the store uses.
-class Store::Connection {
- public:
-  explicit Connection(const fs::path& db_path, int busy_timeout_ms) {
-    int rc =
-        sqlite3_open_v2(db_path.c_str(), &db_,
-                        SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_NOMUTEX, nullptr);
-    if (rc != SQLITE_OK) {
-      std::string message = db_path.string() + ": cannot open the database: ";
-      message += db_ ? sqlite3_errmsg(db_) : sqlite3_errstr(rc);
-      sqlite3_close(db_);
-      db_ = nullptr;
-      throw std::runtime_error(message);
-    }
-    sqlite3_busy_timeout(db_, busy_timeout_ms);
-    // WAL: readers never block the writer; synchronous=FULL: a commit is on disk when it returns.
-    exec("PRAGMA journal_mode=WAL");
-    exec("PRAGMA synchronous=FULL");
-    exec("PRAGMA foreign_keys=ON");
-  }
-  ~Connection() { sqlite3_close(db_); }
-
-  void exec(const char* sql) {
-    char* err = nullptr;
-    if (sqlite3_exec(db_, sql, nullptr, nullptr, &err) != SQLITE_OK) {
-      std::string message = std::string("database: ") + (err ? err : "error") + " in " + sql;
-      sqlite3_free(err);
-      throw std::runtime_error(message);
-    }
-  }
-
-  // A prepared statement, finalized on destruction.
-  class Stmt {
-   public:
-    Stmt(sqlite3* db, const char* sql) : db_(db) {
-      if (sqlite3_prepare_v2(db, sql, -1, &s_, nullptr) != SQLITE_OK)
-        throw std::runtime_error(std::string("database: ") + sqlite3_errmsg(db) + " in " + sql);
-    }
-    ~Stmt() { sqlite3_finalize(s_); }
-    Stmt& bind(int i, const std::string& v) {
-      sqlite3_bind_text(s_, i, v.data(), static_cast<int>(v.size()), SQLITE_TRANSIENT);
-      return *this;
-    }
-    Stmt& bind(int i, const char* v) { return bind(i, std::string(v)); }
-    Stmt& bind(int i, double v) {
-      sqlite3_bind_double(s_, i, v);
-      return *this;
-    }
-    Stmt& bind(int i, std::int64_t v) {
-      sqlite3_bind_int64(s_, i, v);
-      return *this;
-    }
-    Stmt& bind_null(int i) {
-      sqlite3_bind_null(s_, i);
-      return *this;
-    }
-    // Ready to run again with new bindings.
-    void reset() {
-      sqlite3_reset(s_);
-      sqlite3_clear_bindings(s_);
-    }
-    // True while there is a row.
-    bool step() {
-      int rc = sqlite3_step(s_);
-      if (rc == SQLITE_ROW) return true;
-      if (rc == SQLITE_DONE) return false;
-      throw std::runtime_error(std::string("database: ") + sqlite3_errmsg(db_));
-    }
-    std::string text(int c) const {
-      auto p = sqlite3_column_text(s_, c);
-      return p ? std::string(reinterpret_cast<const char*>(p), sqlite3_column_bytes(s_, c)) : "";
-    }
-    bool is_null(int c) const { return sqlite3_column_type(s_, c) == SQLITE_NULL; }
-    double real(int c) const { return sqlite3_column_double(s_, c); }
-    std::int64_t integer(int c) const { return sqlite3_column_int64(s_, c); }
-
-   private:
-    sqlite3* db_;
-    sqlite3_stmt* s_ = nullptr;
-  };
-
-  Stmt prepare(const char* sql) { return Stmt(db_, sql); }
-  int changes() const { return sqlite3_changes(db_); }
-
- private:
-  sqlite3* db_ = nullptr;
-};
-
-// A connection borrowed from the pool for one operation.
-class Lease {
- public:
-  explicit Lease(Store& s) : store_(s), c_(s.acquire()) {}
-  ~Lease() { store_.release(std::move(c_)); }
-  Store::Connection* operator->() { return c_.get(); }
-
- private:
-  Store& store_;
-  std::unique_ptr<Store::Connection> c_;
-};
-
 namespace {
-
-// BEGIN IMMEDIATE ... COMMIT, rolled back if not committed.
-class Transaction {
- public:
-  explicit Transaction(Store::Connection& c) : c_(c) { c_.exec("BEGIN IMMEDIATE"); }
-  ~Transaction() {
-    if (!done_) {
-      try {
-        c_.exec("ROLLBACK");
-      } catch (...) {
-      }
-    }
-  }
-  void commit() {
-    c_.exec("COMMIT");
-    done_ = true;
-  }
-
- private:
-  Store::Connection& c_;
-  bool done_ = false;
-};
 
 const char* kRecordColumns =
     "id, kind, name, state, stage, progress, frames, spec, stats, error, attempts, created, "
@@ -239,6 +114,10 @@ void remove_quietly(const fs::path& p) {
 
 }  // namespace
 
+double now_s() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
 const char* kind_name(Kind kind) {
   return kind == Kind::Mesh ? "mesh" : "scan";
 }
@@ -251,14 +130,36 @@ bool valid_id(std::string_view id) {
 }
 
 Store::Store(const fs::path& data_dir, const StoreOptions& options)
-    : dir_(data_dir), options_(options) {
+    : dir_(data_dir), options_(options), wal_(std::make_unique<WalPolicy>()) {
+  wal_->every_commits = options_.checkpoint_every_commits;
   std::error_code ec;
   fs::create_directories(dir_ / "scans", ec);
   if (!ec) fs::create_directories(dir_ / "meshes", ec);
   if (ec)
     throw std::runtime_error(dir_.string() + ": cannot create the data directory: " + ec.message());
   dir_ = fs::canonical(dir_);
-  auto first = std::make_unique<Connection>(dir_ / "fusiond.db", options_.busy_timeout_ms);
+  const fs::path db = dir_ / "fusiond.db";
+  std::unique_ptr<Connection> first;
+  try {
+    first = std::make_unique<Connection>(db, options_.busy_timeout_ms, wal_.get());
+  } catch (const std::exception& e) {
+    throw StoreMismatch(std::string(e.what()) +
+                        " (is fusiond.db damaged? restore it together with fusiond.db-wal)");
+  }
+  // A damaged database must not be written to (nor its files swept against wrong rows).
+  std::string problems;
+  try {
+    auto check = first->prepare("PRAGMA quick_check(5)");
+    while (check.step())
+      if (check.text(0) != "ok") problems += (problems.empty() ? "" : "; ") + check.text(0);
+  } catch (const std::exception& e) {
+    problems = e.what();
+  }
+  if (!problems.empty())
+    throw StoreMismatch(db.string() + ": the database is damaged (SQLite quick_check: " +
+                        problems +
+                        "); fusiond will not start on it. Restore fusiond.db together with "
+                        "fusiond.db-wal from a backup, or try `sqlite3 fusiond.db .recover`");
   first->exec(kSchema);
   pool_.push_back(std::move(first));
 }
@@ -274,7 +175,7 @@ std::unique_ptr<Store::Connection> Store::acquire() {
       return c;
     }
   }
-  return std::make_unique<Connection>(dir_ / "fusiond.db", options_.busy_timeout_ms);
+  return std::make_unique<Connection>(dir_ / "fusiond.db", options_.busy_timeout_ms, wal_.get());
 }
 
 void Store::release(std::unique_ptr<Connection> c) {
@@ -670,68 +571,6 @@ bool Store::still_running(const std::string& id) {
   auto s = c->prepare("SELECT state FROM records WHERE id = ?");
   s.bind(1, id);
   return s.step() && s.text(0) == kRunning;
-}
-
-Recovery Store::recover() {
-  Recovery out;
-  std::set<std::string> ids;
-  std::map<std::string, std::set<std::string>> referenced;  // scan id -> frame file names
-  {
-    Lease c(*this);
-    Transaction t(*c.operator->());
-    auto s = c->prepare("SELECT id, attempts FROM records WHERE state = 'running'");
-    std::vector<std::pair<std::string, int>> running;
-    while (s.step()) running.emplace_back(s.text(0), static_cast<int>(s.integer(1)));
-    const double now = now_s();
-    for (const auto& [id, attempts] : running) {
-      if (attempts >= options_.max_attempts) {
-        auto f =
-            c->prepare("UPDATE records SET state = 'failed', error = ?, updated = ? WHERE id = ?");
-        f.bind(1, "the daemon stopped during this job " + std::to_string(attempts) +
-                      " times; not retried again");
-        f.bind(2, now).bind(3, id).step();
-        ++out.failed;
-      } else {
-        auto q = c->prepare(
-            "UPDATE records SET state = 'queued', stage = 'queued', progress = 0, queued = ?, "
-            "updated = ? WHERE id = ?");
-        q.bind(1, now).bind(2, now).bind(3, id).step();
-        ++out.requeued;
-      }
-    }
-    t.commit();
-    auto all = c->prepare("SELECT id FROM records");
-    while (all.step()) ids.insert(all.text(0));
-    auto fr = c->prepare("SELECT record_id, depth_file, color_file FROM frames");
-    while (fr.step()) {
-      referenced[fr.text(0)].insert(fr.text(1));
-      if (!fr.is_null(2)) referenced[fr.text(0)].insert(fr.text(2));
-    }
-  }
-  std::error_code ec;
-  for (const char* sub : {"scans", "meshes"}) {
-    for (const auto& entry : fs::directory_iterator(dir_ / sub, ec)) {
-      const std::string id = entry.path().filename().string();
-      if (!ids.count(id)) {
-        fs::remove_all(entry.path(), ec);
-        ++out.swept_dirs;
-        continue;
-      }
-      // Temporaries anywhere in the record; unreferenced frame files of scans.
-      for (const auto& f : fs::recursive_directory_iterator(entry.path(), ec)) {
-        if (!f.is_regular_file()) continue;
-        const fs::path& p = f.path();
-        const bool temp = p.extension() == ".tmp";
-        const bool frame =
-            p.parent_path().filename() == "frames" && !referenced[id].count(p.filename().string());
-        if (temp || frame) {
-          remove_quietly(p);
-          ++out.swept_files;
-        }
-      }
-    }
-  }
-  return out;
 }
 
 std::map<std::string, std::int64_t> Store::count_by_state(Kind kind) {

@@ -9,8 +9,10 @@
 //   scans/<id>/frames/<token>.depth.png, <token>.color.png|jpg   uploaded frames, as uploaded
 //   scans/<id>/out/...                 a finished scan's outputs
 //   meshes/<id>/input.<fmt>, out/...   a mesh job's input and outputs
+//   quarantine/<stamp>/scans|meshes/...  files recover() found without a row, moved, never deleted
 // A frame is acknowledged only when its files are durable (files.hpp) and its row committed;
-// files without a row (a crash between the two) are swept by recover().
+// files without a row (a crash between the two, or rows lost with a damaged WAL) are moved to
+// the quarantine by recover(), never deleted.
 
 #include <cstdint>
 #include <filesystem>
@@ -88,20 +90,39 @@ struct StoreOptions {
   int busy_timeout_ms = 10000;  // how long a writer waits for another's transaction
   int max_attempts = 3;         // a job that killed the process this often is marked failed
   int connections = 8;          // SQLite connections in the pool
+  // A PASSIVE WAL checkpoint after every this many commits (0: SQLite's default of 1000
+  // pages), so that fusiond.db alone is never far behind the acknowledged frames.
+  int checkpoint_every_commits = 32;
+  // recover() refuses to start (throws StoreMismatch) when more record directories or frame
+  // files than these have no row: more than a crash can leave, a sign of a lost or damaged WAL.
+  int max_unknown_dirs = 4;
+  int max_unknown_files = 64;
+  // Quarantine whatever recover() finds, however much (the operator's --quarantine-unknown).
+  bool quarantine_any = false;
+};
+
+/// The database is damaged, or its rows and the files disagree beyond what a crash leaves: the
+/// daemon must not start (the message says what was found and what to do).
+class StoreMismatch : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
 };
 
 /// What recover() did at start-up.
 struct Recovery {
-  int requeued = 0;     // running jobs put back in the queue
-  int failed = 0;       // running jobs out of attempts
-  int swept_files = 0;  // temporaries and files no row refers to
-  int swept_dirs = 0;   // directories of deleted records
+  int requeued = 0;              // running jobs put back in the queue
+  int failed = 0;                // running jobs out of attempts
+  int removed_temporaries = 0;   // *.tmp files of unfinished durable writes (never acknowledged)
+  int quarantined_dirs = 0;      // record directories without a row, moved to `quarantine`
+  int quarantined_files = 0;     // frame files without a row, moved to `quarantine`
+  std::string quarantine;        // relative to the data directory; empty when nothing was moved
 };
 
 class Store {
  public:
   /// Opens (creating if needed) the store in `data_dir`. Throws std::runtime_error naming the
-  /// path when the directory or database cannot be created or opened.
+  /// path when the directory or database cannot be created or opened, StoreMismatch when
+  /// SQLite's quick_check finds the database damaged.
   explicit Store(const std::filesystem::path& data_dir, const StoreOptions& options = {});
   ~Store();
   Store(const Store&) = delete;
@@ -111,8 +132,15 @@ class Store {
   const StoreOptions& options() const { return options_; }
 
   /// At start-up, before any worker runs: running jobs go back to the queue (or to failed once
-  /// they used max_attempts), stray temporaries and unreferenced files are removed.
+  /// they used max_attempts), stray temporaries are removed, and record directories and frame
+  /// files no row refers to are moved to quarantine/<stamp>/ (never deleted). Throws
+  /// StoreMismatch, moving nothing, when there are more of them than the options allow.
   Recovery recover();
+  /// What the last recover() did (for /readyz and /metrics).
+  Recovery last_recovery() const;
+  /// A PASSIVE checkpoint of the WAL into fusiond.db now; the count of checkpoints so far.
+  void checkpoint();
+  std::uint64_t checkpoints() const;
 
   /// A new scan in state "receiving".
   Record create_scan(const std::string& name, const nlohmann::json& spec);
@@ -196,8 +224,13 @@ class Store {
   StepHook hook() const;
   friend class Lease;
 
+  struct WalPolicy;
+
   std::filesystem::path dir_;
   StoreOptions options_;
+  std::unique_ptr<WalPolicy> wal_;  // before pool_: connections refer to it
+  mutable std::mutex recovery_mutex_;
+  Recovery last_recovery_;
   std::mutex pool_mutex_;
   std::vector<std::unique_ptr<Connection>> pool_;
   mutable std::mutex hook_mutex_;

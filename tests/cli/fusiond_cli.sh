@@ -7,7 +7,7 @@ help=$("$fusiond" --help)
 for flag in --listen --data --workers --http-threads --max-body-mb --read-timeout \
             --write-timeout --max-attempts --device --port-file --config --token-file \
             --cors-origin --max-streams --max-frame-mb --stream-batch-frames --stream-batch-ms \
-            --web --kinect-replay; do
+            --web --kinect-replay --quarantine-unknown; do
   grep -q -- "$flag" <<<"$help" || { echo "--help does not mention $flag"; exit 1; }
 done
 set +e
