@@ -129,6 +129,14 @@ paths:
         '202': {description: Queued, content: {application/json: {schema: {$ref: '#/components/schemas/Scan'}}}}
         '404': {$ref: '#/components/responses/Error'}
         '409': {description: Not receiving, or no frames, content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
+  /v1/scans/{id}/retry:
+    parameters: [{$ref: '#/components/parameters/Id'}]
+    post:
+      summary: Queue a failed scan's reconstruction again (attempts, error and stats cleared)
+      responses:
+        '202': {description: Queued, content: {application/json: {schema: {$ref: '#/components/schemas/Scan'}}}}
+        '404': {$ref: '#/components/responses/Error'}
+        '409': {description: The scan is not failed, content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
   /v1/scans/{id}/cancel:
     parameters: [{$ref: '#/components/parameters/Id'}]
     post:

@@ -168,7 +168,34 @@ void Workers::run_scan(const store::Record& record) {
   const ScanSpec spec = parse_scan_spec(record.spec);
   if (!context_) throw std::runtime_error("no Vulkan device for reconstruction: " + context_error_);
   const std::string& id = record.id;
-  StoreFrameSource source(store_.frames(id), spec.intrinsics, spec.depth_scale,
+  // A stored frame that no longer decodes (a bad disk, a truncated file) is skipped with a
+  // warning, as a capture skips frames with lost packets: one bad frame must not lose the scan.
+  std::vector<store::FrameRecord> frames = store_.frames(id);
+  std::vector<std::string> corrupt;
+  {
+    StoreFrameSource all(frames, spec.intrinsics, spec.depth_scale, id);
+    std::vector<store::FrameRecord> good;
+    for (std::size_t i = 0; i < frames.size(); ++i) {
+      try {
+        (void)all.frame(i);
+        good.push_back(frames[i]);
+      } catch (const std::runtime_error& e) {  // ImageError, DatasetError, unreadable file
+        const std::string what = e.what();
+        const std::string dir = frames[i].depth_file.parent_path().string() + "/";
+        std::string message = what;  // without the server's paths
+        for (auto at = message.find(dir); at != std::string::npos; at = message.find(dir))
+          message.erase(at, dir.size());
+        corrupt.push_back("frame " + std::to_string(frames[i].index) + ": " + message);
+        std::cerr << "fusiond: scan " << id << ": frame " << frames[i].index
+                  << " skipped as corrupt: " << what << "\n";
+      }
+    }
+    if (good.empty() && !corrupt.empty())
+      throw std::runtime_error("every one of the scan's " + std::to_string(frames.size()) +
+                               " stored frames is corrupt (first: " + corrupt.front() + ")");
+    frames = std::move(good);
+  }
+  StoreFrameSource source(std::move(frames), spec.intrinsics, spec.depth_scale,
                           spec.name.empty() ? id : spec.name);
   auto check = [&] {
     if (interrupt_) throw Interrupted{};
@@ -196,6 +223,13 @@ void Workers::run_scan(const store::Record& record) {
   store::fsync_dir(out.parent_path());
   store::write_durable(out / kRawMesh, mesh::write_mesh(result.mesh, mesh::Format::Ply));
   nlohmann::json stats = result.stats;
+  stats["frames_skipped_corrupt"] = corrupt.size();
+  if (!corrupt.empty()) {
+    if (!stats["warnings"].is_array()) stats["warnings"] = nlohmann::json::array();
+    stats["warnings"].push_back(std::to_string(corrupt.size()) +
+                                " stored frames skipped as corrupt");
+    stats["corrupt_frames"] = corrupt;
+  }
   if (pipeline::any_stage(spec.enhance)) {
     check();
     store_.set_progress(id, "enhancing", 0.85);

@@ -94,6 +94,7 @@ Response Api::route(const Request& r) {
         if (leaf == "preview.png") return m == "GET" ? get_preview(id, r) : allow("GET");
       }
       if (leaf == "cancel") return m == "POST" ? cancel(kind, id) : allow("POST");
+      if (leaf == "retry") return m == "POST" ? retry(kind, id) : allow("POST");
     }
   }
   if (p.size() >= 2 && p[0] == "v1" && p[1] == "devices") return devices(r);

@@ -101,6 +101,7 @@ class Api {
   Response list(store::Kind kind, const Request& r);
   Response add_frame(const std::string& id, const Request& r);
   Response finish(const std::string& id);
+  Response retry(store::Kind kind, const std::string& id);
   Response cancel(store::Kind kind, const std::string& id);
   Response get_mesh(store::Kind kind, const std::string& id, const Request& r);
   Response get_trajectory(const std::string& id);

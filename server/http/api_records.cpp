@@ -104,6 +104,12 @@ Response Api::finish(const std::string& id) {
   return json_response(202, record_json(rec));
 }
 
+Response Api::retry(store::Kind kind, const std::string& id) {
+  store::Record rec = store_.retry(kind, id);
+  if (workers_) workers_->notify();
+  return json_response(202, record_json(rec));
+}
+
 Response Api::cancel(store::Kind kind, const std::string& id) {
   return json_response(200, record_json(store_.cancel(kind, id)));
 }

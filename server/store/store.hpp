@@ -181,6 +181,8 @@ class Store {
 
   /// receiving -> queued (Conflict without frames or in another state).
   Record finish(const std::string& id);
+  /// failed -> queued again, its attempts, error and stats cleared (Conflict unless failed).
+  Record retry(Kind kind, const std::string& id);
   /// receiving|queued|running -> cancelled (Conflict when already over).
   Record cancel(Kind kind, const std::string& id);
   /// Deletes the record, its frames and then its files (NotFound if absent). A running job is

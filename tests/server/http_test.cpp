@@ -320,3 +320,60 @@ TEST(FusiondProcess, KillNineDuringAJobThenRestartCompletesItWithEveryAcknowledg
 
 }  // namespace
 }  // namespace fusion::http
+
+namespace fusion::http {
+namespace {
+
+// Overwrites a stored file's bytes (a bad disk) and returns what it held.
+std::string damage(const fs::path& file) {
+  std::string before = store::read_file(file);
+  std::ofstream(file, std::ios::binary | std::ios::trunc) << "\x89PNG\r\n\x1a\n garbage";
+  return before;
+}
+
+TEST_F(HttpTest, OneCorruptStoredFrameIsSkippedWithAWarningAndTheScanEndsDone) {
+  constexpr int kFrames = 8;
+  const auto frames = test::synthetic_scan(kFrames, k);
+  const std::string id = create_scan();
+  for (int i = 0; i < kFrames; ++i) ASSERT_EQ(post_frame(*client, id, frames[i])->status, 202);
+  damage(store->frames(id).at(3).depth_file);
+  ASSERT_EQ(client->Post(("/v1/scans/" + id + "/finish").c_str())->status, 202);
+  json done = wait_for(*client, "/v1/scans/" + id, {"done", "failed"}, 120);
+  ASSERT_EQ(done["state"], "done") << done.dump();
+  EXPECT_EQ(done["stats"]["frames_skipped_corrupt"], 1);
+  EXPECT_EQ(done["stats"]["frames"]["total"], kFrames - 1);
+  ASSERT_EQ(done["stats"]["corrupt_frames"].size(), 1u);
+  const std::string warning = done["stats"]["corrupt_frames"][0];
+  EXPECT_EQ(warning.rfind("frame 3: ", 0), 0u) << warning;
+  EXPECT_EQ(warning.find(store->data_dir().string()), std::string::npos) << warning;
+}
+
+TEST_F(HttpTest, AFailedScanRetriedEndsDoneAndOnlyAFailedOneCanBeRetried) {
+  constexpr int kFrames = 6;
+  const auto frames = test::synthetic_scan(kFrames, k);
+  const std::string id = create_scan();
+  for (int i = 0; i < kFrames; ++i) ASSERT_EQ(post_frame(*client, id, frames[i])->status, 202);
+  expect_json_error(client->Post(("/v1/scans/" + id + "/retry").c_str()), 409, "conflict");
+  std::vector<std::pair<fs::path, std::string>> saved;
+  for (const auto& f : store->frames(id)) saved.emplace_back(f.depth_file, damage(f.depth_file));
+  ASSERT_EQ(client->Post(("/v1/scans/" + id + "/finish").c_str())->status, 202);
+  json failed = wait_for(*client, "/v1/scans/" + id, {"done", "failed"}, 120);
+  ASSERT_EQ(failed["state"], "failed") << failed.dump();
+  EXPECT_NE(failed["error"].get<std::string>().find("6 stored frames is corrupt"),
+            std::string::npos)
+      << failed.dump();
+  for (const auto& [file, bytes] : saved) std::ofstream(file, std::ios::binary) << bytes;
+  auto retry = client->Post(("/v1/scans/" + id + "/retry").c_str());
+  ASSERT_EQ(retry->status, 202) << retry->body;
+  EXPECT_EQ(json::parse(retry->body)["state"], "queued");
+  json done = wait_for(*client, "/v1/scans/" + id, {"done", "failed"}, 120);
+  ASSERT_EQ(done["state"], "done") << done.dump();
+  EXPECT_EQ(done["stats"]["frames_skipped_corrupt"], 0);
+  EXPECT_EQ(done["stats"]["frames"]["total"], kFrames);
+  expect_json_error(client->Post(("/v1/scans/" + id + "/retry").c_str()), 409, "conflict");
+  expect_json_error(client->Post("/v1/scans/0123456789abcdef0123456789abcdef/retry"), 404,
+                    "not_found");
+}
+
+}  // namespace
+}  // namespace fusion::http
