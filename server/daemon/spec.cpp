@@ -3,6 +3,7 @@
 #include <cmath>
 #include <initializer_list>
 #include <iterator>
+#include <limits>
 #include <set>
 
 namespace fusion::daemon {
@@ -40,6 +41,9 @@ double number(const json& object, const std::string& where, const char* key, dou
     std::string range = (lo_open ? "(" : "[") + json(lo).dump() + ", " + json(hi).dump() + "]";
     invalid(f, json(d).dump() + " is outside " + range);
   }
+  // Every field is stored as a 32-bit float: a positive value must not underflow to 0 there.
+  if (lo_open && lo == 0 && !(static_cast<float>(d) >= std::numeric_limits<float>::min()))
+    invalid(f, json(d).dump() + " is too small (it would be 0 as a 32-bit float)");
   return d;
 }
 

@@ -92,13 +92,19 @@ long long parse_int(const std::string& field, const std::string& text, long long
 }
 
 double parse_number(const std::string& field, const std::string& text) {
-  // strtod accepts a superset of JSON numbers; reject what is left over, and non-finite values.
+  // strtod accepts a superset of JSON numbers (hex, leading blanks, "inf"): only decimal digits,
+  // signs, '.' and exponents pass, then what is left over and non-finite values are refused.
+  if (text.find_first_not_of("0123456789+-.eE") != std::string::npos)
+    bad_request("invalid_field", field + ": '" + text + "' is not a decimal number");
   char* end = nullptr;
   double v = std::strtod(text.c_str(), &end);
   if (text.empty() || end != text.c_str() + text.size() || !std::isfinite(v))
     bad_request("invalid_field", field + ": '" + text + "' is not a finite number");
   return v;
 }
+
+// The farthest a camera may be from the world origin along an axis (10 km).
+constexpr double kMaxTranslationM = 1e4;
 
 // Sixteen numbers, row-major camera-to-world, as a JSON array or separated by commas/blanks.
 proto::Pose parse_pose_text(const std::string& text) {
@@ -130,6 +136,10 @@ proto::Pose parse_pose_text(const std::string& text) {
   if (std::abs(p[12]) > 1e-6 || std::abs(p[13]) > 1e-6 || std::abs(p[14]) > 1e-6 ||
       std::abs(p[15] - 1) > 1e-6)
     bad_request("invalid_field", "pose: the last row must be 0 0 0 1");
+  for (int row = 0; row < 3; ++row)
+    if (std::abs(p[row * 4 + 3]) > kMaxTranslationM)
+      bad_request("invalid_field", "pose: translation " + json(p[row * 4 + 3]).dump() +
+                                       " m is beyond " + json(kMaxTranslationM).dump() + " m");
   // The rotation must be orthonormal (R R^T = I within 1e-3) with determinant +1.
   for (int a = 0; a < 3; ++a)
     for (int b = 0; b < 3; ++b) {

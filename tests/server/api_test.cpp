@@ -125,6 +125,41 @@ TEST_F(ApiTest, ScanCreationRefusesBadJsonUnknownFieldsAndOutOfRangeValues) {
   EXPECT_EQ(json::parse(list.body)["scans"].size(), 0u);
 }
 
+TEST_F(ApiTest, UploadRefusesFloatUnderflowFarPosesAndHexOrPaddedTimestamps) {
+  for (const char* field : {"fx", "fy"}) {
+    json body = test::scan_request(k);
+    body["intrinsics"][field] = 1e-300;  // positive as a double, 0 as a float
+    Response r = call("POST", "/v1/scans", body.dump());
+    expect_error(r, 400, "invalid_field");
+    EXPECT_NE(r.body.find(std::string("intrinsics.") + field), std::string::npos) << r.body;
+  }
+  json body = test::scan_request(k);
+  body["depth_scale"] = 1e-300;
+  expect_error(call("POST", "/v1/scans", body.dump()), 400, "invalid_field");
+  body["depth_scale"] = 1e-30;  // small, but a float holds it
+  EXPECT_EQ(call("POST", "/v1/scans", body.dump()).status, 201);
+  EXPECT_EQ(json::parse(call("GET", "/v1/scans").body)["scans"].size(), 1u);
+
+  const std::string id = new_scan();
+  const auto& f = frames[0];
+  for (const char* far : {"1e300", "10001", "-20000"}) {
+    const std::string pose = std::string("1 0 0 ") + far + " 0 1 0 0 0 0 1 0 0 0 0 1";
+    expect_error(upload(id, {{"depth", "d.png", "image/png", f.depth_png}, {"pose", "", "", pose}}),
+                 400, "invalid_field");
+  }
+  for (const char* ts : {"0x10", " 12", "12 ", "1e3 ", "infinity", "nan"})
+    expect_error(
+        upload(id, {{"depth", "d.png", "image/png", f.depth_png}, {"timestamp", "", "", ts}}), 400,
+        "invalid_field");
+  EXPECT_EQ(store->get(store::Kind::Scan, id).frames, 0);
+  Response ok = upload(id, {{"depth", "d.png", "image/png", f.depth_png},
+                            {"timestamp", "", "", "-1.5e3"},
+                            {"pose", "", "", "1 0 0 9999 0 1 0 0 0 0 1 0 0 0 0 1"}});
+  EXPECT_EQ(ok.status, 202) << ok.body;
+  ASSERT_EQ(store->frames(id).size(), 1u);
+  EXPECT_DOUBLE_EQ(store->frames(id)[0].timestamp, -1500);
+}
+
 TEST_F(ApiTest, BadFramesGetFourHundredsAndTheScanStaysUsable) {
   const std::string id = new_scan();
   const fs::path frames_dir = store->record_dir(store::Kind::Scan, id) / "frames";
