@@ -121,26 +121,6 @@ Recovery Store::recover() {
   return out;
 }
 
-Record Store::retry(Kind kind, const std::string& id) {
-  if (!valid_id(id)) throw std::invalid_argument("'" + id + "' is not a valid id");
-  Lease c(*this);
-  Transaction t(*c.operator->());
-  auto s = c->prepare("SELECT state, kind FROM records WHERE id = ?");
-  s.bind(1, id);
-  if (!s.step() || s.text(1) != kind_name(kind))
-    throw NotFound(std::string("no ") + kind_name(kind) + " with id " + id);
-  if (s.text(0) != kFailed)
-    throw Conflict(std::string(kind_name(kind)) + " " + id + " is " + s.text(0) +
-                   "; only a failed one can be retried");
-  const double now = now_s();
-  auto up = c->prepare(
-      "UPDATE records SET state = 'queued', stage = 'queued', progress = 0, attempts = 0, "
-      "error = NULL, stats = NULL, queued = ?, updated = ? WHERE id = ?");
-  up.bind(1, now).bind(2, now).bind(3, id).step();
-  t.commit();
-  return get(kind, id);
-}
-
 Recovery Store::last_recovery() const {
   std::lock_guard lock(recovery_mutex_);
   return last_recovery_;

@@ -107,6 +107,19 @@ NotFound not_found(Kind kind, const std::string& id) {
   return NotFound(m);
 }
 
+// Puts the record in the queue (stage "queued", queued now); `reset` also clears what a failed
+// run left (progress, attempts, error, stats). Returns the time it was queued.
+double set_queued(Store::Connection& c, const std::string& id, bool reset) {
+  const double now = now_s();
+  auto s = c.prepare(reset ? "UPDATE records SET state = 'queued', stage = 'queued', progress = 0, "
+                             "attempts = 0, error = NULL, stats = NULL, queued = ?, updated = ? "
+                             "WHERE id = ?"
+                           : "UPDATE records SET state = 'queued', stage = 'queued', queued = ?, "
+                             "updated = ? WHERE id = ?");
+  s.bind(1, now).bind(2, now).bind(3, id).step();
+  return now;
+}
+
 void remove_quietly(const fs::path& p) {
   std::error_code ec;
   fs::remove(p, ec);
@@ -470,16 +483,26 @@ Record Store::finish(const std::string& id) {
   if (!r || r->kind != Kind::Scan) throw not_found(Kind::Scan, id);
   if (r->state != kReceiving) throw Conflict("scan " + id + " is already " + r->state);
   if (r->frames == 0) throw Conflict("scan " + id + " has no frames to reconstruct");
-  const double now = now_s();
-  auto s = c->prepare(
-      "UPDATE records SET state = 'queued', stage = 'queued', queued = ?, updated = ? "
-      "WHERE id = ?");
-  s.bind(1, now).bind(2, now).bind(3, id).step();
+  const double now = set_queued(*c.operator->(), id, false);
   t.commit();
   r->state = kQueued;
   r->stage = "queued";
   r->updated = now;
   return *r;
+}
+
+Record Store::retry(Kind kind, const std::string& id) {
+  check_id(id);
+  Lease c(*this);
+  Transaction t(*c.operator->());
+  auto r = find(*c.operator->(), id);
+  if (!r || r->kind != kind) throw not_found(kind, id);
+  if (r->state != kFailed)
+    throw Conflict(std::string(kind_name(kind)) + " " + id + " is " + r->state +
+                   "; only a failed one can be retried");
+  set_queued(*c.operator->(), id, true);
+  t.commit();
+  return *find(*c.operator->(), id);
 }
 
 Record Store::cancel(Kind kind, const std::string& id) {

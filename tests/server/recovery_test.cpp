@@ -11,6 +11,7 @@
 #include <string>
 
 #include "server/store/store.hpp"
+#include "tests/server/scan_support.hpp"
 #include "tests/server/temp_dir.hpp"
 
 namespace fusion::store {
@@ -19,9 +20,7 @@ namespace {
 namespace fs = std::filesystem;
 
 nlohmann::json spec() {
-  return {
-      {"intrinsics", {{"width", 8}, {"height", 8}, {"fx", 10}, {"fy", 10}, {"cx", 4}, {"cy", 4}}},
-      {"depth_scale", 1000}};
+  return test::scan_request(test::small_intrinsics());
 }
 
 // File name -> bytes of every regular file under `root` but the database's own.
