@@ -196,6 +196,12 @@ ScanSpec parse_scan_spec(const json& body) {
   if (r.truncation_m > 0 && r.truncation_m < 2 * r.voxel_size_m)
     invalid("options.truncation_m", "must be 0 (four voxels) or at least two voxels");
   if (!(r.max_depth_m > r.min_depth_m)) invalid("options.max_depth_m", "must be above min_depth_m");
+  if (!pipeline::budget_problem(r.max_gpu_memory_mb, r.max_host_memory_mb).empty())
+    invalid("options.max_gpu_memory_mb",
+            "too small for the hash table of max_host_memory_mb (" +
+                std::to_string(r.max_host_memory_mb) +
+                " MiB) of swapped blocks: give at least 1/64 of it plus 1 MiB, or lower "
+                "max_host_memory_mb");
   try {
     pipeline::validate(s.enhance);
   } catch (const std::invalid_argument& e) {

@@ -45,6 +45,19 @@ void validate(const ReconstructOptions& o) {
   if (o.max_gpu_memory_mb != 0 && (o.max_gpu_memory_mb < 1 || o.max_gpu_memory_mb > (1u << 20)))
     bad("--max-gpu-memory-mb must be 1..1048576 (0: half the device's memory)");
   if (o.max_host_memory_mb > (1u << 22)) bad("--max-host-memory-mb must be at most 4194304");
+  if (std::string why = budget_problem(o.max_gpu_memory_mb, o.max_host_memory_mb); !why.empty())
+    bad(why);
+}
+
+std::string budget_problem(std::uint64_t gpu_mb, std::uint64_t host_mb) {
+  if (gpu_mb == 0) return {};  // half the device's memory: checked when the volume is made
+  // 64 blocks of 4 KiB plus 64 bytes of table each, and 64 bytes of table per host block.
+  const std::uint64_t need = 64 * (4096 + 64) + (host_mb << 20) / 64;
+  if ((gpu_mb << 20) >= need) return {};
+  return "--max-gpu-memory-mb " + std::to_string(gpu_mb) + " cannot hold the hash table for " +
+         std::to_string(host_mb) + " MiB of swapped blocks (needs at least " +
+         std::to_string((need + (1 << 20) - 1) >> 20) +
+         " MiB); raise it or lower --max-host-memory-mb";
 }
 
 nlohmann::json intrinsics_json(const proto::Intrinsics& k) {

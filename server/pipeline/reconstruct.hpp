@@ -70,6 +70,10 @@ gpu::VolumeConfig volume_config(const ReconstructOptions& options, const proto::
 /// Throws std::invalid_argument naming the option when `options` are out of range.
 void validate(const ReconstructOptions& options);
 
+/// Empty when the hashed volume's budgets fit together, else why not: a GPU budget must hold 64
+/// blocks next to the hash-table entries of every block host memory may take (1/64 of it).
+std::string budget_problem(std::uint64_t max_gpu_memory_mb, std::uint64_t max_host_memory_mb);
+
 /// Given poses: fuses every frame that has a pose (T_world_camera) at that pose and skips the
 /// others (counted and warned about); throws std::invalid_argument when no frame has one. ICP:
 /// tracks each frame from the last good pose; lost frames are counted, reported per frame in the

@@ -106,6 +106,9 @@ TEST_F(ApiTest, ScanCreationRefusesBadJsonUnknownFieldsAndOutOfRangeValues) {
   expect_error(call("POST", "/v1/scans", body.dump()), 400, "invalid_field");
   body = test::scan_request(k, {{"volume_origin_m", {0, 1}}});
   expect_error(call("POST", "/v1/scans", body.dump()), 400, "invalid_field");
+  // 16 MiB of GPU memory cannot hold the table of 4 GiB of swapped blocks (64 MiB).
+  body = test::scan_request(k, {{"max_gpu_memory_mb", 16}});
+  expect_error(call("POST", "/v1/scans", body.dump()), 400, "invalid_field");
   body = test::scan_request(k, {{"poses", "magic"}});
   expect_error(call("POST", "/v1/scans", body.dump()), 400, "invalid_field");
   body = test::scan_request(k, {{"enhance", {{"subdivide", 9}}}});
