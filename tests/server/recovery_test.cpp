@@ -95,8 +95,10 @@ TEST_F(RecoveryTest, MoreUnknownDirectoriesThanACrashLeavesRefuseToStartAndMoveN
   {
     Store s(dir, o);
     for (int i = 0; i < 6; ++i) {
-      auto id = s.create_scan("s" + std::to_string(i), spec()).id;
-      s.add_frame(id, "d" + std::to_string(i), "", "", 0, std::nullopt);
+      // append, not "s" + std::to_string(i): GCC 12 warns (-Wrestrict, a false positive) on "s" + string&&.
+      const std::string n = std::to_string(i);
+      auto id = s.create_scan(std::string("s").append(n), spec()).id;
+      s.add_frame(id, std::string("d").append(n), "", "", 0, std::nullopt);
     }
     copy_without_wal(dir, copy);  // no row of any scan reached fusiond.db
   }
@@ -132,7 +134,8 @@ TEST_F(RecoveryTest, RegularCheckpointsKeepTheDatabaseFileCloseBehind) {
   {
     Store s(dir, o);
     id = s.create_scan("cp", spec()).id;
-    for (int i = 0; i < 20; ++i) s.add_frame(id, "d" + std::to_string(i), "", "", i, std::nullopt);
+    for (int i = 0; i < 20; ++i)
+      s.add_frame(id, std::string("d").append(std::to_string(i)), "", "", i, std::nullopt);
     EXPECT_GE(s.checkpoints(), 2u);
     copy_without_wal(dir, copy);
   }
