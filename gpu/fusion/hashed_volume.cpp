@@ -489,8 +489,6 @@ void HashedVolume::integrate(const Buffer& depth_m, std::span<const std::uint8_t
 void HashedVolume::raycast(const proto::Pose& T_world_camera, ModelMaps& maps, float near_m,
                            float far_m, bool with_colors) {
   check_pose(T_world_camera, "raycast: pose");
-  if (!(near_m >= 0) || !(far_m > near_m))
-    throw std::invalid_argument("raycast: need 0 <= near < far");
   const proto::Intrinsics& k = maps.intrinsics;
   shader::HashRaycastParams p{};
   p.volume = volume_params();
@@ -498,10 +496,8 @@ void HashedVolume::raycast(const proto::Pose& T_world_camera, ModelMaps& maps, f
   p.fx = k.fx, p.fy = k.fy, p.cx = k.cx, p.cy = k.cy;
   p.width = k.width, p.height = k.height;
   p.near_m = near_m, p.far_m = far_m;
-  p.fine_step = std::min(0.5f * config_.voxel_size_m, 0.25f * config_.truncation_m);
-  p.coarse_step =
-      std::min(0.8f * config_.truncation_m, config_.truncation_m - config_.voxel_size_m);
-  p.band_step = 0.5f * config_.truncation_m;
+  const RaySteps steps = ray_steps(config_.voxel_size_m, config_.truncation_m, near_m, far_m);
+  p.fine_step = steps.fine, p.coarse_step = steps.coarse, p.band_step = steps.band;
   p.with_colors = with_colors ? 1u : 0u;
   // Depth ranges per tile from the resident blocks' projections.
   if (slot_coords_dirty_ || !slot_coords_buffer_ ||

@@ -162,8 +162,6 @@ void TsdfVolume::integrate(const Buffer& depth_m, std::span<const std::uint8_t> 
 void TsdfVolume::raycast(const proto::Pose& T_world_camera, ModelMaps& maps, float near_m,
                          float far_m, bool with_colors) {
   check_pose(T_world_camera);
-  if (!(near_m >= 0) || !(far_m > near_m))
-    throw std::invalid_argument("raycast: need 0 <= near < far");
   const proto::Intrinsics& k = maps.intrinsics;
   Mat34 m = rigid(T_world_camera);
   shader::RaycastParams p{};
@@ -173,13 +171,8 @@ void TsdfVolume::raycast(const proto::Pose& T_world_camera, ModelMaps& maps, flo
   p.fx = k.fx, p.fy = k.fy, p.cx = k.cx, p.cy = k.cy;
   p.width = k.width, p.height = k.height;
   p.near_m = near_m, p.far_m = far_m;
-  p.fine_step = std::min(0.5f * config_.voxel_size_m, 0.25f * config_.truncation_m);
-  // Never past the observed band in one step: a saturated voxel is a truncation from the surface.
-  p.coarse_step =
-      std::min(0.8f * config_.truncation_m, config_.truncation_m - config_.voxel_size_m);
-  // Half the distance the TSDF promises: projective TSDF values overstate the distance along
-  // rays other than the integrating camera's, and a crossing is refined once when a step was long.
-  p.band_step = 0.5f * config_.truncation_m;
+  const RaySteps steps = ray_steps(config_.voxel_size_m, config_.truncation_m, near_m, far_m);
+  p.fine_step = steps.fine, p.coarse_step = steps.coarse, p.band_step = steps.band;
   p.with_colors = with_colors ? 1u : 0u;
   write_params(params_, p);
   seq_.dispatch(raycast_,

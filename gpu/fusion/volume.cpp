@@ -62,6 +62,19 @@ void stage_colour(const std::shared_ptr<Context>& ctx, std::span<const std::uint
     out[i] = rgb[3 * i] | rgb[3 * i + 1] << 8 | rgb[3 * i + 2] << 16 | 0xFF000000u;
 }
 
+RaySteps ray_steps(float voxel, float truncation, float near_m, float far_m) {
+  if (!(near_m >= 0) || !(far_m > near_m))
+    throw std::invalid_argument("raycast: need 0 <= near < far");
+  RaySteps s;
+  s.fine = std::min(0.5f * voxel, 0.25f * truncation);
+  // Never past the observed band in one step: a saturated voxel is a truncation from the surface.
+  s.coarse = std::min(0.8f * truncation, truncation - voxel);
+  // Half the distance the TSDF promises: projective TSDF values overstate the distance along
+  // rays other than the integrating camera's, and a crossing is refined once when a step was long.
+  s.band = 0.5f * truncation;
+  return s;
+}
+
 Mat34 rigid(const proto::Pose& T) {
   return {T[0], T[1], T[2], T[3], T[4], T[5], T[6], T[7], T[8], T[9], T[10], T[11]};
 }

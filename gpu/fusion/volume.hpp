@@ -105,6 +105,13 @@ std::uint64_t check_frame(const Buffer& depth_m, std::span<const std::uint8_t> r
 void stage_colour(const std::shared_ptr<Context>& ctx, std::span<const std::uint8_t> rgb,
                   std::uint64_t pixels, std::optional<Buffer>& buffer);
 
+/// Ray steps both volumes' raycasts take (metres); throws std::invalid_argument unless
+/// 0 <= near < far.
+struct RaySteps {
+  float fine = 0, coarse = 0, band = 0;
+};
+RaySteps ray_steps(float voxel_size_m, float truncation_m, float near_m, float far_m);
+
 /// Rigid transforms as row-major 3x4 [R | t].
 using Mat34 = std::array<double, 12>;
 Mat34 rigid(const proto::Pose& T);
