@@ -158,7 +158,7 @@ paths:
   /v1/scans/{id}/trajectory:
     parameters: [{$ref: '#/components/parameters/Id'}]
     get:
-      summary: The poses frames were fused at, TUM format (t tx ty tz qx qy qz qw)
+      summary: The poses frames were fused at, TUM format (t tx ty tz qx qy qz qw); while the scan is open and fused live, the poses so far
       responses:
         '200': {description: Trajectory, content: {text/plain: {}}}
         '409': {$ref: '#/components/responses/Error'}
@@ -166,11 +166,18 @@ paths:
     parameters:
       - {$ref: '#/components/parameters/Id'}
       - {name: kind, in: query, schema: {type: string, enum: [normals, color], default: normals}}
+      - {name: If-None-Match, in: header, description: an ETag of an earlier answer, schema: {type: string}}
     get:
-      summary: The model raycast from the last camera
+      summary: The model raycast from the last camera. While the scan is open (or its job runs) and fused live, the live preview at half the frames' size, refreshed a few times a second at most and cached between refreshes
       responses:
-        '200': {description: PNG, content: {image/png: {}}}
-        '409': {$ref: '#/components/responses/Error'}
+        '200':
+          description: PNG
+          headers:
+            ETag: {description: the image's entity tag, schema: {type: string}}
+            Cache-Control: {description: no-cache (revalidate with If-None-Match), schema: {type: string}}
+          content: {image/png: {}}
+        '304': {description: Unchanged since the ETag in If-None-Match}
+        '409': {description: 'Not done, and no live preview yet (code not_done)', content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
   /v1/meshes:
     post:
       summary: Queue an enhancement job on an uploaded mesh
@@ -366,12 +373,35 @@ components:
         frames: {type: integer}
         attempts: {type: integer, description: times a worker started the job (a crash retries it, at most --max-attempts)}
         error: {type: string}
-        stats: {type: object, description: 'the reconstruction statistics (stats.json of fusion reconstruct); with options.enhance on a coloured mesh, stats.enhance.histograms holds the 256-bin intensity histograms {bins, before, after}'}
+        stats: {type: object, description: 'the reconstruction statistics (stats.json of fusion reconstruct); with options.enhance on a coloured mesh, stats.enhance.histograms holds the 256-bin intensity histograms {bins, before, after}; stats.live {fused_live, frames_read_live, frames_read_by_job} says how much was fused while the scan uploaded'}
+        streaming: {type: boolean, description: a frame stream holds the scan now}
+        live: {$ref: '#/components/schemas/LiveFusion'}
         intrinsics: {type: object}
         depth_scale: {type: number}
         options: {type: object}
         created: {type: string, format: date-time}
         updated: {type: string, format: date-time}
+    LiveFusion:
+      type: object
+      nullable: true
+      description: 'The live fusion of an open scan (null when it has none: fusion off, the scan over, or before the daemon first polled it). Frames are fused only once stored and acknowledged; after a restart the state is rebuilt from the stored frames.'
+      properties:
+        state: {type: string, enum: [waiting, fusing, up to date, stopped], description: 'waiting: no slot or GPU memory free yet (see waiting_for); stopped: fusion failed (error), the job redoes it after finish'}
+        frames_received: {type: integer}
+        frames_read: {type: integer, description: frames taken from the store (fused, lost, corrupt)}
+        frames_fused: {type: integer}
+        frames_lost: {type: integer, description: frames tracking lost}
+        frames_corrupt: {type: integer}
+        frames_waiting: {type: integer, description: received but not read yet}
+        lag_s: {type: number, description: how long the oldest waiting frame has waited (0 when none waits)}
+        last_frame_lag_s: {type: number, description: from the last fused frame being stored (within the daemon's poll interval) to its fusion}
+        tracking: {type: string, description: the last frame's outcome (fused, or why tracking lost it)}
+        last_inlier_fraction: {type: number}
+        fusion_s: {type: number, description: GPU thread time spent on the scan so far}
+        preview: {type: boolean, description: a live preview is available}
+        path: {type: array, items: {type: array, items: {type: number}}, description: camera positions so far (world x y z), at most 512 (evenly thinned)}
+        waiting_for: {type: string}
+        error: {type: string}
     MeshJob:
       type: object
       properties:

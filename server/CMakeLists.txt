@@ -34,7 +34,7 @@ set_target_properties(fusion PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINAR
 
 # server/store, server/daemon, server/http: the fusiond service (store -> jobs -> API -> sockets).
 add_library(fusion_service STATIC store/files.cpp store/store.cpp store/recovery.cpp daemon/spec.cpp
-                                  daemon/jobs.cpp daemon/metrics.cpp daemon/live_scans.cpp http/api.cpp
+                                  daemon/jobs.cpp daemon/live_fusion.cpp daemon/metrics.cpp daemon/live_scans.cpp http/api.cpp
                                   http/api_records.cpp http/api_util.cpp http/errors.cpp
                                   http/stream.cpp http/auth.cpp http/static_files.cpp)
 target_link_libraries(fusion_service PUBLIC fusion_pipeline fusion_ingest fusion_mesh

@@ -36,6 +36,12 @@ const char* kUsage =
     "  --data DIR             the store: database, frames, outputs (default ./fusiond-data;\n"
     "                         created if missing)\n"
     "  --workers N            jobs run at once, sharing the GPU (default 1)\n"
+    "  --live-fusion on|off   fuse open scans while their frames arrive, with a live preview\n"
+    "                         (default on); off: a scan is fused after finish\n"
+    "  --fusion-workers N     GPU threads fusing open scans, taking turns (default 1)\n"
+    "  --live-scans N         open scans fused at once; more wait for a slot (default 4)\n"
+    "  --live-gpu-memory-mb N  GPU memory for all open scans' volumes together; each takes its\n"
+    "                         max_gpu_memory_mb or N / --live-scans (default: half the device's)\n"
     "  --max-connections N    connections open at once, each served on its own thread; more\n"
     "                         get 503 (default 512)\n"
     "  --http-threads N       the same as --max-connections (older name)\n"
@@ -87,6 +93,7 @@ struct Config {
   std::string listen = "127.0.0.1:8080";
   std::string data = "fusiond-data";
   int workers = 1;
+  daemon::LiveFusionOptions live;
   int max_connections = 512;
   int max_body_memory_mb = 1024;
   int header_timeout = 10;
@@ -126,6 +133,16 @@ void apply(Config& c, const std::string& name, const std::string& value) {
     c.data = value;
   else if (name == "workers")
     c.workers = to_int(name, value, 1, 64);
+  else if (name == "live-fusion") {
+    if (value != "on" && value != "off")
+      throw std::invalid_argument("--live-fusion: '" + value + "' is not on or off");
+    c.live.enabled = value == "on";
+  } else if (name == "fusion-workers")
+    c.live.workers = to_int(name, value, 1, 16);
+  else if (name == "live-scans")
+    c.live.max_sessions = to_int(name, value, 1, 256);
+  else if (name == "live-gpu-memory-mb")
+    c.live.gpu_memory_mb = static_cast<std::uint64_t>(to_int(name, value, 1, 1 << 24));
   else if (name == "max-connections" || name == "http-threads")
     c.max_connections = to_int(name, value, 2, 16384);
   else if (name == "max-body-memory-mb")
@@ -296,7 +313,7 @@ int run(int argc, char** argv) {
   }
 
   daemon::Metrics metrics;
-  daemon::Workers workers(store, ctx, ctx_error, metrics, c.workers);
+  daemon::Workers workers(store, ctx, ctx_error, metrics, c.workers, c.live);
   std::unique_ptr<daemon::LiveScans> live =
       c.kinect_replay.empty() ? daemon::LiveScans::libusb(store, &workers)
                               : daemon::LiveScans::replay(store, &workers, c.kinect_replay);

@@ -99,8 +99,16 @@ add_test(NAME cli.fusiond COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/fusiond_cli.sh
 add_executable(dashboard_tests server/dashboard_test.cpp)
 target_link_libraries(dashboard_tests PRIVATE fusion_http fusion_test_support fusion_synthetic
                                               GTest::gtest_main)
-target_compile_definitions(dashboard_tests PRIVATE FUSION_WEB_DIR="${PROJECT_SOURCE_DIR}/server/web")
+target_compile_definitions(dashboard_tests PRIVATE FUSION_WEB_DIR="${PROJECT_SOURCE_DIR}/server/web"
+                                                   FUSION_TEST_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 gtest_discover_tests(dashboard_tests PROPERTIES ENVIRONMENT "FUSION_VK_VALIDATION=1"
+                     DISCOVERY_MODE PRE_TEST)
+
+# Live fusion of open scans: fused before finish, previews, restart, cancel, several at once.
+add_executable(live_fusion_tests server/live_fusion_test.cpp)
+target_link_libraries(live_fusion_tests PRIVATE fusion_http fusion_test_support fusion_synthetic
+                                                GTest::gtest_main)
+gtest_discover_tests(live_fusion_tests PROPERTIES ENVIRONMENT "FUSION_VK_VALIDATION=1"
                      DISCOVERY_MODE PRE_TEST)
 
 # Live Kinect scans through the API, a replayed synthetic capture standing in for the camera.

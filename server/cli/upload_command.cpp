@@ -3,7 +3,10 @@
 #include <httplib.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <chrono>
+#include <condition_variable>
+#include <mutex>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
@@ -31,7 +34,8 @@ namespace sw = http::stream_writer;
 const char* kUsage =
     "usage: fusion upload DATASET|FILE.kcap --server URL [options]\n"
     "Streams a TUM RGB-D or 7-Scenes folder or a .kcap capture to fusiond as a new scan\n"
-    "(proto/frame-stream.md), finishes it, follows the job and downloads the mesh.\n"
+    "(proto/frame-stream.md), finishes it, follows the job and downloads the mesh. While it\n"
+    "streams, the progress line shows what the server has fused of it so far and the lag.\n"
     "  --server URL            fusiond's address, e.g. http://127.0.0.1:8080 (required)\n"
     "  --token T               bearer token (a write token); default $FUSIOND_TOKEN\n"
     "  -o, --output FILE       where the mesh goes (default NAME.ply; the extension picks\n"
@@ -44,7 +48,11 @@ const char* kUsage =
     "  --max-frames N          upload the first N frames only\n"
     "  --no-enhance            no enhanced variant (default: subdivide 1, isotropic smoothing,\n"
     "                          global equalization), download the raw mesh\n"
+    "  --rate HZ               send at most HZ frames per second, as a camera would (default:\n"
+    "                          as fast as the connection takes them)\n"
     "  --timeout S             give up waiting for the job after S seconds (default: no limit)\n"
+    "On success it prints a JSON summary: id, frames, output, bytes, stream_s, fused_at_finish,\n"
+    "finish_to_done_s and the job's live statistics.\n"
     "Exit status 0 when the mesh was written, 1 when the scan failed or the server went away,\n"
     "2 for bad arguments.\n";
 
@@ -92,6 +100,61 @@ class Progress {
   int printed_ = 0;
 };
 
+// The server's live figures of the scan (frames fused, lag), polled on a connection of its own
+// every half second while frames stream, for the progress line.
+class LiveWatch {
+ public:
+  LiveWatch(const std::string& server, const std::string& token, const std::string& id)
+      : client_(server) {
+    client_.set_connection_timeout(2, 0);
+    client_.set_read_timeout(5, 0);
+    if (!token.empty()) client_.set_bearer_token_auth(token.c_str());
+    thread_ = std::thread([this, id] {
+      while (!stop_) {
+        if (auto g = client_.Get(("/v1/scans/" + id).c_str()); g && g->status == 200) {
+          const json j = json::parse(g->body, nullptr, false);
+          if (j.is_object() && j.contains("live") && j["live"].is_object()) {
+            std::lock_guard lock(mutex_);
+            fused_ = j["live"].value("frames_fused", 0);
+            lag_s_ = j["live"].value("lag_s", 0.0);
+            live_ = true;
+          }
+        }
+        std::unique_lock lock(mutex_);
+        wake_.wait_for(lock, std::chrono::milliseconds(500), [this] { return stop_.load(); });
+      }
+    });
+  }
+  ~LiveWatch() { stop(); }
+  void stop() {
+    stop_ = true;
+    wake_.notify_all();
+    if (thread_.joinable()) thread_.join();
+  }
+  // ", F fused, lag L s" once the server reports live fusion; empty before.
+  std::string figures() {
+    std::lock_guard lock(mutex_);
+    if (!live_) return "";
+    char text[64];
+    std::snprintf(text, sizeof text, ", %ld fused, lag %.1f s", fused_, lag_s_);
+    return text;
+  }
+  long fused() {
+    std::lock_guard lock(mutex_);
+    return fused_;
+  }
+
+ private:
+  httplib::Client client_;
+  std::thread thread_;
+  std::atomic<bool> stop_{false};
+  std::mutex mutex_;
+  std::condition_variable wake_;
+  bool live_ = false;
+  long fused_ = 0;
+  double lag_s_ = 0;
+};
+
 std::string mesh_format(const fs::path& out) {
   std::string ext = out.extension().string();
   if (!ext.empty()) ext.erase(0, 1);
@@ -105,7 +168,7 @@ std::string mesh_format(const fs::path& out) {
 int upload(int argc, char** argv) {
   std::string source_path, server, token, name, depth_encoding = "png", poses = "icp";
   fs::path output;
-  std::optional<double> voxel, volume, timeout_s;
+  std::optional<double> voxel, volume, timeout_s, rate_hz;
   ingest::DatasetOptions dopt;
   bool enhance = true;
   for (int i = 2; i < argc; ++i) {
@@ -145,6 +208,10 @@ int upload(int argc, char** argv) {
       dopt.max_frames = static_cast<std::size_t>(n);
     } else if (a == "--no-enhance") {
       enhance = false;
+    } else if (a == "--rate") {
+      rate_hz = parse_double(a, value());
+      if (!(*rate_hz > 0 && *rate_hz <= 1000))
+        throw std::invalid_argument("--rate: frames per second must be in (0, 1000]");
     } else if (a == "--timeout") {
       timeout_s = parse_double(a, value());
     } else if (!a.empty() && a[0] == '-') {
@@ -207,6 +274,8 @@ int upload(int argc, char** argv) {
   const std::size_t total = source->size();
   std::size_t stored = 0;
   Progress upload("upload");
+  LiveWatch watch(server, token, id);
+  const auto stream_start = std::chrono::steady_clock::now();
   // After a break: the scan's frame count once the server has noticed the break and committed
   // what it received (it holds the scan's stream claim until then, which takes up to its
   // --read-timeout when the connection is half open).
@@ -242,6 +311,10 @@ int upload(int argc, char** argv) {
           std::string bytes;
           if (offset == 0) bytes = sw::preamble();
           if (next < total) {
+            if (rate_hz)  // as a camera would: frame i at i / rate after the start
+              std::this_thread::sleep_until(
+                  stream_start + std::chrono::microseconds(
+                                     static_cast<std::int64_t>(1e6 * double(next) / *rate_hz)));
             const proto::Frame f = next == 0 ? first : source->frame(next);
             const std::string depth = depth_encoding == "raw"
                                           ? sw::raw_depth(f.depth)
@@ -252,7 +325,8 @@ int upload(int argc, char** argv) {
                                f.timestamp, poses == "given" ? f.T_world_camera : std::nullopt);
             ++next;
             upload.update(static_cast<double>(next) / total,
-                          std::to_string(next) + "/" + std::to_string(total) + " frames");
+                          std::to_string(next) + "/" + std::to_string(total) + " sent" +
+                              watch.figures());
             return sink.write(bytes.data(), bytes.size());
           }
           bytes += sw::end();
@@ -301,6 +375,8 @@ int upload(int argc, char** argv) {
               << " frames, resuming\n";
   }
   upload.done();
+  const long fused_at_finish = watch.fused();
+  watch.stop();
   if (stored != total)
     fail("the server holds " + std::to_string(stored) + " frames, " + std::to_string(total) +
          " were sent");
@@ -311,6 +387,7 @@ int upload(int argc, char** argv) {
   if (r->status != 202) fail("finishing the scan: " + server_error(r));
   Progress job("reconstruct");
   const auto t0 = std::chrono::steady_clock::now();
+  const double stream_s = std::chrono::duration<double>(t0 - stream_start).count();
   json status;
   int misses = 0;
   for (;;) {
@@ -335,6 +412,8 @@ int upload(int argc, char** argv) {
   }
   job.update(1, "done");
   job.done();
+  const double finish_to_done_s = std::chrono::duration<double>(
+                                      std::chrono::steady_clock::now() - t0).count();
 
   // 4. The mesh.
   const std::string query = "?format=" + format + (enhance ? "&variant=enhanced" : "&variant=raw");
@@ -346,8 +425,14 @@ int upload(int argc, char** argv) {
     out.write(m->body.data(), static_cast<std::streamsize>(m->body.size()));
     if (!out) fail(output.string() + ": cannot be written");
   }
-  json summary = {
-      {"id", id}, {"frames", stored}, {"output", output.string()}, {"bytes", m->body.size()}};
+  json summary = {{"id", id},
+                  {"frames", stored},
+                  {"output", output.string()},
+                  {"bytes", m->body.size()},
+                  {"stream_s", stream_s},
+                  {"fused_at_finish", fused_at_finish},
+                  {"finish_to_done_s", finish_to_done_s},
+                  {"live", status.value("stats", json::object()).value("live", json())}};
   std::cout << summary.dump() << "\n";
   return 0;
 }

@@ -7,6 +7,7 @@
 #include "server/daemon/spec.hpp"
 #include "server/ingest/image.hpp"
 #include "server/pipeline/enhance.hpp"
+#include "server/pipeline/fusion.hpp"
 #include "server/pipeline/reconstruct.hpp"
 #include "server/pipeline/trajectory.hpp"
 
@@ -77,13 +78,25 @@ proto::Frame StoreFrameSource::frame(std::size_t i) const {
   return f;
 }
 
+std::string corrupt_frame_note(const store::FrameRecord& frame, const std::string& what) {
+  const std::string dir = frame.depth_file.parent_path().string() + "/";
+  std::string message = what;
+  for (auto at = message.find(dir); at != std::string::npos; at = message.find(dir))
+    message.erase(at, dir.size());
+  return "frame " + std::to_string(frame.index) + ": " + message;
+}
+
 Workers::Workers(store::Store& store, std::shared_ptr<gpu::Context> context,
-                 std::string context_error, Metrics& metrics, int threads)
+                 std::string context_error, Metrics& metrics, int threads,
+                 LiveFusionOptions live)
     : store_(store),
       context_(std::move(context)),
       context_error_(std::move(context_error)),
       metrics_(metrics),
-      threads_(threads) {}
+      threads_(threads) {
+  if (context_ && live.enabled)
+    live_ = std::make_unique<LiveFusion>(store_, context_, metrics_, live);
+}
 
 Workers::~Workers() {
   stop();
@@ -94,6 +107,7 @@ void Workers::start() {
   stopping_ = false;
   interrupt_ = false;
   for (int i = 0; i < threads_; ++i) pool_.emplace_back([this] { loop(); });
+  if (live_) live_->start();
 }
 
 void Workers::stop() {
@@ -105,10 +119,12 @@ void Workers::stop() {
   wake_.notify_all();
   for (auto& t : pool_) t.join();
   pool_.clear();
+  if (live_) live_->stop();
 }
 
 void Workers::notify() {
   wake_.notify_one();
+  if (live_) live_->notify();
 }
 
 void Workers::loop() {
@@ -168,29 +184,33 @@ void Workers::run_scan(const store::Record& record) {
   const ScanSpec spec = parse_scan_spec(record.spec);
   if (!context_) throw std::runtime_error("no Vulkan device for reconstruction: " + context_error_);
   const std::string& id = record.id;
+  // The fusion of the frames so far, when the scan was fused live while it uploaded; else a
+  // new one. Either way only the frames not yet read are fused here.
+  std::optional<LiveFusion::Taken> live = live_ ? live_->take(id) : std::nullopt;
+  std::vector<store::FrameRecord> frames = store_.frames(id);
+  std::size_t from = 0;
+  if (live) {
+    from = live->next_frame;
+    if (from > frames.size()) live.reset(), from = 0;  // cannot be: start over
+  }
   // A stored frame that no longer decodes (a bad disk, a truncated file) is skipped with a
   // warning, as a capture skips frames with lost packets: one bad frame must not lose the scan.
-  std::vector<store::FrameRecord> frames = store_.frames(id);
-  std::vector<std::string> corrupt;
+  std::vector<std::string> corrupt = live ? std::move(live->corrupt) : std::vector<std::string>{};
   {
     StoreFrameSource all(frames, spec.intrinsics, spec.depth_scale, id);
     std::vector<store::FrameRecord> good;
-    for (std::size_t i = 0; i < frames.size(); ++i) {
+    for (std::size_t i = from; i < frames.size(); ++i) {
       try {
         (void)all.frame(i);
         good.push_back(frames[i]);
       } catch (const std::runtime_error& e) {  // ImageError, DatasetError, unreadable file
-        const std::string what = e.what();
-        const std::string dir = frames[i].depth_file.parent_path().string() + "/";
-        std::string message = what;  // without the server's paths
-        for (auto at = message.find(dir); at != std::string::npos; at = message.find(dir))
-          message.erase(at, dir.size());
-        corrupt.push_back("frame " + std::to_string(frames[i].index) + ": " + message);
+        corrupt.push_back(corrupt_frame_note(frames[i], e.what()));
         std::cerr << "fusiond: scan " << id << ": frame " << frames[i].index
-                  << " skipped as corrupt: " << what << "\n";
+                  << " skipped as corrupt: " << e.what() << "\n";
       }
     }
-    if (good.empty() && !corrupt.empty())
+    const std::size_t fused_before = live ? live->frames.total : 0;
+    if (good.empty() && fused_before == 0 && !corrupt.empty())
       throw std::runtime_error("every one of the scan's " + std::to_string(frames.size()) +
                                " stored frames is corrupt (first: " + corrupt.front() + ")");
     frames = std::move(good);
@@ -214,9 +234,22 @@ void Workers::run_scan(const store::Record& record) {
     }
   };
   auto t = Clock::now();
-  pipeline::ReconstructResult result =
-      pipeline::reconstruct(context_, source, spec.reconstruct, progress);
+  pipeline::validate(spec.reconstruct);
+  std::unique_ptr<pipeline::Fusion> fusion =
+      live ? std::move(live->fusion)
+           : std::make_unique<pipeline::Fusion>(context_, spec.intrinsics, spec.reconstruct);
+  pipeline::FusedFrames run = live ? std::move(live->frames) : pipeline::FusedFrames{};
+  if (!live) run.name = source.name();
+  pipeline::fuse_frames(*fusion, source, run, progress);
+  if (source.size() == 0) store_.set_progress(id, "meshing", 0.8);
+  check();
+  pipeline::ReconstructResult result = pipeline::conclude(context_, *fusion, run);
+  fusion.reset();  // its GPU memory, before enhancement takes more
   metrics_.stage("reconstruct", seconds_since(t));
+  // How much of the work was done while the scan uploaded.
+  result.stats["live"] = {{"fused_live", live.has_value()},
+                          {"frames_read_live", from},
+                          {"frames_read_by_job", source.size()}};
 
   const fs::path out = store_.output_dir(store::Kind::Scan, id);
   fs::create_directories(out);

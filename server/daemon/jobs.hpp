@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "gpu/vk/context.hpp"
+#include "server/daemon/live_fusion.hpp"
 #include "server/daemon/metrics.hpp"
 #include "server/ingest/frame_source.hpp"
 #include "server/store/store.hpp"
@@ -40,6 +41,9 @@ class StoreFrameSource : public ingest::FrameSource {
   std::string name_;
 };
 
+/// "frame N: why" for a stored frame that does not decode, without the server's paths.
+std::string corrupt_frame_note(const store::FrameRecord& frame, const std::string& what);
+
 /// File names of a finished scan's outputs in Store::output_dir.
 inline constexpr const char* kRawMesh = "mesh-raw.ply";
 inline constexpr const char* kEnhancedMesh = "mesh-enhanced.ply";
@@ -50,9 +54,11 @@ inline constexpr const char* kMeshOutput = "mesh.ply";             // a mesh job
 
 class Workers {
  public:
-  /// `context` may be null (no GPU: scan jobs fail saying why, `context_error`).
+  /// `context` may be null (no GPU: scan jobs fail saying why, `context_error`). With a context
+  /// and `live.enabled`, open scans are fused as their frames arrive (live_fusion.hpp) and a
+  /// scan's job takes its fusion over.
   Workers(store::Store& store, std::shared_ptr<gpu::Context> context, std::string context_error,
-          Metrics& metrics, int threads);
+          Metrics& metrics, int threads, LiveFusionOptions live = {});
   ~Workers();
   Workers(const Workers&) = delete;
   Workers& operator=(const Workers&) = delete;
@@ -65,6 +71,8 @@ class Workers {
   void notify();
   /// Jobs running right now.
   int busy() const { return busy_.load(); }
+  /// The live fusion of open scans; null without a GPU or when disabled.
+  LiveFusion* live() const { return live_.get(); }
 
  private:
   void loop();
@@ -83,6 +91,7 @@ class Workers {
   bool stopping_ = false;
   std::atomic<bool> interrupt_{false};
   std::atomic<int> busy_{0};
+  std::unique_ptr<LiveFusion> live_;
 };
 
 }  // namespace fusion::daemon

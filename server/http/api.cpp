@@ -76,7 +76,11 @@ Response Api::route(const Request& r) {
         // last commit, so the count read next is final.
         const bool is_streaming = kind == store::Kind::Scan && streaming(id);
         json j = record_json(store_.get(kind, id));
-        if (kind == store::Kind::Scan) j["streaming"] = is_streaming;
+        if (kind == store::Kind::Scan) {
+          j["streaming"] = is_streaming;
+          daemon::LiveFusion* live = workers_ ? workers_->live() : nullptr;
+          j["live"] = live ? live->status(id) : nullptr;
+        }
         return json_response(200, j);
       }
       if (m == "DELETE") return remove(kind, id);
@@ -167,6 +171,13 @@ Response Api::metrics() {
     << "fusiond_store_checkpoints " << store_.checkpoints() << "\n";
   o << "# HELP fusiond_workers_busy Jobs running now.\n# TYPE fusiond_workers_busy gauge\n"
     << "fusiond_workers_busy " << (workers_ ? workers_->busy() : 0) << "\n";
+  if (daemon::LiveFusion* live = workers_ ? workers_->live() : nullptr)
+    o << "# HELP fusiond_live_sessions Open scans being fused as they upload.\n"
+         "# TYPE fusiond_live_sessions gauge\n"
+      << "fusiond_live_sessions " << live->sessions() << "\n"
+      << "# HELP fusiond_live_reserved_bytes GPU memory reserved by live fusion sessions.\n"
+         "# TYPE fusiond_live_reserved_bytes gauge\n"
+      << "fusiond_live_reserved_bytes " << live->reserved_bytes() << "\n";
   o << "# HELP fusiond_device_info The Vulkan device jobs run on.\n"
        "# TYPE fusiond_device_info gauge\n";
   if (context_)

@@ -111,11 +111,15 @@ Response Api::retry(store::Kind kind, const std::string& id) {
 }
 
 Response Api::cancel(store::Kind kind, const std::string& id) {
-  return json_response(200, record_json(store_.cancel(kind, id)));
+  Response resp = json_response(200, record_json(store_.cancel(kind, id)));
+  if (kind == store::Kind::Scan && workers_ && workers_->live())
+    workers_->live()->forget(id);  // its GPU memory now, not at the next poll
+  return resp;
 }
 
 Response Api::remove(store::Kind kind, const std::string& id) {
   store_.remove(kind, id);
+  if (kind == store::Kind::Scan && workers_ && workers_->live()) workers_->live()->forget(id);
   Response r;
   r.status = 204;
   r.content_type.clear();
@@ -167,6 +171,15 @@ Response Api::get_mesh(store::Kind kind, const std::string& id, const Request& r
 
 Response Api::get_trajectory(const std::string& id) {
   store::Record rec = store_.get(store::Kind::Scan, id);
+  if (rec.state != store::kDone)
+    if (daemon::LiveFusion* live = workers_ ? workers_->live() : nullptr)
+      if (auto text = live->trajectory(id)) {
+        Response resp;
+        resp.content_type = "text/plain; charset=utf-8";
+        resp.body = std::move(*text);
+        resp.headers.emplace_back("Cache-Control", "no-cache");
+        return resp;
+      }
   require_done(rec);
   return file_response(store_.output_dir(store::Kind::Scan, id) / daemon::kTrajectory,
                        "text/plain; charset=utf-8", "");
@@ -178,11 +191,35 @@ Response Api::get_preview(const std::string& id, const Request& r) {
   if (which && *which != "normals" && *which != "color")
     bad_request("invalid_parameter", "kind: '" + *which + "' is not normals or color");
   store::Record rec = store_.get(store::Kind::Scan, id);
-  require_done(rec);
   const bool color = which && *which == "color";
-  return file_response(
-      store_.output_dir(store::Kind::Scan, id) / (color ? daemon::kPreviewColor : daemon::kPreview),
-      "image/png", "");
+  // While the scan is open (or its job runs), the live preview; once done, the job's.
+  std::optional<daemon::LivePreview> image;
+  if (rec.state != store::kDone)
+    if (daemon::LiveFusion* live = workers_ ? workers_->live() : nullptr)
+      image = live->preview(id, color);
+  if (!image) {
+    if (rec.state == store::kReceiving || rec.state == store::kQueued ||
+        rec.state == store::kRunning)
+      throw ApiError(409, "not_done",
+                     "scan " + id + " is " + rec.state +
+                         " and has no live preview yet (it shows once a frame is fused)");
+    require_done(rec);
+    const fs::path file = store_.output_dir(store::Kind::Scan, id) /
+                          (color ? daemon::kPreviewColor : daemon::kPreview);
+    image = daemon::LivePreview{store::read_file(file), {}};
+    image->etag = daemon::entity_tag(image->png);
+  }
+  Response resp;
+  resp.headers.emplace_back("ETag", image->etag);
+  resp.headers.emplace_back("Cache-Control", "no-cache");
+  if (etag_matches(r.header("if-none-match"), image->etag)) {
+    resp.status = 304;
+    resp.content_type.clear();
+    return resp;
+  }
+  resp.content_type = "image/png";
+  resp.body = std::move(image->png);
+  return resp;
 }
 
 Response Api::create_mesh_job(const Request& r) {

@@ -201,6 +201,23 @@ Response file_response(const fs::path& path, const std::string& content_type,
   return r;
 }
 
+bool etag_matches(const std::string& if_none_match, const std::string& etag) {
+  // "*", or a comma-separated list of tags, weak ones (W/"...") compared weakly (RFC 9110 13.1.2).
+  std::size_t at = 0;
+  while (at < if_none_match.size()) {
+    std::size_t end = if_none_match.find(',', at);
+    if (end == std::string::npos) end = if_none_match.size();
+    std::string tag = if_none_match.substr(at, end - at);
+    const auto first = tag.find_first_not_of(" \t");
+    const auto last = tag.find_last_not_of(" \t");
+    tag = first == std::string::npos ? "" : tag.substr(first, last - first + 1);
+    if (tag.rfind("W/", 0) == 0) tag.erase(0, 2);
+    if (tag == "*" || tag == etag) return true;
+    at = end + 1;
+  }
+  return false;
+}
+
 // A record must be done before its outputs exist.
 void require_done(const store::Record& r) {
   if (r.state != store::kDone) {

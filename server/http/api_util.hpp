@@ -31,6 +31,8 @@ std::string media_type(mesh::Format f);
 mesh::Format parse_format(const std::optional<std::string>& name);
 Response file_response(const std::filesystem::path& path, const std::string& content_type,
                        const std::string& download_name);
+/// Whether an If-None-Match header's value names `etag` (or is "*").
+bool etag_matches(const std::string& if_none_match, const std::string& etag);
 /// 409 not_done unless the record is done.
 void require_done(const store::Record& r);
 std::vector<std::string> split_path(const std::string& path);

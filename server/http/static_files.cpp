@@ -71,6 +71,9 @@ std::optional<Response> serve_static(const fs::path& web_root, const std::string
   if (parts.empty()) {
     parts.push_back("index.html");
   } else if (parts[0] == "vendor") {
+    // The dashboard's runtime packages only (three.js); the test tools beside them are not
+    // served.
+    if (parts.size() < 2 || parts[1] != "three") return std::nullopt;
     root = web_root / "node_modules";
     first = 1;
   } else if (parts[0] == "node_modules" || parts[0] == "package.json" ||

@@ -1,7 +1,9 @@
 #include "server/pipeline/fusion.hpp"
 
 #include <chrono>
+#include <algorithm>
 #include <cmath>
+#include <stdexcept>
 
 #include "gpu/fusion/hashed_volume.hpp"
 #include "gpu/fusion/tsdf_volume.hpp"
@@ -114,9 +116,24 @@ proto::MeshArrays Fusion::mesh() {
   return volume_ ? volume_->extract_mesh() : proto::MeshArrays{};
 }
 
-bool Fusion::preview(const proto::Pose& pose, ingest::Image8& shaded, ingest::Image8& color) {
+bool Fusion::preview(const proto::Pose& pose, ingest::Image8& shaded, ingest::Image8& color,
+                     int downscale) {
   if (!volume_) return false;
-  if (!preview_maps_) preview_maps_.emplace(ctx_, intrinsics_);
+  if (downscale < 1) throw std::invalid_argument("preview: downscale must be at least 1");
+  if (!preview_maps_ || preview_downscale_ != downscale) {
+    // The same camera at 1/downscale of the resolution: pixel centres map onto pixel centres.
+    proto::Intrinsics k = intrinsics_;
+    const auto d = static_cast<std::uint32_t>(downscale);
+    k.width = std::max(1u, k.width / d);
+    k.height = std::max(1u, k.height / d);
+    k.fx /= float(d);
+    k.fy /= float(d);
+    k.cx = (k.cx + 0.5f) / float(d) - 0.5f;
+    k.cy = (k.cy + 0.5f) / float(d) - 0.5f;
+    preview_maps_.reset();
+    preview_maps_.emplace(ctx_, k);
+    preview_downscale_ = downscale;
+  }
   volume_->raycast(pose, *preview_maps_, options_.min_depth_m, options_.max_depth_m + 1.0f);
   render_previews(*preview_maps_, pose, shaded, color);
   return true;

@@ -118,29 +118,41 @@ ReconstructResult reconstruct(const std::shared_ptr<gpu::Context>& ctx,
                               const ingest::FrameSource& source, const ReconstructOptions& options,
                               const Progress& progress) {
   validate(options);
-  const auto t_start = Clock::now();
-  const std::size_t total =
-      options.max_frames ? std::min(options.max_frames, source.size()) : source.size();
-  if (total == 0) throw std::invalid_argument(source.name() + ": the dataset has no frames");
-  const proto::Intrinsics& k = source.intrinsics();
-  const bool icp = options.poses == ReconstructOptions::Poses::Icp;
+  FusedFrames run;
+  run.started = Clock::now();
+  run.name = source.name();
+  if (source.size() == 0) throw std::invalid_argument(source.name() + ": the dataset has no frames");
+  Fusion fusion(ctx, source.intrinsics(), options);
+  fuse_frames(fusion, source, run, progress);
+  run.warnings = source.warnings();
+  return conclude(ctx, fusion, run);
+}
 
-  Fusion fusion(ctx, k, options);
-  ReconstructResult result;
-  double decode_ms = 0;
-  std::vector<StampedPose> truth;
-  for (std::size_t i = 0; i < total; ++i) {
+void fuse_frames(Fusion& fusion, const ingest::FrameSource& source, FusedFrames& run,
+                 const Progress& progress) {
+  const std::size_t limit = fusion.options().max_frames;
+  std::size_t n = source.size();
+  if (limit) n = std::min(n, limit > run.total ? limit - run.total : 0);
+  for (std::size_t i = 0; i < n; ++i) {
     auto t0 = Clock::now();
     proto::Frame f = source.frame(i);
-    decode_ms += ms_since(t0);
-    if (f.T_world_camera) truth.push_back({f.timestamp, *f.T_world_camera});
+    run.decode_ms += ms_since(t0);
+    if (f.T_world_camera) run.truth.push_back({f.timestamp, *f.T_world_camera});
     fusion.add_frame(f);
-    if (progress) progress(i + 1, total);
+    ++run.total;
+    if (progress) progress(i + 1, n);
   }
+}
+
+ReconstructResult conclude(const std::shared_ptr<gpu::Context>& ctx, Fusion& fusion,
+                           const FusedFrames& run) {
   if (!fusion.has_model())
-    throw std::invalid_argument(source.name() +
+    throw std::invalid_argument(run.name +
                                 ": no frame has a pose; --poses given needs them (TUM "
                                 "groundtruth.txt or 7-Scenes frame-*.pose.txt)");
+  const proto::Intrinsics& k = fusion.intrinsics();
+  const bool icp = fusion.options().poses == ReconstructOptions::Poses::Icp;
+  ReconstructResult result;
   result.trajectory = fusion.trajectory();
 
   auto t2 = Clock::now();
@@ -162,7 +174,7 @@ ReconstructResult reconstruct(const std::shared_ptr<gpu::Context>& ctx,
   if (!result.mesh.faces.empty() && !raw_check.clean())
     result.mesh = mesh::repair(result.mesh, &repair, {.outward = false});
   mesh::CheckReport check = repair.changed() ? mesh::check(result.mesh) : raw_check;
-  result.warnings = source.warnings();
+  result.warnings = run.warnings;
   if (fusion.frames_skipped())
     result.warnings.push_back(std::to_string(fusion.frames_skipped()) +
                               " frames without a pose skipped");
@@ -170,8 +182,8 @@ ReconstructResult reconstruct(const std::shared_ptr<gpu::Context>& ctx,
     result.warnings.push_back(std::to_string(fusion.frames_lost()) +
                               " frames lost by tracking, not fused");
   nlohmann::json ate = nullptr;
-  if (icp && truth.size() >= 3 && result.trajectory.size() >= 3) {
-    AteResult a = absolute_trajectory_error(result.trajectory, truth);
+  if (icp && run.truth.size() >= 3 && result.trajectory.size() >= 3) {
+    AteResult a = absolute_trajectory_error(result.trajectory, run.truth);
     ate = {{"rmse_m", a.rmse_m},
            {"mean_m", a.mean_m},
            {"median_m", a.median_m},
@@ -180,14 +192,14 @@ ReconstructResult reconstruct(const std::shared_ptr<gpu::Context>& ctx,
   }
   nlohmann::json fs = fusion.stats();
   nlohmann::json ms = fs["ms"];
-  ms.update({{"decode", decode_ms},
+  ms.update({{"decode", run.decode_ms},
              {"raycast_gpu", raycast_gpu_ms},
              {"raycast_and_previews_wall", raycast_wall_ms},
              {"marching_cubes_gpu", mc_gpu},
              {"marching_cubes_wall", mc_wall_ms},
-             {"total_wall", ms_since(t_start)}});
-  fs["frames"]["total"] = total;
-  result.stats = {{"dataset", source.name()},
+             {"total_wall", ms_since(run.started)}});
+  fs["frames"]["total"] = run.total;
+  result.stats = {{"dataset", run.name},
                   {"device", ctx->info().name},
                   {"poses", icp ? "icp" : "given"},
                   {"frames", fs["frames"]},

@@ -1,14 +1,20 @@
 // fusiond's dashboard: polls the API every 2 s, lists scans and mesh jobs with their progress,
 // and shows the selected one's previews, intensity histograms, statistics, downloads and a 3D
 // view of its mesh (three.js, GLB through GLTFLoader). State for tests and scripts is mirrored
-// into data-* attributes (data-loaded on previews, data-state on the viewer).
+// into data-* attributes (data-loaded on previews, data-state on the viewer). While a scan is
+// open it is fused live: its panel polls the scan every LIVE_POLL_MS for frames received /
+// fused / lost and the lag, plots the camera path top-down, and refreshes the live preview
+// images when their ETag changes (conditional requests: an unchanged preview is a 304).
 
 const POLL_MS = 2000;
+const LIVE_POLL_MS = 700;
+const OPEN_STATES = new Set(['receiving', 'queued', 'running']);
 const FORMATS = ['ply', 'obj', 'off', 'stl', 'glb'];
 
 let selected = null;  // {kind: 'scans' | 'meshes', id}
 let shownKey = '';    // what the detail pane shows now (kind, id, state, updated)
 let viewerKey = '';   // the mesh the 3D view holds
+let liveTimer = null; // polls the selected open scan
 
 const $ = (sel) => document.querySelector(sel);
 
@@ -152,6 +158,8 @@ function showDetail(rec) {
 
   const previews = $('#previews');
   previews.replaceChildren();
+  stopLive();
+  $('#live').hidden = true;
   if (kind === 'scans' && done) {
     for (const [label, q] of [['normals', ''], ['colour', '?kind=color']]) {
       const img = el('img', {src: withToken(`${base}/preview.png${q}`), alt: `${label} preview`,
@@ -160,6 +168,8 @@ function showDetail(rec) {
       img.addEventListener('error', () => { img.dataset.loaded = 'error'; });
       previews.append(img);
     }
+  } else if (kind === 'scans' && OPEN_STATES.has(rec.state)) {
+    startLive(rec.id);
   } else {
     previews.append(el('span', {class: 'muted', text: kind === 'scans' ? 'Previews appear once the scan is done.' : 'Mesh jobs have no preview images.'}));
   }
@@ -200,6 +210,100 @@ function showDetail(rec) {
     viewerKey = '';
     viewer.replaceChildren(el('span', {class: 'muted', text: 'The mesh appears once the job is done.'}));
   }
+}
+
+// The live panel of an open scan: figures, camera path and previews, polled until it is done.
+function startLive(id) {
+  const base = `/v1/scans/${id}`;
+  const live = $('#live');
+  live.hidden = false;
+  live.dataset.id = id;
+  live.dataset.changes = '0';
+  $('#live-figures').textContent = 'waiting for the first fused frame…';
+  $('#live-path').replaceChildren();
+  const previews = $('#previews');
+  const imgs = [['normals', ''], ['colour', '?kind=color']].map(([label, q]) => {
+    const img = el('img', {alt: `live ${label} preview`, class: 'preview live'});
+    img.dataset.url = `${base}/preview.png${q}`;
+    previews.append(img);
+    return img;
+  });
+  let busy = false;
+  const tick = async () => {
+    if (busy) return;
+    busy = true;
+    try {
+      const rec = await getJson(base);
+      showLive(rec);
+      if (rec.live && rec.live.preview) for (const img of imgs) await refreshPreview(img);
+    } catch (e) {
+      $('#live-figures').textContent = `live: ${e.message}`;
+    } finally {
+      busy = false;
+    }
+  };
+  tick();
+  liveTimer = setInterval(tick, LIVE_POLL_MS);
+}
+
+function stopLive() {
+  if (liveTimer) clearInterval(liveTimer);
+  liveTimer = null;
+}
+
+// Fetches a live preview through the browser's cache (no-cache: revalidated with If-None-Match,
+// a 304 when unchanged) and shows it when its ETag differs from the one shown.
+async function refreshPreview(img) {
+  const r = await fetch(img.dataset.url, {cache: 'no-cache', headers: authHeaders()});
+  if (!r.ok) return;
+  const tag = r.headers.get('ETag') || '';
+  if (tag && tag === img.dataset.etag) return;
+  const blob = await r.blob();
+  const old = img.src;
+  img.src = URL.createObjectURL(blob);
+  if (old.startsWith('blob:')) URL.revokeObjectURL(old);
+  img.dataset.etag = tag;
+  img.addEventListener('load', () => { img.dataset.loaded = String(img.naturalWidth); }, {once: true});
+  if (img.alt.startsWith('live normals')) {
+    const live = $('#live');
+    live.dataset.changes = String(Number(live.dataset.changes) + 1);
+  }
+}
+
+function showLive(rec) {
+  const live = $('#live');
+  const l = rec.live;
+  live.dataset.state = rec.state;
+  if (!l) {
+    $('#live-figures').textContent = rec.state === 'receiving'
+      ? `${rec.frames} frames received; not fused live (fusion is off or busy): fused after finish`
+      : `${rec.state}: ${rec.stage || ''}`;
+    return;
+  }
+  live.dataset.fused = String(l.frames_fused);
+  const pct = Math.round((l.last_inlier_fraction || 0) * 100);
+  $('#live-figures').textContent =
+    `${l.frames_received} received · ${l.frames_fused} fused · ${l.frames_waiting} waiting · ` +
+    `${l.frames_lost} lost · lag ${l.lag_s.toFixed(1)} s · tracking: ${l.tracking}` +
+    (l.last_inlier_fraction ? ` (${pct}% inliers)` : '') +
+    (l.waiting_for ? ` · ${l.waiting_for}` : '') + (l.error ? ` · ${l.error}` : '');
+  drawPath(l.path || []);
+}
+
+// The camera path seen from above (x right, z up the plot), scaled to fit.
+function drawPath(path) {
+  const plot = $('#live-path');
+  plot.replaceChildren();
+  plot.dataset.points = String(path.length);
+  if (!path.length) return;
+  const xs = path.map((p) => p[0]), zs = path.map((p) => p[2]);
+  const [x0, x1, z0, z1] = [Math.min(...xs), Math.max(...xs), Math.min(...zs), Math.max(...zs)];
+  const span = Math.max(x1 - x0, z1 - z0, 0.05);
+  const at = (p) => [10 + 180 * (p[0] - x0) / span, 190 - 180 * (p[2] - z0) / span];
+  const points = path.map((p) => at(p).map((v) => v.toFixed(1)).join(',')).join(' ');
+  plot.append(svg('polyline', {points, class: 'path'}));
+  const [cx, cy] = at(path[path.length - 1]);
+  plot.append(svg('circle', {cx: cx.toFixed(1), cy: cy.toFixed(1), r: '4', class: 'camera'}));
 }
 
 let stopViewer = null;
@@ -293,7 +397,9 @@ async function refresh() {
       let rec = list.find((r) => r.id === selected.id);
       if (!rec) rec = await getJson(`/v1/${selected.kind}/${selected.id}`).catch(() => null);
       if (rec) {
-        const key = `${selected.kind}/${rec.id}/${rec.state}/${rec.updated}`;
+        // An open scan's panel updates itself (startLive); it is redrawn when its state changes.
+        const key = `${selected.kind}/${rec.id}/${rec.state}` +
+                    (OPEN_STATES.has(rec.state) ? '' : `/${rec.updated}`);
         if (key !== shownKey) {
           shownKey = key;
           showDetail(rec);

@@ -39,6 +39,11 @@ target_link_libraries(bench_kinect PRIVATE fusion_kinect_synth fusion_synthetic 
 target_compile_definitions(bench_kinect PRIVATE FUSION_BENCH_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 set_target_properties(bench_kinect PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
 
+add_executable(bench_live live.cpp)
+target_link_libraries(bench_live PRIVATE fusion_http nlohmann_json::nlohmann_json)
+target_compile_definitions(bench_live PRIVATE FUSION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+set_target_properties(bench_live PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
+
 add_executable(bench_ingest ingest.cpp ${PROJECT_SOURCE_DIR}/tests/ingest/test_jpeg.cpp)
 target_link_libraries(bench_ingest PRIVATE fusion_http fusion_synthetic JPEG::JPEG GTest::gtest
                                            nlohmann_json::nlohmann_json)

@@ -59,7 +59,10 @@ int main(int argc, char** argv) {
   auto ctx = gpu::Context::create();
   store::Store store(dir);
   daemon::Metrics metrics;
-  daemon::Workers workers(store, ctx, "", metrics, 1);
+  // Upload speed alone: live fusion (bench_live measures it) would share these two cores.
+  daemon::LiveFusionOptions no_live;
+  no_live.enabled = false;
+  daemon::Workers workers(store, ctx, "", metrics, 1, no_live);
   http::Api api(store, &workers, metrics, ctx, "");
   http::ServerOptions so;
   so.port = 0;

@@ -10,10 +10,13 @@
 #include <unistd.h>
 
 #include <array>
+#include <atomic>
+#include <cstdlib>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
 #include <regex>
+#include <set>
 #include <thread>
 
 #include "server/http/server.hpp"
@@ -90,7 +93,7 @@ TEST_F(StaticFiles, NothingOutsideTheWebRootOrSetupFilesIsServed) {
   for (const std::string path :
        {"/../README.md", "/vendor/../../README.md", "/vendor/../package.json", "/package.json",
         "/package-lock.json", "/node_modules/three/package.json", "/.gitignore", "/%2e%2e/x",
-        "/vendor/", "/vendor", "/a\\..\\b", "/nosuch.html", "/v1/nosuch", "/app.js/"}) {
+        "/vendor/", "/vendor", "/vendor/playwright-core/package.json", "/a\\..\\b", "/nosuch.html", "/v1/nosuch", "/app.js/"}) {
     Response r = api->handle(get(path));
     EXPECT_EQ(r.status, 404) << path << ": " << r.body.substr(0, 200);
     EXPECT_EQ(r.content_type, "application/json") << path;
@@ -255,6 +258,77 @@ TEST_F(DashboardChromium, NeedsATokenThenListsAFinishedScanWithPreviewHistogramA
       << dom.substr(dom.find("id=\"viewer\""), 400);
   EXPECT_EQ(attribute(dom, "id=\"viewer\"", "data-vertices"), std::to_string(vertices));
   std::cout << "3D view: WebGL " << attribute(dom, "id=\"viewer\"", "data-webgl") << "\n";
+}
+
+TEST_F(DashboardChromium, AnOpenScansLivePreviewChangesWhileFramesStream) {
+  if (chromium_binary().empty()) GTEST_SKIP() << "chromium is not installed (setup.sh installs it)";
+  if (!fs::exists(kWeb / "node_modules/playwright-core"))
+    GTEST_SKIP() << "server/web/node_modules is missing: run setup.sh (npm ci)";
+  const fs::path dir = test::fresh_temp_path("dashboard-live");
+  test::LoopbackService fusiond;
+  daemon::LiveFusionOptions live;
+  live.poll_s = 0.05;
+  live.preview_min_interval_s = 0.1;
+  fusiond.open(dir / "data", ctx, live);
+  fusiond.api->set_web_root(kWeb);
+  fusiond.start();
+  httplib::Client& client = *fusiond.client;
+  const auto k = test::small_intrinsics();
+  auto created = client.Post("/v1/scans", test::scan_request(k).dump(), "application/json");
+  ASSERT_EQ(created->status, 201) << created->body;
+  const std::string id = json::parse(created->body)["id"];
+  const auto frames = test::synthetic_scan(16, k);
+  auto post = [&](httplib::Client& c, const test::UploadFrame& f) {
+    httplib::MultipartFormDataItems items = {{"depth", f.depth_png, "d.png", "image/png"},
+                                             {"color", f.color_png, "c.png", "image/png"},
+                                             {"timestamp", std::to_string(f.timestamp), "", ""}};
+    auto r = c.Post(("/v1/scans/" + id + "/frames").c_str(), items);
+    return r && r->status == 202;
+  };
+  ASSERT_TRUE(post(client, frames[0]));
+  // Frames keep arriving, one every 0.4 s, for as long as the page is watched (the camera goes
+  // along its path and back again), however long Chromium takes to start.
+  std::atomic<bool> streaming{true};
+  std::thread uploader([&] {
+    httplib::Client c("127.0.0.1", fusiond.server->port());
+    for (std::size_t n = 1; streaming; ++n) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(400));
+      const std::size_t m = frames.size() - 1, i = n % (2 * m);
+      EXPECT_TRUE(post(c, frames[i <= m ? i : 2 * m - i]));
+    }
+  });
+  const std::string url =
+      "http://127.0.0.1:" + std::to_string(fusiond.server->port()) + "/#scans/" + id;
+  // The page in real time (playwright-core drives Chromium), sampled at each of its polls.
+  const std::string out = capture("timeout 120 node " + std::string(FUSION_TEST_DIR) +
+                                  "/server/dashboard_live.mjs " + kWeb.string() + " '" + url +
+                                  "' 30 2>&1");
+  streaming = false;
+  uploader.join();
+  const json rec = json::parse(client.Get(("/v1/scans/" + id).c_str())->body);
+  fusiond.stop();
+  fs::remove_all(dir);
+
+  std::cout << "the live panel at each poll: " << out << "\n";
+  const json seen = json::parse(out, nullptr, false);
+  ASSERT_TRUE(seen.is_object()) << out;
+  ASSERT_FALSE(seen.contains("error")) << out;
+  ASSERT_GE(seen["polls"].size(), 2u) << out;
+  // Between two polls the preview image was replaced by a newer one (another ETag), more
+  // than once, while the figures and the camera path grew.
+  std::set<std::string> etags;
+  for (const auto& p : seen["polls"])
+    if (!p["etag"].get<std::string>().empty()) etags.insert(p["etag"]);
+  EXPECT_GE(etags.size(), 2u) << out;
+  EXPECT_GE(seen["changes"].get<int>(), 2) << out;
+  const json& last = seen["polls"].back();
+  EXPECT_EQ(last["state"], "receiving") << out;
+  EXPECT_EQ(last["loaded"], std::to_string(k.width / 2)) << out;
+  EXPECT_GE(last["fused"].get<int>(), 2) << out;
+  EXPECT_GT(last["fused"].get<int>(), seen["polls"][0]["fused"].get<int>()) << out;
+  EXPECT_GE(last["points"].get<int>(), 2) << out;
+  EXPECT_NE(last["figures"].get<std::string>().find(" fused · "), std::string::npos) << out;
+  EXPECT_GT(rec["live"]["frames_fused"].get<int>(), 2) << rec.dump();
 }
 
 }  // namespace

@@ -56,6 +56,18 @@ json wait_for(httplib::Client& c, const std::string& path, const std::set<std::s
   return j;
 }
 
+// Polls the scan until live fusion has read `frames` of its frames.
+void wait_for_live(httplib::Client& c, const std::string& id, int frames) {
+  const auto t0 = Clock::now();
+  json j;
+  while (std::chrono::duration<double>(Clock::now() - t0).count() < 120) {
+    j = json::parse(c.Get(("/v1/scans/" + id).c_str())->body);
+    if (j["live"].is_object() && j["live"]["frames_read"] == frames) return;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  ADD_FAILURE() << "live fusion did not read " << frames << " frames: " << j.dump();
+}
+
 void expect_json_error(const httplib::Result& r, int status, const std::string& code) {
   ASSERT_TRUE(r) << httplib::to_string(r.error());
   EXPECT_EQ(r->status, status) << r->body;
@@ -334,9 +346,14 @@ std::string damage(const fs::path& file) {
 TEST_F(HttpTest, OneCorruptStoredFrameIsSkippedWithAWarningAndTheScanEndsDone) {
   constexpr int kFrames = 8;
   const auto frames = test::synthetic_scan(kFrames, k);
+  // Live fusion waits until the frame is damaged, then reads every frame: it skips the corrupt
+  // one, and the job that takes its fusion over reports it.
+  workers->live()->stop();
   const std::string id = create_scan();
   for (int i = 0; i < kFrames; ++i) ASSERT_EQ(post_frame(*client, id, frames[i])->status, 202);
   damage(store->frames(id).at(3).depth_file);
+  workers->live()->start();
+  wait_for_live(*client, id, kFrames);
   ASSERT_EQ(client->Post(("/v1/scans/" + id + "/finish").c_str())->status, 202);
   json done = wait_for(*client, "/v1/scans/" + id, {"done", "failed"}, 120);
   ASSERT_EQ(done["state"], "done") << done.dump();
@@ -346,11 +363,15 @@ TEST_F(HttpTest, OneCorruptStoredFrameIsSkippedWithAWarningAndTheScanEndsDone) {
   const std::string warning = done["stats"]["corrupt_frames"][0];
   EXPECT_EQ(warning.rfind("frame 3: ", 0), 0u) << warning;
   EXPECT_EQ(warning.find(store->data_dir().string()), std::string::npos) << warning;
+  EXPECT_EQ(done["stats"]["live"]["frames_read_live"], kFrames);
 }
 
 TEST_F(HttpTest, AFailedScanRetriedEndsDoneAndOnlyAFailedOneCanBeRetried) {
   constexpr int kFrames = 6;
   const auto frames = test::synthetic_scan(kFrames, k);
+  // Frames fused live before the damage below would stay fused; this test is about the job
+  // finding its stored frames damaged.
+  workers->live()->stop();
   const std::string id = create_scan();
   for (int i = 0; i < kFrames; ++i) ASSERT_EQ(post_frame(*client, id, frames[i])->status, 202);
   expect_json_error(client->Post(("/v1/scans/" + id + "/retry").c_str()), 409, "conflict");

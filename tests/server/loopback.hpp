@@ -25,12 +25,35 @@ class LoopbackService {
   /// The store in `data_dir` (emptied first; stop() removes it), one job worker on `ctx` (not
   /// started yet) and the API over them, for a test to configure (set_web_root, set_live_scans
   /// with `live`) before start().
-  void open(std::filesystem::path data_dir, std::shared_ptr<gpu::Context> ctx) {
+  void open(std::filesystem::path data_dir, std::shared_ptr<gpu::Context> ctx,
+            daemon::LiveFusionOptions live = {}) {
     dir = std::move(data_dir);
     std::filesystem::remove_all(dir);
+    context = ctx;
+    live_options = live;
     store = std::make_unique<store::Store>(dir);
-    workers = std::make_unique<daemon::Workers>(*store, ctx, "", metrics, 1);
+    workers = std::make_unique<daemon::Workers>(*store, ctx, "", metrics, 1, live);
     api = std::make_unique<http::Api>(*store, workers.get(), metrics, std::move(ctx), "");
+  }
+
+  /// A restart of the daemon on the same store: everything in memory (live fusion included)
+  /// is dropped, the store is reopened and recovered, and the service started again.
+  void restart(http::ServerOptions options = {}) {
+    if (serving.joinable()) {
+      server->stop();
+      serving.join();
+    }
+    if (workers) workers->stop();
+    client.reset();
+    server.reset();
+    api.reset();
+    workers.reset();
+    store.reset();
+    store = std::make_unique<store::Store>(dir);
+    store->recover();
+    workers = std::make_unique<daemon::Workers>(*store, context, "", metrics, 1, live_options);
+    api = std::make_unique<http::Api>(*store, workers.get(), metrics, context, "");
+    start(options);
   }
 
   /// Binds the server to a free port of 127.0.0.1 (`options`' host and port are replaced),
@@ -67,6 +90,8 @@ class LoopbackService {
   }
 
   std::filesystem::path dir;  // the store's folder
+  std::shared_ptr<gpu::Context> context;
+  daemon::LiveFusionOptions live_options;
   daemon::Metrics metrics;
   std::unique_ptr<store::Store> store;
   std::unique_ptr<daemon::Workers> workers;

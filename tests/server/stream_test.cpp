@@ -519,7 +519,7 @@ TEST_F(StreamTest, FusionUploadStreamsATumFolderAndDownloadsTheEnhancedMesh) {
   const fs::path out = tum / "room.ply";
   const std::string base = std::string(FUSION_BINARY) + " upload " + tum.string() +
                            " --intrinsics 131.25,131.25,79.5,59.5 --voxel-size 0.025" +
-                           " --volume-size 1.6 --timeout 120";
+                           " --volume-size 1.6 --timeout 120 --rate 10";
   const std::string url = " --server http://127.0.0.1:" + std::to_string(server->port());
   // A read-only token cannot create the scan: a clear failure, exit status 1.
   const int rc0 = std::system((base + url + " --token " + kRead + " -o " + out.string() + " 2>" +
@@ -535,6 +535,13 @@ TEST_F(StreamTest, FusionUploadStreamsATumFolderAndDownloadsTheEnhancedMesh) {
   ASSERT_EQ(rc, 0) << err;
   const json summary = json::parse(slurp(tum / "stdout"));
   EXPECT_EQ(summary["frames"], 5);
+  // Paced at 10 frames/s: the five frames took at least 0.4 s, and the summary says how much
+  // the server had fused when the stream ended and how long the job took after finish.
+  EXPECT_GE(summary["stream_s"].get<double>(), 0.4) << summary.dump();
+  EXPECT_GE(summary["fused_at_finish"].get<int>(), 0) << summary.dump();
+  EXPECT_LE(summary["fused_at_finish"].get<int>(), 5) << summary.dump();
+  EXPECT_GT(summary["finish_to_done_s"].get<double>(), 0) << summary.dump();
+  EXPECT_TRUE(summary["live"]["fused_live"].is_boolean()) << summary.dump();
   const std::string id = summary["id"];
   EXPECT_EQ(store->frames(id).size(), 5u);
   // The enhanced mesh, as the server has it.
@@ -549,7 +556,7 @@ TEST_F(StreamTest, FusionUploadStreamsATumFolderAndDownloadsTheEnhancedMesh) {
     return n;
   };
   EXPECT_EQ(count("\nupload: "), 10u) << err;
-  EXPECT_NE(err.find("upload: 100% 5/5 frames"), std::string::npos) << err;
+  EXPECT_NE(err.find("upload: 100% 5/5 sent"), std::string::npos) << err;
   EXPECT_NE(err.find("reconstruct: 100%"), std::string::npos) << err;
 
   // A server that is not there: a clear failure, exit status 1.
