@@ -101,6 +101,8 @@ void LiveFusion::stop() {
   threads_.clear();
   std::lock_guard lock(mutex_);
   sessions_.clear();
+  retained_.clear();
+  ended_.clear();
   reserved_ = 0;
 }
 
@@ -128,6 +130,7 @@ void LiveFusion::drop_locked(const std::string& id) {
   if (it == sessions_.end()) return;
   if (it->second->admitted) reserved_ -= it->second->reserve;
   sessions_.erase(it);
+  ended_.insert(id);
 }
 
 void LiveFusion::poll() {
@@ -144,6 +147,7 @@ void LiveFusion::poll() {
   {
     std::lock_guard lock(mutex_);
     for (const auto& [id, s] : sessions_) others.push_back(id);
+    for (const auto& [id, p] : retained_) others.push_back(id);
   }
   std::map<std::string, store::Record> now;
   std::vector<std::string> order;  // open scans, oldest first
@@ -185,7 +189,7 @@ void LiveFusion::poll() {
   }
   // New open scans get a session.
   for (auto& [id, rec] : now) {
-    if (rec.state != store::kReceiving || sessions_.count(id)) continue;
+    if (rec.state != store::kReceiving || sessions_.count(id) || ended_.count(id)) continue;
     auto s = std::make_shared<Session>();
     s->id = id;
     s->state = rec.state;
@@ -202,6 +206,14 @@ void LiveFusion::poll() {
     }
     sessions_.emplace(id, std::move(s));
   }
+  for (auto it = retained_.begin(); it != retained_.end();) {
+    auto rec = now.find(it->first);
+    const bool running = rec != now.end() && (rec->second.state == store::kQueued ||
+                                              rec->second.state == store::kRunning);
+    it = running ? std::next(it) : retained_.erase(it);
+  }
+  for (auto it = ended_.begin(); it != ended_.end();)
+    it = now.count(*it) && now.at(*it).state == store::kReceiving ? std::next(it) : ended_.erase(it);
   // Admission, oldest first (ids are random; creation order is the store's), while both the
   // session count and the memory allow.
   std::size_t admitted = 0;
@@ -398,6 +410,7 @@ std::optional<LiveFusion::Taken> LiveFusion::take(const std::string& id) {
   std::shared_ptr<Session> s = it->second;
   idle_.wait(lock, [&] { return !s->busy; });
   drop_locked(id);
+  if (s->shaded) retained_[id] = {std::move(s->shaded), std::move(s->color)};
   if (!s->fusion || !s->error.empty()) return std::nullopt;
   Taken t;
   t.fusion = std::move(s->fusion);
@@ -409,6 +422,7 @@ std::optional<LiveFusion::Taken> LiveFusion::take(const std::string& id) {
 
 void LiveFusion::forget(const std::string& id) {
   std::unique_lock lock(mutex_);
+  retained_.erase(id);
   auto it = sessions_.find(id);
   if (it == sessions_.end()) return;
   std::shared_ptr<Session> s = it->second;
@@ -451,9 +465,11 @@ nlohmann::json LiveFusion::status(const std::string& id) {
 
 std::optional<LivePreview> LiveFusion::preview(const std::string& id, bool color) {
   std::lock_guard lock(mutex_);
-  auto it = sessions_.find(id);
-  if (it == sessions_.end()) return std::nullopt;
-  return color ? it->second->color : it->second->shaded;
+  if (auto it = sessions_.find(id); it != sessions_.end())
+    return color ? it->second->color : it->second->shaded;
+  if (auto it = retained_.find(id); it != retained_.end())
+    return color ? it->second.second : it->second.first;
+  return std::nullopt;
 }
 
 std::optional<std::string> LiveFusion::trajectory(const std::string& id) {

@@ -23,6 +23,7 @@
 #include <memory>
 #include <mutex>
 #include <optional>
+#include <set>
 #include <string>
 #include <thread>
 #include <vector>
@@ -91,7 +92,8 @@ class LiveFusion {
   /// The scan's live figures for GET /v1/scans/{id}, or null without a session: frames
   /// received, fused, lost, skipped, waiting, lag_s, tracking, path (decimated camera positions).
   nlohmann::json status(const std::string& id);
-  /// The latest cached preview (kind "normals" or "color"); nullopt before the first.
+  /// The latest cached preview (kind "normals" or "color"), also while the scan's job runs after
+  /// finish; nullopt before the first.
   std::optional<LivePreview> preview(const std::string& id, bool color);
   /// The poses fused so far, in TUM format; nullopt without a session.
   std::optional<std::string> trajectory(const std::string& id);
@@ -121,6 +123,13 @@ class LiveFusion {
   std::condition_variable idle_;  // a session's turn ended
   bool stopping_ = true;
   std::map<std::string, std::shared_ptr<Session>> sessions_;
+  // Scans whose session take() or forget() ended, until the store no longer lists them open: a
+  // poll that read the list before the scan was finished must not start it again.
+  std::set<std::string> ended_;
+  // The last live previews of scans whose job took their fusion over, served until the job is
+  // over (its own previews then replace them).
+  std::map<std::string, std::pair<std::optional<LivePreview>, std::optional<LivePreview>>>
+      retained_;
   std::uint64_t reserved_ = 0;
   std::uint64_t serial_ = 0;  // turns taken, for round robin
   std::chrono::steady_clock::time_point last_poll_{};

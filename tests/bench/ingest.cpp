@@ -30,12 +30,6 @@ using namespace fusion;
 using nlohmann::json;
 namespace fs = std::filesystem;
 
-double percentile(std::vector<double> v, double p) {
-  if (v.empty()) return 0;
-  std::sort(v.begin(), v.end());
-  return v[std::min(v.size() - 1, static_cast<std::size_t>(p * (v.size() - 1) + 0.5))];
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -119,8 +113,8 @@ int main(int argc, char** argv) {
                         {"errors", errors.load()},
                         {"frames_per_s", frames_per_run / s},
                         {"target_frames_per_s", 100},
-                        {"p50_ms", percentile(latencies, 0.5)},
-                        {"p99_ms", percentile(latencies, 0.99)},
+                        {"p50_ms", bench::percentile(latencies, 0.5)},
+                        {"p99_ms", bench::percentile(latencies, 0.99)},
                         {"device", ctx->info().name}}
                        .dump()
                 << std::endl;
@@ -191,8 +185,8 @@ int main(int argc, char** argv) {
                     {"polls", polls.size()},
                     {"polls_while_running", polled_running},
                     {"job_state_at_end", state},
-                    {"p50_ms", percentile(polls, 0.5)},
-                    {"p99_ms", percentile(polls, 0.99)},
+                    {"p50_ms", bench::percentile(polls, 0.5)},
+                    {"p99_ms", bench::percentile(polls, 0.99)},
                     {"device", ctx->info().name}}
                    .dump()
             << std::endl;

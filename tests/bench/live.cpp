@@ -33,12 +33,6 @@ using namespace fusion;
 using nlohmann::json;
 namespace fs = std::filesystem;
 
-double percentile(std::vector<double> v, double p) {
-  if (v.empty()) return 0;
-  std::sort(v.begin(), v.end());
-  return v[std::min(v.size() - 1, static_cast<std::size_t>(p * (v.size() - 1) + 0.5))];
-}
-
 struct Upload {
   std::string depth, color;
   double timestamp = 0;
@@ -159,8 +153,8 @@ json run(const std::shared_ptr<gpu::Context>& ctx, const std::string& mode, bool
            {"meshing_s", meshing_s},
            {"finish_to_done_minus_meshing_s", finish_to_done_s - meshing_s},
            {"previews", {{"ok", previews_200}, {"not_modified", previews_304},
-                         {"none_yet", previews_409}, {"p50_ms", percentile(preview_ms, 0.5)},
-                         {"p99_ms", percentile(preview_ms, 0.99)}}},
+                         {"none_yet", previews_409}, {"p50_ms", bench::percentile(preview_ms, 0.5)},
+                         {"p99_ms", bench::percentile(preview_ms, 0.99)}}},
            {"ate_rmse_m", done["stats"]["tracking"]["ate_vs_ground_truth"].is_object()
                               ? done["stats"]["tracking"]["ate_vs_ground_truth"]["rmse_m"]
                               : json(nullptr)},

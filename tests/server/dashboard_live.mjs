@@ -31,8 +31,9 @@ try {
         figures: document.querySelector('#live-figures').textContent,
       };
     }));
-    const last = out.polls[out.polls.length - 1];
-    if (last.changes >= 3 && last.points >= 3) break;
+    // Enough once the page showed two different previews at two of its polls.
+    const tags = new Set(out.polls.map((p) => p.etag).filter((t) => t));
+    if (out.polls.length >= 3 && tags.size >= 2) break;
   }
   out.changes = out.polls.length ? out.polls[out.polls.length - 1].changes : 0;
 } catch (e) {

@@ -39,16 +39,7 @@ class LoopbackService {
   /// A restart of the daemon on the same store: everything in memory (live fusion included)
   /// is dropped, the store is reopened and recovered, and the service started again.
   void restart(http::ServerOptions options = {}) {
-    if (serving.joinable()) {
-      server->stop();
-      serving.join();
-    }
-    if (workers) workers->stop();
-    client.reset();
-    server.reset();
-    api.reset();
-    workers.reset();
-    store.reset();
+    shut_down();
     store = std::make_unique<store::Store>(dir);
     store->recover();
     workers = std::make_unique<daemon::Workers>(*store, context, "", metrics, 1, live_options);
@@ -74,6 +65,13 @@ class LoopbackService {
   /// reverse order of its making and removes the folder. Safe after a partial open() or start(),
   /// and a second time (the destructor calls it).
   void stop() {
+    shut_down();
+    if (!dir.empty()) std::filesystem::remove_all(dir);
+    dir.clear();
+  }
+
+  // Everything but the folder, in the reverse order of its making.
+  void shut_down() {
     if (serving.joinable()) {
       server->stop();
       serving.join();
@@ -85,8 +83,6 @@ class LoopbackService {
     api.reset();
     workers.reset();
     store.reset();
-    if (!dir.empty()) std::filesystem::remove_all(dir);
-    dir.clear();
   }
 
   std::filesystem::path dir;  // the store's folder
