@@ -33,12 +33,17 @@ target_link_libraries(fusion PRIVATE fusion_vk fusion_mesh fusion_pipeline
 set_target_properties(fusion PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
 
 # server/store, server/daemon, server/http: the fusiond service (store -> jobs -> API -> sockets).
-add_library(fusion_service STATIC store/files.cpp store/store.cpp store/recovery.cpp daemon/spec.cpp
+add_library(fusion_store STATIC store/files.cpp store/store.cpp store/recovery.cpp
+                                store/dir_blobs.cpp store/sqlite_records.cpp)
+target_include_directories(fusion_store PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(fusion_store PUBLIC fusion_proto nlohmann_json::nlohmann_json
+                                   PRIVATE SQLite::SQLite3)
+add_library(fusion_service STATIC daemon/spec.cpp
                                   daemon/jobs.cpp daemon/metrics.cpp daemon/live_scans.cpp http/api.cpp
                                   http/api_records.cpp http/api_util.cpp http/errors.cpp
                                   http/stream.cpp http/auth.cpp http/static_files.cpp)
-target_link_libraries(fusion_service PUBLIC fusion_pipeline fusion_ingest fusion_mesh
-                                            nlohmann_json::nlohmann_json SQLite::SQLite3)
+target_link_libraries(fusion_service PUBLIC fusion_store fusion_pipeline fusion_ingest fusion_mesh
+                                            nlohmann_json::nlohmann_json)
 add_library(fusion_http STATIC http/server.cpp http/connection.cpp)
 target_link_libraries(fusion_http PUBLIC fusion_service PkgConfig::HTTPLIB)
 

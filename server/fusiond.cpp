@@ -272,15 +272,16 @@ int run(int argc, char** argv) {
   store::StoreOptions sto;
   sto.max_attempts = c.max_attempts;
   sto.quarantine_any = c.quarantine_unknown;
-  store::Store store(c.data, sto);
+  std::unique_ptr<store::Store> opened = store::open_store(c.data, "", "", sto);
+  store::Store& store = *opened;
   store::Recovery rec = store.recover();
-  std::cerr << "fusiond: store " << store.data_dir().string() << ": " << rec.requeued
+  std::cerr << "fusiond: store (" << store.describe() << "): " << rec.requeued
             << " interrupted jobs re-queued, " << rec.failed << " failed after " << c.max_attempts
             << " attempts, " << rec.removed_temporaries << " unfinished temporaries removed\n";
   if (!rec.quarantine.empty())
     std::cerr << "fusiond: WARNING: " << rec.quarantined_dirs << " record directories and "
               << rec.quarantined_files << " frame files had no row in the database; moved to "
-              << (store.data_dir() / rec.quarantine).string() << " (nothing deleted)\n";
+              << store.blobs().describe() << "/" << rec.quarantine << " (nothing deleted)\n";
 
   std::shared_ptr<gpu::Context> ctx;
   std::string ctx_error;

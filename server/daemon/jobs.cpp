@@ -13,8 +13,11 @@
 namespace fusion::daemon {
 namespace {
 
-namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
+
+bool ends_with(const std::string& s, std::string_view end) {
+  return s.size() >= end.size() && s.compare(s.size() - end.size(), end.size(), end) == 0;
+}
 
 double seconds_since(Clock::time_point t) {
   return std::chrono::duration<double>(Clock::now() - t).count();
@@ -37,10 +40,12 @@ nlohmann::json enhance_stats(const pipeline::EnhanceResult& r) {
 
 }  // namespace
 
-StoreFrameSource::StoreFrameSource(std::vector<store::FrameRecord> frames,
+StoreFrameSource::StoreFrameSource(const store::BlobStore& blobs,
+                                   std::vector<store::FrameRecord> frames,
                                    const proto::Intrinsics& intrinsics, float depth_scale,
                                    std::string name)
-    : frames_(std::move(frames)),
+    : blobs_(blobs),
+      frames_(std::move(frames)),
       k_(intrinsics),
       depth_scale_(depth_scale),
       name_(std::move(name)) {}
@@ -58,21 +63,25 @@ proto::Frame StoreFrameSource::frame(std::size_t i) const {
   f.depth_scale = depth_scale_;
   f.timestamp = r.timestamp;
   f.T_world_camera = r.pose;
-  if (r.depth_file.extension() == ".raw") {
+  const std::string depth = blobs_.read(r.depth_key);
+  if (ends_with(r.depth_key, ".raw")) {
     // Raw uint16 little-endian, as the stream route stores it (proto/frame-stream.md).
-    const std::string bytes = store::read_file(r.depth_file);
+    const std::string& bytes = depth;
     if (bytes.size() != std::size_t{k_.width} * k_.height * 2)
-      throw ingest::DatasetError(r.depth_file.string() + ": depth is not the scan's size");
+      throw ingest::DatasetError(r.depth_key + ": depth is not the scan's size");
     f.depth.resize(bytes.size() / 2);
     const auto* b = reinterpret_cast<const unsigned char*>(bytes.data());
     for (std::size_t i = 0; i < f.depth.size(); ++i)
       f.depth[i] = static_cast<std::uint16_t>(b[2 * i] | (b[2 * i + 1] << 8));
   } else {
     // Another size than the scan's is refused from the header, before decoding.
-    f.depth = ingest::read_png16(r.depth_file, ingest::ImageSize{k_.width, k_.height}).pixels;
+    f.depth =
+        ingest::read_png16(depth, r.depth_key, ingest::ImageSize{k_.width, k_.height}).pixels;
   }
-  if (!r.color_file.empty()) {
-    f.color = ingest::read_color(r.color_file, ingest::ImageSize{k_.width, k_.height}).pixels;
+  if (!r.color_key.empty()) {
+    f.color = ingest::read_color(blobs_.read(r.color_key), r.color_key,
+                                 ingest::ImageSize{k_.width, k_.height})
+                  .pixels;
   }
   return f;
 }
@@ -143,20 +152,20 @@ void Workers::run(const store::Record& record) {
       run_scan(record);
     else
       run_mesh(record);
-    outcome = store::kDone;
+    outcome = store::state_name(store::kDone);
   } catch (const Cancelled&) {
-    outcome = store::kCancelled;
+    outcome = store::state_name(store::kCancelled);
   } catch (const Interrupted&) {
-    store_.requeue(record.id);
+    store_.requeue(record);
     outcome = "interrupted";
   } catch (const std::exception& e) {
     try {
-      store_.fail(record.id, e.what());
+      store_.fail(record, e.what());
     } catch (const std::exception& e2) {
       std::cerr << "fusiond: cannot record the failure of " << record.id << ": " << e2.what()
                 << "\n";
     }
-    outcome = store::kFailed;
+    outcome = store::state_name(store::kFailed);
   }
   metrics_.job_finished(outcome);
   std::cerr << "fusiond: " << store::kind_name(record.kind) << " " << record.id << " " << outcome
@@ -173,7 +182,7 @@ void Workers::run_scan(const store::Record& record) {
   std::vector<store::FrameRecord> frames = store_.frames(id);
   std::vector<std::string> corrupt;
   {
-    StoreFrameSource all(frames, spec.intrinsics, spec.depth_scale, id);
+    StoreFrameSource all(store_.blobs(), frames, spec.intrinsics, spec.depth_scale, id);
     std::vector<store::FrameRecord> good;
     for (std::size_t i = 0; i < frames.size(); ++i) {
       try {
@@ -181,8 +190,8 @@ void Workers::run_scan(const store::Record& record) {
         good.push_back(frames[i]);
       } catch (const std::runtime_error& e) {  // ImageError, DatasetError, unreadable file
         const std::string what = e.what();
-        const std::string dir = frames[i].depth_file.parent_path().string() + "/";
-        std::string message = what;  // without the server's paths
+        const std::string dir = store::frame_key(id, "");
+        std::string message = what;  // without the store's keys
         for (auto at = message.find(dir); at != std::string::npos; at = message.find(dir))
           message.erase(at, dir.size());
         corrupt.push_back("frame " + std::to_string(frames[i].index) + ": " + message);
@@ -195,21 +204,21 @@ void Workers::run_scan(const store::Record& record) {
                                " stored frames is corrupt (first: " + corrupt.front() + ")");
     frames = std::move(good);
   }
-  StoreFrameSource source(std::move(frames), spec.intrinsics, spec.depth_scale,
+  StoreFrameSource source(store_.blobs(), std::move(frames), spec.intrinsics, spec.depth_scale,
                           spec.name.empty() ? id : spec.name);
   auto check = [&] {
     if (interrupt_) throw Interrupted{};
-    if (!store_.still_running(id)) throw Cancelled{};
+    if (!store_.still_running(record)) throw Cancelled{};
   };
   check();
-  store_.set_progress(id, "integrating", 0);
+  store_.set_progress(record, "integrating", 0);
   auto last = Clock::now();
   auto progress = [&](std::size_t done, std::size_t total) {
     check();
     if (done == total) {
-      store_.set_progress(id, "meshing", 0.8);
+      store_.set_progress(record, "meshing", 0.8);
     } else if (seconds_since(last) > 0.1) {
-      store_.set_progress(id, "integrating", 0.8 * double(done) / double(total));
+      store_.set_progress(record, "integrating", 0.8 * double(done) / double(total));
       last = Clock::now();
     }
   };
@@ -218,10 +227,8 @@ void Workers::run_scan(const store::Record& record) {
       pipeline::reconstruct(context_, source, spec.reconstruct, progress);
   metrics_.stage("reconstruct", seconds_since(t));
 
-  const fs::path out = store_.output_dir(store::Kind::Scan, id);
-  fs::create_directories(out);
-  store::fsync_dir(out.parent_path());
-  store::write_durable(out / kRawMesh, mesh::write_mesh(result.mesh, mesh::Format::Ply));
+  const store::Kind scan = store::Kind::Scan;
+  store_.put_output(scan, id, kRawMesh, mesh::write_mesh(result.mesh, mesh::Format::Ply));
   nlohmann::json stats = result.stats;
   stats["frames_skipped_corrupt"] = corrupt.size();
   if (!corrupt.empty()) {
@@ -232,52 +239,47 @@ void Workers::run_scan(const store::Record& record) {
   }
   if (pipeline::any_stage(spec.enhance)) {
     check();
-    store_.set_progress(id, "enhancing", 0.85);
+    store_.set_progress(record, "enhancing", 0.85);
     t = Clock::now();
     pipeline::EnhanceOptions e = spec.enhance;
     e.context = context_;
     mesh::Arrays enhanced = result.mesh;
     stats["enhance"] = enhance_stats(pipeline::enhance(enhanced, e));
     metrics_.stage("enhance", seconds_since(t));
-    store::write_durable(out / kEnhancedMesh, mesh::write_mesh(enhanced, mesh::Format::Ply));
+    store_.put_output(scan, id, kEnhancedMesh, mesh::write_mesh(enhanced, mesh::Format::Ply));
   }
   check();
-  store_.set_progress(id, "writing", 0.95);
+  store_.set_progress(record, "writing", 0.95);
   t = Clock::now();
-  const fs::path tmp = out / "trajectory.txt.partial.tmp";
-  pipeline::write_trajectory(tmp, result.trajectory);
-  store::commit_durable(tmp, out / kTrajectory);
-  store::write_durable(out / kPreview, ingest::encode_png(result.preview_normals));
-  store::write_durable(out / kPreviewColor, ingest::encode_png(result.preview_color));
+  store_.put_output(scan, id, kTrajectory, pipeline::format_trajectory(result.trajectory));
+  store_.put_output(scan, id, kPreview, ingest::encode_png(result.preview_normals));
+  store_.put_output(scan, id, kPreviewColor, ingest::encode_png(result.preview_color));
   metrics_.stage("write", seconds_since(t));
-  if (!store_.complete(id, stats)) throw Cancelled{};
+  if (!store_.complete(record, stats)) throw Cancelled{};
 }
 
 void Workers::run_mesh(const store::Record& record) {
   const std::string& id = record.id;
-  const fs::path dir = store_.record_dir(store::Kind::Mesh, id);
   pipeline::EnhanceOptions e =
       parse_enhance(record.spec.value("enhance", nlohmann::json::object()), "enhance");
   e.context = context_;
   e.fit_backend = context_ ? pipeline::EnhanceOptions::FitBackend::Gpu
                            : pipeline::EnhanceOptions::FitBackend::Cpu;
-  store_.set_progress(id, "reading", 0.05);
+  store_.set_progress(record, "reading", 0.05);
   const std::string input = record.spec.at("input").get<std::string>();
-  mesh::ReadResult read = mesh::read_mesh(store::read_file(dir / input), std::nullopt, input);
+  mesh::ReadResult read = mesh::read_mesh(store_.read_blob(store::input_key(id, input)), std::nullopt, input);
   if (interrupt_) throw Interrupted{};
-  store_.set_progress(id, "enhancing", 0.1);
+  store_.set_progress(record, "enhancing", 0.1);
   auto t = Clock::now();
   pipeline::EnhanceResult r = pipeline::enhance(read.mesh, e);
   metrics_.stage("enhance", seconds_since(t));
-  if (!store_.still_running(id)) throw Cancelled{};
-  store_.set_progress(id, "writing", 0.95);
-  const fs::path out = store_.output_dir(store::Kind::Mesh, id);
-  fs::create_directories(out);
-  store::fsync_dir(dir);
-  store::write_durable(out / kMeshOutput, mesh::write_mesh(read.mesh, mesh::Format::Ply));
+  if (!store_.still_running(record)) throw Cancelled{};
+  store_.set_progress(record, "writing", 0.95);
+  store_.put_output(store::Kind::Mesh, id, kMeshOutput,
+                    mesh::write_mesh(read.mesh, mesh::Format::Ply));
   nlohmann::json stats = enhance_stats(r);
   stats["warnings"] = read.warnings;
-  if (!store_.complete(id, stats)) throw Cancelled{};
+  if (!store_.complete(record, stats)) throw Cancelled{};
 }
 
 }  // namespace fusion::daemon

@@ -22,11 +22,11 @@
 
 namespace fusion::daemon {
 
-/// A scan's acknowledged frames as a FrameSource (decoded lazily from the store's files).
+/// A scan's acknowledged frames as a FrameSource (decoded lazily from the store's blobs).
 class StoreFrameSource : public ingest::FrameSource {
  public:
-  StoreFrameSource(std::vector<store::FrameRecord> frames, const proto::Intrinsics& intrinsics,
-                   float depth_scale, std::string name);
+  StoreFrameSource(const store::BlobStore& blobs, std::vector<store::FrameRecord> frames,
+                   const proto::Intrinsics& intrinsics, float depth_scale, std::string name);
   std::size_t size() const override { return frames_.size(); }
   proto::Frame frame(std::size_t i) const override;
   const proto::Intrinsics& intrinsics() const override { return k_; }
@@ -34,13 +34,14 @@ class StoreFrameSource : public ingest::FrameSource {
   bool has_poses() const override;
 
  private:
+  const store::BlobStore& blobs_;
   std::vector<store::FrameRecord> frames_;
   proto::Intrinsics k_;
   float depth_scale_;
   std::string name_;
 };
 
-/// File names of a finished scan's outputs in Store::output_dir.
+/// Names of a finished record's outputs (Store::put_output).
 inline constexpr const char* kRawMesh = "mesh-raw.ply";
 inline constexpr const char* kEnhancedMesh = "mesh-enhanced.ply";
 inline constexpr const char* kTrajectory = "trajectory.txt";

@@ -152,7 +152,8 @@ Response Api::metrics() {
   o << "# HELP fusiond_jobs Records by kind and state.\n# TYPE fusiond_jobs gauge\n";
   for (auto kind : {store::Kind::Scan, store::Kind::Mesh})
     for (const auto& [state, n] : store_.count_by_state(kind))
-      o << "fusiond_jobs{kind=\"" << store::kind_name(kind) << "\",state=\"" << state << "\"} " << n
+      o << "fusiond_jobs{kind=\"" << store::kind_name(kind) << "\",state=\""
+        << store::state_name(state) << "\"} " << n
         << "\n";
   o << "# HELP fusiond_bytes_stored Bytes under the data directory.\n"
        "# TYPE fusiond_bytes_stored gauge\n"

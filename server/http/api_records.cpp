@@ -33,13 +33,11 @@ Response Api::create_scan(const Request& r) {
 
 Response Api::list(store::Kind kind, const Request& r) {
   only_params(r, {"state", "limit", "after"});
-  auto state = param(r, "state");
-  if (state) {
-    static const std::set<std::string> states = {store::kReceiving, store::kQueued,
-                                                 store::kRunning,   store::kDone,
-                                                 store::kFailed,    store::kCancelled};
-    if (!states.count(*state))
-      bad_request("invalid_parameter", "state: '" + *state + "' is not a state");
+  auto state_param = param(r, "state");
+  std::optional<store::State> state;
+  if (state_param) {
+    state = store::parse_state(*state_param);
+    if (!state) bad_request("invalid_parameter", "state: '" + *state_param + "' is not a state");
   }
   const int limit =
       static_cast<int>(param(r, "limit") ? parse_int("limit", *param(r, "limit"), 1, 1000) : 100);
@@ -57,7 +55,8 @@ Response Api::add_frame(const std::string& id, const Request& r) {
   only_params(r, {});
   store::Record rec = store_.get(store::Kind::Scan, id);
   if (rec.state != store::kReceiving)
-    throw store::Conflict("scan " + id + " is " + rec.state + ", not receiving frames");
+    throw store::Conflict("scan " + id + " is " + store::state_name(rec.state) +
+                          ", not receiving frames");
   if (!r.multipart)
     throw ApiError(415, "unsupported_media_type",
                    "frames are multipart/form-data with a 'depth' part, not '" +
@@ -124,8 +123,7 @@ Response Api::remove(store::Kind kind, const std::string& id) {
 
 Response Api::get_mesh(store::Kind kind, const std::string& id, const Request& r) {
   store::Record rec = store_.get(kind, id);
-  const fs::path out = store_.output_dir(kind, id);
-  fs::path file;
+  std::string file;
   if (kind == store::Kind::Scan) {
     only_params(r, {"format", "variant"});
     auto variant = param(r, "variant");
@@ -133,20 +131,19 @@ Response Api::get_mesh(store::Kind kind, const std::string& id, const Request& r
       bad_request("invalid_parameter", "variant: '" + *variant + "' is not raw or enhanced");
     const mesh::Format f = parse_format(param(r, "format"));
     require_done(rec);
-    std::error_code ec;
-    const bool has_enhanced = fs::exists(out / daemon::kEnhancedMesh, ec);
+    const bool has_enhanced = store_.has_output(kind, id, daemon::kEnhancedMesh);
     if (variant && *variant == "enhanced" && !has_enhanced)
       throw ApiError(404, "not_found",
                      "scan " + id +
                          " has no enhanced mesh: it was created without "
                          "options.enhance");
     const bool enhanced = variant ? *variant == "enhanced" : has_enhanced;
-    file = out / (enhanced ? daemon::kEnhancedMesh : daemon::kRawMesh);
+    file = enhanced ? daemon::kEnhancedMesh : daemon::kRawMesh;
     const std::string base = (rec.name.empty() ? id : rec.name) + (enhanced ? "" : "-raw");
-    if (f == mesh::Format::Ply) return file_response(file, media_type(f), base + ".ply");
+    std::string ply = store_.read_output(kind, id, file);
+    if (f == mesh::Format::Ply) return blob_response(std::move(ply), media_type(f), base + ".ply");
     Response resp;
-    resp.body = mesh::write_mesh(
-        mesh::read_mesh(store::read_file(file), mesh::Format::Ply, file.string()).mesh, f);
+    resp.body = mesh::write_mesh(mesh::read_mesh(ply, mesh::Format::Ply, file).mesh, f);
     resp.content_type = media_type(f);
     resp.headers.emplace_back("Content-Disposition",
                               "attachment; filename=\"" + base + "." + mesh::format_name(f) + "\"");
@@ -155,12 +152,12 @@ Response Api::get_mesh(store::Kind kind, const std::string& id, const Request& r
   only_params(r, {"format"});
   const mesh::Format f = parse_format(param(r, "format"));
   require_done(rec);
-  file = out / daemon::kMeshOutput;
+  file = daemon::kMeshOutput;
   const std::string base = rec.name.empty() ? id : rec.name;
-  if (f == mesh::Format::Ply) return file_response(file, media_type(f), base + ".ply");
+  std::string ply = store_.read_output(kind, id, file);
+  if (f == mesh::Format::Ply) return blob_response(std::move(ply), media_type(f), base + ".ply");
   Response resp;
-  resp.body = mesh::write_mesh(
-      mesh::read_mesh(store::read_file(file), mesh::Format::Ply, file.string()).mesh, f);
+  resp.body = mesh::write_mesh(mesh::read_mesh(ply, mesh::Format::Ply, file).mesh, f);
   resp.content_type = media_type(f);
   return resp;
 }
@@ -168,7 +165,7 @@ Response Api::get_mesh(store::Kind kind, const std::string& id, const Request& r
 Response Api::get_trajectory(const std::string& id) {
   store::Record rec = store_.get(store::Kind::Scan, id);
   require_done(rec);
-  return file_response(store_.output_dir(store::Kind::Scan, id) / daemon::kTrajectory,
+  return blob_response(store_.read_output(store::Kind::Scan, id, daemon::kTrajectory),
                        "text/plain; charset=utf-8", "");
 }
 
@@ -180,8 +177,8 @@ Response Api::get_preview(const std::string& id, const Request& r) {
   store::Record rec = store_.get(store::Kind::Scan, id);
   require_done(rec);
   const bool color = which && *which == "color";
-  return file_response(
-      store_.output_dir(store::Kind::Scan, id) / (color ? daemon::kPreviewColor : daemon::kPreview),
+  return blob_response(
+      store_.read_output(store::Kind::Scan, id, color ? daemon::kPreviewColor : daemon::kPreview),
       "image/png", "");
 }
 

@@ -42,7 +42,7 @@ Response json_response(int status, const json& body) {
 json record_json(const store::Record& r) {
   json j = {{"id", r.id},
             {"name", r.name},
-            {"state", r.state},
+            {"state", store::state_name(r.state)},
             {"progress", r.progress},
             {"stage", r.stage},
             {"attempts", r.attempts},
@@ -191,10 +191,10 @@ mesh::Format parse_format(const std::optional<std::string>& name) {
   bad_request("invalid_parameter", "format: '" + *name + "' is not ply, obj, off, stl or glb");
 }
 
-Response file_response(const fs::path& path, const std::string& content_type,
+Response blob_response(std::string body, const std::string& content_type,
                        const std::string& download_name) {
   Response r;
-  r.body = store::read_file(path);
+  r.body = std::move(body);
   r.content_type = content_type;
   if (!download_name.empty())
     r.headers.emplace_back("Content-Disposition", "attachment; filename=\"" + download_name + "\"");
@@ -204,7 +204,8 @@ Response file_response(const fs::path& path, const std::string& content_type,
 // A record must be done before its outputs exist.
 void require_done(const store::Record& r) {
   if (r.state != store::kDone) {
-    std::string m = std::string(store::kind_name(r.kind)) + " " + r.id + " is " + r.state;
+    std::string m =
+        std::string(store::kind_name(r.kind)) + " " + r.id + " is " + store::state_name(r.state);
     m += r.state == store::kFailed ? " (" + r.error + "): it has no outputs"
                                    : "; its outputs exist once it is done";
     throw ApiError(409, "not_done", m);

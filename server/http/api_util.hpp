@@ -29,7 +29,7 @@ proto::Pose parse_pose_text(const std::string& text);
 std::optional<mesh::Format> format_from_content_type(const std::string& content_type);
 std::string media_type(mesh::Format f);
 mesh::Format parse_format(const std::optional<std::string>& name);
-Response file_response(const std::filesystem::path& path, const std::string& content_type,
+Response blob_response(std::string body, const std::string& content_type,
                        const std::string& download_name);
 /// 409 not_done unless the record is done.
 void require_done(const store::Record& r);

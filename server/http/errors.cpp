@@ -17,6 +17,7 @@ ErrorKind classify(const std::exception& e) {
   if (auto* s = dynamic_cast<const daemon::SpecError*>(&e)) return {400, s->code()};
   if (dynamic_cast<const store::NotFound*>(&e)) return {404, "not_found"};
   if (dynamic_cast<const store::Conflict*>(&e)) return {409, "conflict"};
+  if (dynamic_cast<const store::Unavailable*>(&e)) return {503, "store_unavailable"};
   if (dynamic_cast<const ingest::ImageSizeError*>(&e)) return {400, "wrong_size"};
   if (dynamic_cast<const ingest::ImageError*>(&e)) return {400, "invalid_image"};
   if (dynamic_cast<const mesh::FormatError*>(&e)) return {400, "invalid_mesh"};

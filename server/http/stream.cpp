@@ -131,7 +131,8 @@ StreamUpload::StreamUpload(Api& api, const std::string& scan_id, const StreamLim
     throw ApiError(400, "invalid_id", "'" + id_ + "' is not an id (32 lowercase hex digits)");
   store::Record rec = api_.store().get(store::Kind::Scan, id_);
   if (rec.state != store::kReceiving)
-    throw store::Conflict("scan " + id_ + " is " + rec.state + ", not receiving frames");
+    throw store::Conflict("scan " + id_ + " is " + store::state_name(rec.state) +
+                          ", not receiving frames");
   spec_ = daemon::parse_scan_spec(rec.spec);
   api_.claim_stream(id_);
   try {

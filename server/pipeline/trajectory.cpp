@@ -12,23 +12,31 @@
 
 namespace fusion::pipeline {
 
+std::string format_trajectory(const std::vector<StampedPose>& traj) {
+  std::string out = "# timestamp tx ty tz qx qy qz qw (camera to world), written by fusiond\n";
+  char line[256];
+  for (const StampedPose& s : traj) {
+    const auto& T = s.T_world_camera;
+    Eigen::Matrix3d R;
+    R << T[0], T[1], T[2], T[4], T[5], T[6], T[8], T[9], T[10];
+    Eigen::Quaterniond q(R);
+    q.normalize();
+    std::snprintf(line, sizeof line, "%.6f %.9f %.9f %.9f %.9f %.9f %.9f %.9f\n", s.t, T[3], T[7],
+                  T[11], q.x(), q.y(), q.z(), q.w());
+    out += line;
+  }
+  return out;
+}
+
 void write_trajectory(const std::filesystem::path& path, const std::vector<StampedPose>& traj) {
   std::filesystem::path tmp = path;
   tmp += ".tmp";
   {
+    const std::string text = format_trajectory(traj);
     std::FILE* f = std::fopen(tmp.c_str(), "w");
     if (!f) throw std::runtime_error(path.string() + ": cannot write");
-    std::fprintf(f, "# timestamp tx ty tz qx qy qz qw (camera to world), written by fusiond\n");
-    for (const StampedPose& s : traj) {
-      const auto& T = s.T_world_camera;
-      Eigen::Matrix3d R;
-      R << T[0], T[1], T[2], T[4], T[5], T[6], T[8], T[9], T[10];
-      Eigen::Quaterniond q(R);
-      q.normalize();
-      std::fprintf(f, "%.6f %.9f %.9f %.9f %.9f %.9f %.9f %.9f\n", s.t, T[3], T[7], T[11], q.x(),
-                   q.y(), q.z(), q.w());
-    }
-    if (std::fclose(f) != 0) throw std::runtime_error(path.string() + ": write failed");
+    const bool ok = std::fwrite(text.data(), 1, text.size(), f) == text.size();
+    if (std::fclose(f) != 0 || !ok) throw std::runtime_error(path.string() + ": write failed");
   }
   std::filesystem::rename(tmp, path);
 }

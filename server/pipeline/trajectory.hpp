@@ -4,6 +4,7 @@
 
 #include <cstddef>
 #include <filesystem>
+#include <string>
 #include <vector>
 
 #include "proto/frame.hpp"
@@ -15,6 +16,8 @@ struct StampedPose {
   proto::Pose T_world_camera{};
 };
 
+/// `trajectory` in TUM format, as write_trajectory writes it.
+std::string format_trajectory(const std::vector<StampedPose>& trajectory);
 /// Writes `trajectory` in TUM format (atomically).
 void write_trajectory(const std::filesystem::path& path,
                       const std::vector<StampedPose>& trajectory);

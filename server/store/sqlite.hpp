@@ -1,7 +1,7 @@
 #pragma once
-// The store's SQLite plumbing, shared by store.cpp and recovery.cpp (not a public header): one
-// pooled connection with its statement helpers, the lease that borrows it, the BEGIN IMMEDIATE
-// transaction, and the WAL checkpoint policy every connection's commit hook applies.
+// The SQLite record store's plumbing (not a public header): one pooled connection with its
+// statement helpers, the BEGIN IMMEDIATE transaction, and the WAL checkpoint policy every
+// connection's commit hook applies.
 
 #include <sqlite3.h>
 
@@ -11,23 +11,23 @@
 #include <stdexcept>
 #include <string>
 
-#include "server/store/store.hpp"
+#include "server/store/types.hpp"
 
 namespace fusion::store {
 
 namespace fs = std::filesystem;
 
 /// Commits counted over all connections; a PASSIVE checkpoint every `every_commits` of them.
-struct Store::WalPolicy {
+struct WalPolicy {
   int every_commits = 0;
   std::atomic<std::uint64_t> commits{0};
   std::atomic<std::uint64_t> checkpoints{0};
 };
 
 // One SQLite connection and the statement helpers the store uses.
-class Store::Connection {
+class SqliteConnection {
  public:
-  Connection(const fs::path& db_path, int busy_timeout_ms, WalPolicy* wal) {
+  SqliteConnection(const fs::path& db_path, int busy_timeout_ms, WalPolicy* wal) {
     int rc =
         sqlite3_open_v2(db_path.c_str(), &db_,
                         SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_NOMUTEX, nullptr);
@@ -43,9 +43,9 @@ class Store::Connection {
     exec("PRAGMA journal_mode=WAL");
     exec("PRAGMA synchronous=FULL");
     exec("PRAGMA foreign_keys=ON");
-    if (wal && wal->every_commits > 0) sqlite3_wal_hook(db_, &Connection::on_commit, wal);
+    if (wal && wal->every_commits > 0) sqlite3_wal_hook(db_, &SqliteConnection::on_commit, wal);
   }
-  ~Connection() { sqlite3_close(db_); }
+  ~SqliteConnection() { sqlite3_close(db_); }
 
   void exec(const char* sql) {
     char* err = nullptr;
@@ -134,22 +134,10 @@ class Store::Connection {
   sqlite3* db_ = nullptr;
 };
 
-// A connection borrowed from the pool for one operation.
-class Lease {
- public:
-  explicit Lease(Store& s) : store_(s), c_(s.acquire()) {}
-  ~Lease() { store_.release(std::move(c_)); }
-  Store::Connection* operator->() { return c_.get(); }
-
- private:
-  Store& store_;
-  std::unique_ptr<Store::Connection> c_;
-};
-
 // BEGIN IMMEDIATE ... COMMIT, rolled back if not committed.
 class Transaction {
  public:
-  explicit Transaction(Store::Connection& c) : c_(c) { c_.exec("BEGIN IMMEDIATE"); }
+  explicit Transaction(SqliteConnection& c) : c_(c) { c_.exec("BEGIN IMMEDIATE"); }
   ~Transaction() {
     if (!done_) {
       try {
@@ -164,11 +152,9 @@ class Transaction {
   }
 
  private:
-  Store::Connection& c_;
+  SqliteConnection& c_;
   bool done_ = false;
 };
 
-/// Seconds since the epoch.
-double now_s();
 
 }  // namespace fusion::store

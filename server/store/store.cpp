@@ -1,22 +1,50 @@
 #include "server/store/store.hpp"
 
-#include "server/store/sqlite.hpp"
-
-#include <fcntl.h>
-#include <sqlite3.h>
 #include <unistd.h>
 
-#include <cerrno>
 #include <chrono>
-#include <cmath>
-#include <cstring>
 #include <random>
-#include <set>
-#include <system_error>
+
+#include "server/store/dir_blobs.hpp"
+#include "server/store/sqlite_records.hpp"
 
 namespace fusion::store {
 namespace {
 
+namespace fs = std::filesystem;
+
+void check_id(const std::string& id) {
+  if (!valid_id(id)) throw std::invalid_argument("'" + id + "' is not a valid id");
+}
+
+NotFound not_found(Kind kind, const std::string& id) {
+  return NotFound(std::string("no ") + kind_name(kind) + " with id " + id);
+}
+
+std::string default_worker() {
+  char host[256] = {};
+  if (::gethostname(host, sizeof host - 1) != 0) host[0] = 0;
+  return std::string(host[0] ? host : "host") + ":" + std::to_string(::getpid()) + ":" +
+         random_hex(3);
+}
+
+SqliteRecordStore::Options sqlite_options(const StoreOptions& o) {
+  SqliteRecordStore::Options s;
+  s.busy_timeout_ms = o.busy_timeout_ms;
+  s.connections = o.connections;
+  s.checkpoint_every_commits = o.checkpoint_every_commits;
+  return s;
+}
+
+JobLease lease_of(const Record& job) {
+  return {job.id, job.lease};
+}
+
+}  // namespace
+
+double now_s() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
 
 std::string random_hex(int bytes) {
   static thread_local std::mt19937_64 rng = [] {
@@ -34,105 +62,26 @@ std::string random_hex(int bytes) {
   return s;
 }
 
-const char* kSchema = R"(
-CREATE TABLE IF NOT EXISTS records(
-  seq INTEGER PRIMARY KEY AUTOINCREMENT,
-  id TEXT NOT NULL UNIQUE,
-  kind TEXT NOT NULL,
-  name TEXT NOT NULL,
-  state TEXT NOT NULL,
-  stage TEXT NOT NULL DEFAULT '',
-  progress REAL NOT NULL DEFAULT 0,
-  frames INTEGER NOT NULL DEFAULT 0,
-  spec TEXT NOT NULL,
-  stats TEXT,
-  error TEXT,
-  attempts INTEGER NOT NULL DEFAULT 0,
-  queued REAL,
-  created REAL NOT NULL,
-  updated REAL NOT NULL);
-CREATE INDEX IF NOT EXISTS records_state ON records(state, queued);
-CREATE TABLE IF NOT EXISTS frames(
-  record_id TEXT NOT NULL REFERENCES records(id) ON DELETE CASCADE,
-  idx INTEGER NOT NULL,
-  timestamp REAL NOT NULL,
-  pose TEXT,
-  depth_file TEXT NOT NULL,
-  color_file TEXT,
-  PRIMARY KEY(record_id, idx)) WITHOUT ROWID;
-)";
-
-}  // namespace
-
-namespace {
-
-const char* kRecordColumns =
-    "id, kind, name, state, stage, progress, frames, spec, stats, error, attempts, created, "
-    "updated";
-
-Record read_record(const Store::Connection::Stmt& s) {
-  Record r;
-  r.id = s.text(0);
-  r.kind = s.text(1) == "mesh" ? Kind::Mesh : Kind::Scan;
-  r.name = s.text(2);
-  r.state = s.text(3);
-  r.stage = s.text(4);
-  r.progress = s.real(5);
-  r.frames = s.integer(6);
-  r.spec = nlohmann::json::parse(s.text(7));
-  if (!s.is_null(8)) r.stats = nlohmann::json::parse(s.text(8));
-  r.error = s.text(9);
-  r.attempts = static_cast<int>(s.integer(10));
-  r.created = s.real(11);
-  r.updated = s.real(12);
-  return r;
-}
-
-std::optional<Record> find(Store::Connection& c, const std::string& id) {
-  std::string sql = std::string("SELECT ") + kRecordColumns + " FROM records WHERE id = ?";
-  auto s = c.prepare(sql.c_str());
-  s.bind(1, id);
-  if (!s.step()) return std::nullopt;
-  return read_record(s);
-}
-
-void check_id(const std::string& id) {
-  if (!valid_id(id)) throw std::invalid_argument("'" + id + "' is not a valid id");
-}
-
-NotFound not_found(Kind kind, const std::string& id) {
-  std::string m = "no ";
-  m += kind_name(kind);
-  m += " with id " + id;
-  return NotFound(m);
-}
-
-// Puts the record in the queue (stage "queued", queued now); `reset` also clears what a failed
-// run left (progress, attempts, error, stats). Returns the time it was queued.
-double set_queued(Store::Connection& c, const std::string& id, bool reset) {
-  const double now = now_s();
-  auto s = c.prepare(reset ? "UPDATE records SET state = 'queued', stage = 'queued', progress = 0, "
-                             "attempts = 0, error = NULL, stats = NULL, queued = ?, updated = ? "
-                             "WHERE id = ?"
-                           : "UPDATE records SET state = 'queued', stage = 'queued', queued = ?, "
-                             "updated = ? WHERE id = ?");
-  s.bind(1, now).bind(2, now).bind(3, id).step();
-  return now;
-}
-
-void remove_quietly(const fs::path& p) {
-  std::error_code ec;
-  fs::remove(p, ec);
-}
-
-}  // namespace
-
-double now_s() {
-  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
-
 const char* kind_name(Kind kind) {
   return kind == Kind::Mesh ? "mesh" : "scan";
+}
+
+const char* state_name(State state) {
+  switch (state) {
+    case State::Receiving: return "receiving";
+    case State::Queued: return "queued";
+    case State::Running: return "running";
+    case State::Done: return "done";
+    case State::Failed: return "failed";
+    case State::Cancelled: return "cancelled";
+  }
+  return "failed";
+}
+
+std::optional<State> parse_state(std::string_view name) {
+  for (State s : kStates)
+    if (name == state_name(s)) return s;
+  return std::nullopt;
 }
 
 bool valid_id(std::string_view id) {
@@ -142,61 +91,49 @@ bool valid_id(std::string_view id) {
   return true;
 }
 
-Store::Store(const fs::path& data_dir, const StoreOptions& options)
-    : dir_(data_dir), options_(options), wal_(std::make_unique<WalPolicy>()) {
-  wal_->every_commits = options_.checkpoint_every_commits;
-  std::error_code ec;
-  fs::create_directories(dir_ / "scans", ec);
-  if (!ec) fs::create_directories(dir_ / "meshes", ec);
-  if (ec)
-    throw std::runtime_error(dir_.string() + ": cannot create the data directory: " + ec.message());
-  dir_ = fs::canonical(dir_);
-  const fs::path db = dir_ / "fusiond.db";
-  std::unique_ptr<Connection> first;
-  try {
-    first = std::make_unique<Connection>(db, options_.busy_timeout_ms, wal_.get());
-  } catch (const std::exception& e) {
-    throw StoreMismatch(std::string(e.what()) +
-                        " (is fusiond.db damaged? restore it together with fusiond.db-wal)");
-  }
-  // A damaged database must not be written to (nor its files swept against wrong rows).
-  std::string problems;
-  try {
-    auto check = first->prepare("PRAGMA quick_check(5)");
-    while (check.step())
-      if (check.text(0) != "ok") problems += (problems.empty() ? "" : "; ") + check.text(0);
-  } catch (const std::exception& e) {
-    problems = e.what();
-  }
-  if (!problems.empty())
-    throw StoreMismatch(db.string() + ": the database is damaged (SQLite quick_check: " +
-                        problems +
-                        "); fusiond will not start on it. Restore fusiond.db together with "
-                        "fusiond.db-wal from a backup, or try `sqlite3 fusiond.db .recover`");
-  first->exec(kSchema);
-  pool_.push_back(std::move(first));
+std::string record_prefix(Kind kind, const std::string& id) {
+  check_id(id);
+  return std::string(kind == Kind::Mesh ? "meshes/" : "scans/") + id + "/";
+}
+std::string frame_key(const std::string& scan_id, const std::string& file_name) {
+  return record_prefix(Kind::Scan, scan_id) + "frames/" + file_name;
+}
+std::string output_key(Kind kind, const std::string& id, const std::string& file_name) {
+  return record_prefix(kind, id) + "out/" + file_name;
+}
+std::string input_key(const std::string& mesh_id, const std::string& file_name) {
+  return record_prefix(Kind::Mesh, mesh_id) + file_name;
 }
 
-Store::~Store() = default;
+Store::Store(const fs::path& data_dir, const StoreOptions& options) : options_(options) {
+  auto blobs = std::make_unique<DirBlobStore>(data_dir);
+  records_ = std::make_unique<SqliteRecordStore>(blobs->root() / "fusiond.db",
+                                                 sqlite_options(options));
+  blobs_ = std::move(blobs);
+  if (options_.worker.empty()) options_.worker = default_worker();
+}
 
-std::unique_ptr<Store::Connection> Store::acquire() {
+Store::Store(std::unique_ptr<RecordStore> records, std::unique_ptr<BlobStore> blobs,
+             const StoreOptions& options)
+    : options_(options), records_(std::move(records)), blobs_(std::move(blobs)) {
+  if (options_.worker.empty()) options_.worker = default_worker();
+}
+
+Store::~Store() {
   {
-    std::lock_guard lock(pool_mutex_);
-    if (!pool_.empty()) {
-      auto c = std::move(pool_.back());
-      pool_.pop_back();
-      return c;
-    }
+    std::lock_guard lock(leases_mutex_);
+    stopping_ = true;
   }
-  return std::make_unique<Connection>(dir_ / "fusiond.db", options_.busy_timeout_ms, wal_.get());
+  leases_wake_.notify_all();
+  if (heartbeat_.joinable()) heartbeat_.join();
 }
 
-void Store::release(std::unique_ptr<Connection> c) {
-  std::lock_guard lock(pool_mutex_);
-  if (static_cast<int>(pool_.size()) < options_.connections) pool_.push_back(std::move(c));
+std::string Store::describe() const {
+  return "records: " + records_->describe() + "; blobs: " + blobs_->describe();
 }
 
 void Store::set_step_hook(StepHook hook) {
+  blobs_->set_step_hook(hook);
   std::lock_guard lock(hook_mutex_);
   hook_ = std::move(hook);
 }
@@ -206,13 +143,12 @@ StepHook Store::hook() const {
   return hook_;
 }
 
-fs::path Store::record_dir(Kind kind, const std::string& id) const {
-  check_id(id);
-  return dir_ / (kind == Kind::Mesh ? "meshes" : "scans") / id;
+void Store::checkpoint() {
+  records_->checkpoint();
 }
 
-fs::path Store::output_dir(Kind kind, const std::string& id) const {
-  return record_dir(kind, id) / "out";
+std::uint64_t Store::checkpoints() const {
+  return records_->checkpoints();
 }
 
 Record Store::create_scan(const std::string& name, const nlohmann::json& spec) {
@@ -223,16 +159,7 @@ Record Store::create_scan(const std::string& name, const nlohmann::json& spec) {
   r.state = kReceiving;
   r.spec = spec;
   r.created = r.updated = now_s();
-  fs::path frames = record_dir(Kind::Scan, r.id) / "frames";
-  fs::create_directories(frames);
-  fsync_dir(frames.parent_path());
-  fsync_dir(frames.parent_path().parent_path());
-  Lease c(*this);
-  auto s = c->prepare(
-      "INSERT INTO records(id, kind, name, state, spec, created, updated) "
-      "VALUES(?, 'scan', ?, ?, ?, ?, ?)");
-  s.bind(1, r.id).bind(2, name).bind(3, r.state).bind(4, spec.dump()).bind(5, r.created);
-  s.bind(6, r.updated).step();
+  records_->insert(r);
   return r;
 }
 
@@ -243,233 +170,123 @@ Record Store::create_mesh_job(const std::string& name, const nlohmann::json& spe
   r.kind = Kind::Mesh;
   r.name = name;
   r.state = kQueued;
+  r.stage = "queued";
   r.spec = spec;
   r.spec["input"] = "input." + extension;
   r.created = r.updated = now_s();
-  fs::path dir = record_dir(Kind::Mesh, r.id);
-  fs::create_directories(dir);
-  fsync_dir(dir.parent_path());
-  write_durable(dir / ("input." + extension), input, hook());
-  Lease c(*this);
-  auto s = c->prepare(
-      "INSERT INTO records(id, kind, name, state, spec, queued, created, updated) "
-      "VALUES(?, 'mesh', ?, ?, ?, ?, ?, ?)");
-  s.bind(1, r.id).bind(2, name).bind(3, r.state).bind(4, r.spec.dump()).bind(5, r.created);
-  s.bind(6, r.created).bind(7, r.updated).step();
+  const std::string key = input_key(r.id, "input." + extension);
+  blobs_->put(key, input);
+  try {
+    records_->insert(r);
+  } catch (...) {
+    blobs_->remove(key);
+    throw;
+  }
   return r;
 }
 
 Record Store::get(Kind kind, const std::string& id) {
   check_id(id);
-  Lease c(*this);
-  auto r = find(*c.operator->(), id);
+  auto r = records_->find(id);
   if (!r || r->kind != kind) throw not_found(kind, id);
   return *r;
 }
 
-std::vector<Record> Store::list(Kind kind, const std::optional<std::string>& state, int limit,
+std::vector<Record> Store::list(Kind kind, std::optional<State> state, int limit,
                                 const std::optional<std::string>& after) {
-  Lease c(*this);
-  std::int64_t after_seq = 0;
-  if (after) {
-    check_id(*after);
-    auto s = c->prepare("SELECT seq FROM records WHERE id = ?");
-    s.bind(1, *after);
-    if (!s.step()) throw not_found(kind, *after);
-    after_seq = s.integer(0);
-  }
-  std::string sql = std::string("SELECT ") + kRecordColumns +
-                    " FROM records WHERE kind = ? AND seq > ? AND (? IS NULL OR state = ?) "
-                    "ORDER BY seq LIMIT ?";
-  auto s = c->prepare(sql.c_str());
-  s.bind(1, kind_name(kind)).bind(2, after_seq);
-  if (state)
-    s.bind(3, *state).bind(4, *state);
-  else
-    s.bind_null(3).bind_null(4);
-  s.bind(5, static_cast<std::int64_t>(limit));
-  std::vector<Record> out;
-  while (s.step()) out.push_back(read_record(s));
-  return out;
+  if (after) check_id(*after);
+  return records_->list(kind, state, limit, after);
 }
 
 std::int64_t Store::add_frame(const std::string& id, std::string_view depth_png,
                               std::string_view color, const std::string& color_extension,
                               double timestamp, const std::optional<proto::Pose>& pose) {
-  check_id(id);
+  // Cheap early refusal; the record store checks again in the transaction that numbers it.
+  const Record rec = get(Kind::Scan, id);
+  if (rec.state != kReceiving)
+    throw Conflict("scan " + id + " is " + state_name(rec.state) + ", not receiving frames");
   const StepHook h = hook();
-  // Cheap early refusal; the transaction below checks again.
-  {
-    Lease c(*this);
-    auto r = find(*c.operator->(), id);
-    if (!r || r->kind != Kind::Scan) throw not_found(Kind::Scan, id);
-    if (r->state != kReceiving)
-      throw Conflict("scan " + id + " is " + r->state + ", not receiving frames");
-  }
-  // Files first, under a fresh name: the row that makes them part of the scan comes last.
-  const fs::path frames_dir = record_dir(Kind::Scan, id) / "frames";
+  // Blobs first, under a fresh name: the row that makes them part of the scan comes last.
   const std::string token = random_hex(8);
-  const fs::path depth_file = frames_dir / (token + ".depth.png");
-  fs::path color_file;
-  write_durable(depth_file, depth_png, h);
+  FrameRow row;
+  row.timestamp = timestamp;
+  row.pose = pose;
+  row.depth_name = token + ".depth.png";
+  std::vector<std::string> written;
   try {
+    written.push_back(frame_key(id, row.depth_name));
+    blobs_->put(written.back(), depth_png);
     if (!color.empty()) {
-      color_file = frames_dir / (token + ".color." + color_extension);
-      write_durable(color_file, color, h);
+      row.color_name = token + ".color." + color_extension;
+      written.push_back(frame_key(id, row.color_name));
+      blobs_->put(written.back(), color);
     }
-    Lease c(*this);
-    Transaction t(*c.operator->());
-    auto r = find(*c.operator->(), id);
-    if (!r) throw not_found(Kind::Scan, id);
-    if (r->state != kReceiving)
-      throw Conflict("scan " + id + " is " + r->state + ", not receiving frames");
-    const std::int64_t index = r->frames;
-    auto ins = c->prepare(
-        "INSERT INTO frames(record_id, idx, timestamp, pose, depth_file, color_file) "
-        "VALUES(?, ?, ?, ?, ?, ?)");
-    ins.bind(1, id).bind(2, index).bind(3, timestamp);
-    if (pose)
-      ins.bind(4, nlohmann::json(*pose).dump());
-    else
-      ins.bind_null(4);
-    ins.bind(5, depth_file.filename().string());
-    if (color_file.empty())
-      ins.bind_null(6);
-    else
-      ins.bind(6, color_file.filename().string());
-    ins.step();
-    auto up = c->prepare("UPDATE records SET frames = ?, updated = ? WHERE id = ?");
-    up.bind(1, index + 1).bind(2, now_s()).bind(3, id).step();
     if (h) h("commit");
-    t.commit();
+    const std::int64_t n = records_->add_frames(id, {row});
     if (h) h("committed");
-    return index + 1;
+    return n;
   } catch (...) {
-    // Not acknowledged: the files go (a crash instead leaves them to recover()).
-    remove_quietly(depth_file);
-    if (!color_file.empty()) remove_quietly(color_file);
+    // Not acknowledged: the blobs go (a crash instead leaves them to recover()).
+    for (const auto& key : written) {
+      try {
+        blobs_->remove(key);
+      } catch (...) {
+      }
+    }
     throw;
   }
 }
 
 std::int64_t Store::add_frames(const std::string& id, const std::vector<FrameInput>& frames) {
-  check_id(id);
-  if (frames.empty()) {
-    Lease c(*this);
-    auto r = find(*c.operator->(), id);
-    if (!r || r->kind != Kind::Scan) throw not_found(Kind::Scan, id);
-    return r->frames;
-  }
+  const Record rec = get(Kind::Scan, id);
+  if (frames.empty()) return rec.frames;
+  if (rec.state != kReceiving)
+    throw Conflict("scan " + id + " is " + state_name(rec.state) + ", not receiving frames");
   const StepHook h = hook();
-  const fs::path frames_dir = record_dir(Kind::Scan, id) / "frames";
-  std::vector<fs::path> written;
-  std::vector<std::pair<std::string, std::string>> names;  // depth, colour ("" when none)
-  auto write_plain = [&](const fs::path& path, std::string_view bytes) {
-    // No temporary: the name is fresh and no row refers to it until the commit below.
-    int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
-    if (fd < 0) throw std::runtime_error(path.string() + ": create: " + std::strerror(errno));
-    written.push_back(path);
-    std::size_t done = 0;
-    while (done < bytes.size()) {
-      ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
-      if (n < 0 && errno == EINTR) continue;
-      if (n <= 0) {
-        const int err = n < 0 ? errno : EIO;
-        ::close(fd);
-        throw std::runtime_error(path.string() + ": write: " + std::strerror(err));
-      }
-      done += static_cast<std::size_t>(n);
+  std::vector<FrameRow> rows;
+  std::vector<std::pair<std::string, std::string_view>> blobs;
+  for (const FrameInput& f : frames) {
+    if (f.depth_extension != "png" && f.depth_extension != "raw")
+      throw std::invalid_argument("depth extension '" + f.depth_extension + "' is not png or raw");
+    const std::string token = random_hex(8);
+    FrameRow row;
+    row.timestamp = f.timestamp;
+    row.pose = f.pose;
+    row.depth_name = token + ".depth." + f.depth_extension;
+    blobs.emplace_back(frame_key(id, row.depth_name), f.depth);
+    if (!f.color.empty()) {
+      row.color_name = token + ".color." + f.color_extension;
+      blobs.emplace_back(frame_key(id, row.color_name), f.color);
     }
-    if (::close(fd) != 0)
-      throw std::runtime_error(path.string() + ": close: " + std::strerror(errno));
-  };
+    rows.push_back(std::move(row));
+  }
+  blobs_->put_batch(blobs);
   try {
-    {
-      Lease c(*this);
-      auto r = find(*c.operator->(), id);
-      if (!r || r->kind != Kind::Scan) throw not_found(Kind::Scan, id);
-      if (r->state != kReceiving)
-        throw Conflict("scan " + id + " is " + r->state + ", not receiving frames");
-    }
-    if (h) h("write");
-    for (const FrameInput& f : frames) {
-      if (f.depth_extension != "png" && f.depth_extension != "raw")
-        throw std::invalid_argument("depth extension '" + f.depth_extension +
-                                    "' is not png or raw");
-      const std::string token = random_hex(8);
-      std::string depth_name = token + ".depth." + f.depth_extension, color_name;
-      write_plain(frames_dir / depth_name, f.depth);
-      if (!f.color.empty()) {
-        color_name = token + ".color." + f.color_extension;
-        write_plain(frames_dir / color_name, f.color);
-      }
-      names.emplace_back(std::move(depth_name), std::move(color_name));
-    }
-    // One flush for the whole batch: data and inodes of every file, then the directory entries.
-    if (h) h("fsync");
-    {
-      int fd = ::open(frames_dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-      if (fd < 0) throw std::runtime_error(frames_dir.string() + ": open: " + std::strerror(errno));
-      const int rc = ::syncfs(fd);
-      const int err = errno;
-      ::close(fd);
-      if (rc != 0)
-        throw std::runtime_error(frames_dir.string() + ": syncfs: " + std::strerror(err));
-    }
-    if (h) h("fsync-dir");
-    fsync_dir(frames_dir);
-    Lease c(*this);
-    Transaction t(*c.operator->());
-    auto r = find(*c.operator->(), id);
-    if (!r) throw not_found(Kind::Scan, id);
-    if (r->state != kReceiving)
-      throw Conflict("scan " + id + " is " + r->state + ", not receiving frames");
-    std::int64_t index = r->frames;
-    auto ins = c->prepare(
-        "INSERT INTO frames(record_id, idx, timestamp, pose, depth_file, color_file) "
-        "VALUES(?, ?, ?, ?, ?, ?)");
-    for (std::size_t i = 0; i < frames.size(); ++i, ++index) {
-      ins.reset();
-      ins.bind(1, id).bind(2, index).bind(3, frames[i].timestamp);
-      if (frames[i].pose)
-        ins.bind(4, nlohmann::json(*frames[i].pose).dump());
-      else
-        ins.bind_null(4);
-      ins.bind(5, names[i].first);
-      if (names[i].second.empty())
-        ins.bind_null(6);
-      else
-        ins.bind(6, names[i].second);
-      ins.step();
-    }
-    auto up = c->prepare("UPDATE records SET frames = ?, updated = ? WHERE id = ?");
-    up.bind(1, index).bind(2, now_s()).bind(3, id).step();
     if (h) h("commit");
-    t.commit();
+    const std::int64_t n = records_->add_frames(id, rows);
     if (h) h("committed");
-    return index;
+    return n;
   } catch (...) {
-    for (const auto& p : written) remove_quietly(p);
+    for (const auto& b : blobs) {
+      try {
+        blobs_->remove(b.first);
+      } catch (...) {
+      }
+    }
     throw;
   }
 }
 
 std::vector<FrameRecord> Store::frames(const std::string& id) {
   check_id(id);
-  const fs::path frames_dir = record_dir(Kind::Scan, id) / "frames";
-  Lease c(*this);
-  auto s = c->prepare(
-      "SELECT idx, timestamp, pose, depth_file, color_file FROM frames WHERE record_id = ? "
-      "ORDER BY idx");
-  s.bind(1, id);
   std::vector<FrameRecord> out;
-  while (s.step()) {
+  for (FrameRow& r : records_->frames(id)) {
     FrameRecord f;
-    f.index = s.integer(0);
-    f.timestamp = s.real(1);
-    if (!s.is_null(2)) f.pose = nlohmann::json::parse(s.text(2)).get<proto::Pose>();
-    f.depth_file = frames_dir / s.text(3);
-    if (!s.is_null(4)) f.color_file = frames_dir / s.text(4);
+    f.index = r.index;
+    f.timestamp = r.timestamp;
+    f.pose = r.pose;
+    f.depth_key = frame_key(id, r.depth_name);
+    if (!r.color_name.empty()) f.color_key = frame_key(id, r.color_name);
     out.push_back(std::move(f));
   }
   return out;
@@ -477,156 +294,159 @@ std::vector<FrameRecord> Store::frames(const std::string& id) {
 
 Record Store::finish(const std::string& id) {
   check_id(id);
-  Lease c(*this);
-  Transaction t(*c.operator->());
-  auto r = find(*c.operator->(), id);
-  if (!r || r->kind != Kind::Scan) throw not_found(Kind::Scan, id);
-  if (r->state != kReceiving) throw Conflict("scan " + id + " is already " + r->state);
-  if (r->frames == 0) throw Conflict("scan " + id + " has no frames to reconstruct");
-  const double now = set_queued(*c.operator->(), id, false);
-  t.commit();
-  r->state = kQueued;
-  r->stage = "queued";
-  r->updated = now;
-  return *r;
+  return records_->finish(id);
 }
 
 Record Store::retry(Kind kind, const std::string& id) {
   check_id(id);
-  Lease c(*this);
-  Transaction t(*c.operator->());
-  auto r = find(*c.operator->(), id);
-  if (!r || r->kind != kind) throw not_found(kind, id);
-  if (r->state != kFailed)
-    throw Conflict(std::string(kind_name(kind)) + " " + id + " is " + r->state +
-                   "; only a failed one can be retried");
-  set_queued(*c.operator->(), id, true);
-  t.commit();
-  return *find(*c.operator->(), id);
+  return records_->retry(kind, id);
 }
 
 Record Store::cancel(Kind kind, const std::string& id) {
   check_id(id);
-  Lease c(*this);
-  Transaction t(*c.operator->());
-  auto r = find(*c.operator->(), id);
-  if (!r || r->kind != kind) throw not_found(kind, id);
-  if (r->state == kDone || r->state == kFailed || r->state == kCancelled)
-    throw Conflict(std::string(kind_name(kind)) + " " + id + " is already " + r->state);
-  const double now = now_s();
-  auto s = c->prepare("UPDATE records SET state = 'cancelled', updated = ? WHERE id = ?");
-  s.bind(1, now).bind(2, id).step();
-  t.commit();
-  r->state = kCancelled;
-  r->updated = now;
-  return *r;
+  return records_->cancel(kind, id);
 }
 
 void Store::remove(Kind kind, const std::string& id) {
   check_id(id);
-  {
-    Lease c(*this);
-    Transaction t(*c.operator->());
-    auto r = find(*c.operator->(), id);
-    if (!r || r->kind != kind) throw not_found(kind, id);
-    auto s = c->prepare("DELETE FROM records WHERE id = ?");
-    s.bind(1, id).step();
-    t.commit();
-  }
-  // Rows first, files after: a crash in between leaves a directory recover() sweeps.
-  std::error_code ec;
-  fs::remove_all(record_dir(kind, id), ec);
-  if (ec) throw std::runtime_error(record_dir(kind, id).string() + ": " + ec.message());
-  fsync_dir(record_dir(kind, id).parent_path());
+  records_->remove(kind, id);
+  // Rows first, blobs after: a crash in between leaves blobs recover() sweeps.
+  blobs_->remove_prefix(record_prefix(kind, id));
 }
 
 std::optional<Record> Store::claim_next() {
-  Lease c(*this);
-  Transaction t(*c.operator->());
-  auto s = c->prepare("SELECT id FROM records WHERE state = 'queued' ORDER BY queued, seq LIMIT 1");
-  if (!s.step()) return std::nullopt;
-  const std::string id = s.text(0);
-  auto up = c->prepare(
-      "UPDATE records SET state = 'running', stage = 'starting', progress = 0, "
-      "attempts = attempts + 1, updated = ? WHERE id = ?");
-  up.bind(1, now_s()).bind(2, id).step();
-  auto r = find(*c.operator->(), id);
-  t.commit();
+  auto r = records_->claim(options_.worker, options_.lease_s, options_.max_attempts);
+  if (r) hold(*r);
   return r;
 }
 
-void Store::set_progress(const std::string& id, const std::string& stage, double progress) {
-  Lease c(*this);
-  auto s = c->prepare(
-      "UPDATE records SET stage = ?, progress = ?, updated = ? WHERE id = ? AND state = "
-      "'running'");
-  s.bind(1, stage).bind(2, progress).bind(3, now_s()).bind(4, id).step();
+void Store::set_progress(const Record& job, const std::string& stage, double progress) {
+  records_->set_progress(lease_of(job), stage, progress);
 }
 
-bool Store::complete(const std::string& id, const nlohmann::json& stats) {
-  Lease c(*this);
-  auto s = c->prepare(
-      "UPDATE records SET state = 'done', stage = 'done', progress = 1, stats = ?, "
-      "updated = ? WHERE id = ? AND state = 'running'");
-  s.bind(1, stats.dump()).bind(2, now_s()).bind(3, id).step();
-  return c->changes() == 1;
+bool Store::complete(const Record& job, const nlohmann::json& stats) {
+  const bool ok = records_->complete(lease_of(job), stats);
+  release(job);
+  return ok;
+}
+
+bool Store::fail(const Record& job, const std::string& error) {
+  const bool ok = records_->fail(lease_of(job), error);
+  release(job);
+  return ok;
 }
 
 bool Store::fail(const std::string& id, const std::string& error) {
-  Lease c(*this);
-  auto s = c->prepare(
-      "UPDATE records SET state = 'failed', error = ?, updated = ? WHERE id = ? AND state IN "
-      "('running', 'receiving')");
-  s.bind(1, error).bind(2, now_s()).bind(3, id).step();
-  return c->changes() == 1;
+  return records_->fail_receiving(id, error);
 }
 
-void Store::requeue(const std::string& id) {
-  Lease c(*this);
-  auto s = c->prepare(
-      "UPDATE records SET state = 'queued', stage = 'queued', progress = 0, "
-      "attempts = MAX(attempts - 1, 0), updated = ? WHERE id = ? AND state = 'running'");
-  s.bind(1, now_s()).bind(2, id).step();
+void Store::requeue(const Record& job) {
+  records_->requeue(lease_of(job));
+  release(job);
 }
 
-bool Store::still_running(const std::string& id) {
-  Lease c(*this);
-  auto s = c->prepare("SELECT state FROM records WHERE id = ?");
-  s.bind(1, id);
-  return s.step() && s.text(0) == kRunning;
+bool Store::still_running(const Record& job) {
+  {
+    std::lock_guard lock(leases_mutex_);
+    auto it = lost_ids_.find(job.id);
+    if (it != lost_ids_.end() && it->second == job.lease) return false;
+  }
+  return records_->still_running(lease_of(job));
 }
 
-std::map<std::string, std::int64_t> Store::count_by_state(Kind kind) {
-  Lease c(*this);
-  auto s = c->prepare("SELECT state, COUNT(*) FROM records WHERE kind = ? GROUP BY state");
-  s.bind(1, kind_name(kind));
-  std::map<std::string, std::int64_t> out;
-  for (const char* st : {kReceiving, kQueued, kRunning, kDone, kFailed, kCancelled}) out[st] = 0;
-  while (s.step()) out[s.text(0)] = s.integer(1);
-  return out;
+void Store::hold(const Record& job) {
+  std::lock_guard lock(leases_mutex_);
+  held_[job.id] = job.lease;
+  lost_ids_.erase(job.id);
+  if (!heartbeat_.joinable()) heartbeat_ = std::thread([this] { heartbeat(); });
+}
+
+void Store::release(const Record& job) {
+  std::lock_guard lock(leases_mutex_);
+  auto it = held_.find(job.id);
+  if (it != held_.end() && it->second == job.lease) held_.erase(it);
+  lost_ids_.erase(job.id);
+}
+
+// Renews every lease this process holds every lease_s / 3; one found taken over (this process
+// stalled past its lease, or the database was out of reach that long) is marked lost, so the
+// job's still_running() turns false and its worker drops it.
+void Store::heartbeat() {
+  const auto period = std::chrono::duration<double>(options_.lease_s / 3);
+  std::unique_lock lock(leases_mutex_);
+  while (!stopping_) {
+    leases_wake_.wait_for(lock, period);
+    if (stopping_) break;
+    const auto held = held_;
+    lock.unlock();
+    for (const auto& [id, generation] : held) {
+      bool renewed = true;
+      try {
+        renewed = records_->renew({id, generation}, options_.lease_s);
+      } catch (const std::exception&) {
+        continue;  // the database is out of reach: try again next period
+      }
+      if (renewed) {
+        ++renewals_;
+      } else {
+        ++lost_;
+        std::lock_guard l(leases_mutex_);
+        auto it = held_.find(id);
+        if (it != held_.end() && it->second == generation) {
+          held_.erase(it);
+          lost_ids_[id] = generation;
+        }
+      }
+    }
+    lock.lock();
+  }
+}
+
+void Store::put_output(Kind kind, const std::string& id, const std::string& name,
+                       std::string_view bytes) {
+  blobs_->put(output_key(kind, id, name), bytes);
+}
+
+bool Store::has_output(Kind kind, const std::string& id, const std::string& name) {
+  return blobs_->exists(output_key(kind, id, name));
+}
+
+std::string Store::read_output(Kind kind, const std::string& id, const std::string& name) {
+  return blobs_->read(output_key(kind, id, name));
+}
+
+std::string Store::read_blob(const std::string& key) {
+  return blobs_->read(key);
+}
+
+std::map<State, std::int64_t> Store::count_by_state(Kind kind) {
+  return records_->count_by_state(kind);
 }
 
 std::uint64_t Store::bytes_stored() const {
-  std::uint64_t total = 0;
-  std::error_code ec;
-  for (auto it = fs::recursive_directory_iterator(dir_, ec);
-       !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
-    if (it->is_regular_file(ec)) total += it->file_size(ec);
-  }
-  return total;
+  return blobs_->bytes_stored();
 }
 
 std::optional<std::string> Store::check_writable() {
-  try {
-    write_durable(dir_ / ".readyz", "ok");
-    Lease c(*this);
-    Transaction t(*c.operator->());
-    c->exec("CREATE TEMP TABLE IF NOT EXISTS readyz(x)");
-    t.commit();
-    return std::nullopt;
-  } catch (const std::exception& e) {
-    return std::string(e.what());
+  if (auto why = blobs_->check_writable()) return "blobs: " + *why;
+  if (auto why = records_->check_writable()) return "records: " + *why;
+  return std::nullopt;
+}
+
+std::unique_ptr<Store> open_store(const fs::path& data_dir, const std::string& records,
+                                  const std::string& blobs, const StoreOptions& options) {
+  if ((records.empty() || records == "sqlite") && blobs.empty())
+    return std::make_unique<Store>(data_dir, options);
+  std::unique_ptr<DirBlobStore> b = std::make_unique<DirBlobStore>(blobs.empty() ? data_dir : fs::path(blobs));
+  std::unique_ptr<RecordStore> r;
+  if (records.empty() || records == "sqlite") {
+    r = std::make_unique<SqliteRecordStore>(fs::path(data_dir) / "fusiond.db",
+                                            sqlite_options(options));
+  } else {
+    throw std::invalid_argument("--store: '" + records +
+                                "' is neither sqlite nor a postgresql://USER@HOST:PORT/DB URL");
   }
+  return std::make_unique<Store>(std::move(r), std::move(b), options);
 }
 
 }  // namespace fusion::store

@@ -1,95 +1,44 @@
 #pragma once
-// fusiond's embedded store: SQLite (WAL mode) for scans, mesh jobs and frames, and files under
-// the data directory for frame images and job outputs. Needs no setup: Store(dir) creates what is
-// missing. Every method is safe to call from several threads at once (a small pool of SQLite
-// connections; writers take BEGIN IMMEDIATE and wait up to busy_timeout for each other).
-//
-// Layout of the data directory:
+// fusiond's store: a RecordStore (scans, mesh jobs, frames' metadata, leases) and a BlobStore
+// (frames, inputs, outputs by key), and the rules that hold across the two:
+//   - a frame or mesh input is acknowledged only once its blobs are durable and then its row is
+//     committed; blobs of a write that was refused are removed again;
+//   - a record is deleted row first, blobs after (a crash in between leaves blobs recover()
+//     moves to the quarantine, never deletes);
+//   - a worker's claim carries a lease the store renews from a heartbeat thread while the job
+//     runs; a job whose lease was lost can no longer be completed, failed or requeued by it.
+// Store(dir) is the single-node default: SQLite (fusiond.db, WAL) and the files in `dir`:
 //   fusiond.db (+ -wal, -shm)          the database
 //   scans/<id>/frames/<token>.depth.png, <token>.color.png|jpg   uploaded frames, as uploaded
 //   scans/<id>/out/...                 a finished scan's outputs
 //   meshes/<id>/input.<fmt>, out/...   a mesh job's input and outputs
-//   quarantine/<stamp>/scans|meshes/...  files recover() found without a row, moved, never deleted
-// A frame is acknowledged only when its files are durable (files.hpp) and its row committed;
-// files without a row (a crash between the two, or rows lost with a damaged WAL) are moved to
-// the quarantine by recover(), never deleted.
+//   quarantine/<stamp>/scans|meshes/...  blobs recover() found without a row, moved, never deleted
+// open_store() picks the backends from --store and --blobs (PostgreSQL for many nodes).
+// Every method is safe to call from several threads at once.
 
+#include <atomic>
+#include <condition_variable>
 #include <cstdint>
 #include <filesystem>
 #include <map>
 #include <memory>
 #include <mutex>
 #include <optional>
-#include <stdexcept>
 #include <string>
 #include <string_view>
+#include <thread>
 #include <vector>
 
-#include <nlohmann/json.hpp>
-
-#include "proto/frame.hpp"
-#include "server/store/files.hpp"
-
-struct sqlite3;
+#include "server/store/blob_store.hpp"
+#include "server/store/record_store.hpp"
+#include "server/store/types.hpp"
 
 namespace fusion::store {
 
-/// No scan or mesh with that id (the API answers 404).
-class NotFound : public std::runtime_error {
- public:
-  using std::runtime_error::runtime_error;
-};
-
-/// The request does not fit the record's state, e.g. a frame for a finished scan (409).
-class Conflict : public std::runtime_error {
- public:
-  using std::runtime_error::runtime_error;
-};
-
-/// What a record is: a scan (frames uploaded, then reconstructed) or a mesh-enhancement job.
-enum class Kind { Scan, Mesh };
-const char* kind_name(Kind kind);  // "scan", "mesh"
-
-/// States, as the API spells them.
-inline constexpr const char* kReceiving = "receiving";
-inline constexpr const char* kQueued = "queued";
-inline constexpr const char* kRunning = "running";
-inline constexpr const char* kDone = "done";
-inline constexpr const char* kFailed = "failed";
-inline constexpr const char* kCancelled = "cancelled";
-
-/// Whether `id` has the form ids are made in (32 lowercase hex digits): the check that keeps
-/// ids in URLs from naming other files ("..", "/", "%2e").
-bool valid_id(std::string_view id);
-
-/// One scan or mesh job.
-struct Record {
-  std::string id;
-  Kind kind = Kind::Scan;
-  std::string name;
-  std::string state;
-  std::string stage;
-  double progress = 0;
-  std::int64_t frames = 0;
-  nlohmann::json spec;              // what the client asked for (intrinsics, depth_scale, options)
-  nlohmann::json stats;             // null until done
-  std::string error;                // why it failed; empty otherwise
-  int attempts = 0;                 // how many times a worker started it
-  double created = 0, updated = 0;  // seconds since the epoch
-};
-
-/// One acknowledged frame.
-struct FrameRecord {
-  std::int64_t index = 0;
-  double timestamp = 0;
-  std::optional<proto::Pose> pose;
-  std::filesystem::path depth_file, color_file;  // absolute; color empty when none
-};
-
 struct StoreOptions {
-  int busy_timeout_ms = 10000;  // how long a writer waits for another's transaction
-  int max_attempts = 3;         // a job that killed the process this often is marked failed
-  int connections = 8;          // SQLite connections in the pool
+  int busy_timeout_ms = 10000;  // how long a SQLite writer waits for another's transaction
+  int max_attempts = 3;         // a job whose worker died this often is marked failed
+  int connections = 8;          // database connections in the pool
   // A PASSIVE WAL checkpoint after every this many commits (0: SQLite's default of 1000
   // pages), so that fusiond.db alone is never far behind the acknowledged frames.
   int checkpoint_every_commits = 32;
@@ -99,82 +48,84 @@ struct StoreOptions {
   int max_unknown_files = 64;
   // Quarantine whatever recover() finds, however much (the operator's --quarantine-unknown).
   bool quarantine_any = false;
-};
-
-/// The database is damaged, or its rows and the files disagree beyond what a crash leaves: the
-/// daemon must not start (the message says what was found and what to do).
-class StoreMismatch : public std::runtime_error {
- public:
-  using std::runtime_error::runtime_error;
+  // A claimed job's lease: renewed every lease_s / 3 while it runs; another worker takes the
+  // job over once lease_s passed without a renewal (--lease-s).
+  double lease_s = 30;
+  // This process's name in the records' worker column (default: host:pid).
+  std::string worker;
 };
 
 /// What recover() did at start-up.
 struct Recovery {
   int requeued = 0;              // running jobs put back in the queue
   int failed = 0;                // running jobs out of attempts
-  int removed_temporaries = 0;   // *.tmp files of unfinished durable writes (never acknowledged)
+  int removed_temporaries = 0;   // temporaries of unfinished durable writes (never acknowledged)
   int quarantined_dirs = 0;      // record directories without a row, moved to `quarantine`
   int quarantined_files = 0;     // frame files without a row, moved to `quarantine`
-  std::string quarantine;        // relative to the data directory; empty when nothing was moved
+  std::string quarantine;        // the quarantine's key prefix; empty when nothing was moved
 };
 
 class Store {
  public:
-  /// Opens (creating if needed) the store in `data_dir`. Throws std::runtime_error naming the
-  /// path when the directory or database cannot be created or opened, StoreMismatch when
-  /// SQLite's quick_check finds the database damaged.
+  /// The single-node store in `data_dir` (created if needed): SQLite and a directory. Throws
+  /// std::runtime_error naming the path when it cannot be created or opened, StoreMismatch
+  /// when SQLite's quick_check finds the database damaged.
   explicit Store(const std::filesystem::path& data_dir, const StoreOptions& options = {});
+  Store(std::unique_ptr<RecordStore> records, std::unique_ptr<BlobStore> blobs,
+        const StoreOptions& options = {});
   ~Store();
   Store(const Store&) = delete;
   Store& operator=(const Store&) = delete;
 
-  const std::filesystem::path& data_dir() const { return dir_; }
+  /// "records: sqlite /d/fusiond.db; blobs: /d", for the start-up log.
+  std::string describe() const;
   const StoreOptions& options() const { return options_; }
+  RecordStore& records() { return *records_; }
+  BlobStore& blobs() { return *blobs_; }
 
-  /// At start-up, before any worker runs: running jobs go back to the queue (or to failed once
-  /// they used max_attempts), stray temporaries are removed, and record directories and frame
-  /// files no row refers to are moved to quarantine/<stamp>/ (never deleted). Throws
-  /// StoreMismatch, moving nothing, when there are more of them than the options allow.
+  /// At start-up, before any worker runs. On a single node: running jobs go back to the queue
+  /// (or to failed once they used max_attempts), stray temporaries are removed, and record
+  /// directories and frame files no row refers to are moved to quarantine/<stamp>/ (never
+  /// deleted); StoreMismatch, moving nothing, when there are more of them than the options
+  /// allow. With shared records (PostgreSQL) leases take care of dead workers' jobs and the
+  /// blobs are left alone (other nodes' uploads in progress).
   Recovery recover();
-  /// What the last recover() did (for /readyz and /metrics).
   Recovery last_recovery() const;
-  /// A PASSIVE checkpoint of the WAL into fusiond.db now; the count of checkpoints so far.
+  /// A PASSIVE checkpoint of SQLite's WAL now; the count of checkpoints so far.
   void checkpoint();
   std::uint64_t checkpoints() const;
 
-  /// A new scan in state "receiving".
+  /// A new scan in state receiving.
   Record create_scan(const std::string& name, const nlohmann::json& spec);
   /// A new mesh job, queued, its input stored durably first as input.<extension>.
   Record create_mesh_job(const std::string& name, const nlohmann::json& spec,
                          std::string_view input, const std::string& extension);
-
   /// The record (NotFound unless it exists with that kind).
   Record get(Kind kind, const std::string& id);
   /// Records of a kind in creation order, optionally of one state, after the record `after`.
-  std::vector<Record> list(Kind kind, const std::optional<std::string>& state, int limit,
+  std::vector<Record> list(Kind kind, std::optional<State> state, int limit,
                            const std::optional<std::string>& after);
 
-  /// Stores a frame of a receiving scan: its files durably, then its row in a BEGIN IMMEDIATE
-  /// transaction that numbers it. Returns the scan's frame count. NotFound, or Conflict when the
-  /// scan is no longer receiving (the files are removed again).
+  /// Stores a frame of a receiving scan: its blobs durably, then its row. Returns the scan's
+  /// frame count. NotFound, or Conflict when the scan is no longer receiving (the blobs are
+  /// removed again).
   std::int64_t add_frame(const std::string& id, std::string_view depth_png, std::string_view color,
                          const std::string& color_extension, double timestamp,
                          const std::optional<proto::Pose>& pose);
   /// One frame for add_frames: the bytes as they will be stored.
   struct FrameInput {
     std::string depth;                    // a 16-bit PNG, or raw uint16 little-endian
-    std::string depth_extension = "png";  // "png" or "raw" (FrameRecord::depth_file ends so)
+    std::string depth_extension = "png";  // "png" or "raw" (FrameRecord::depth_key ends so)
     std::string color;                    // PNG or JPEG bytes, or empty
     std::string color_extension;          // "png" or "jpg" when colour is given
     double timestamp = 0;
     std::optional<proto::Pose> pose;
   };
-  /// Group commit of several frames of a receiving scan (the stream route): every file is
-  /// written under a fresh name, then made durable with one syncfs(2) of the data directory's
-  /// filesystem and one directory fsync, then all rows go in one BEGIN IMMEDIATE transaction.
-  /// Returns the scan's frame count. NotFound, or Conflict when the scan is no longer receiving
-  /// (the files are removed again). Files of a batch interrupted by a crash have no row and are
-  /// swept by recover().
+  /// Group commit of several frames of a receiving scan (the stream route): every blob is
+  /// written and flushed as one batch, then all rows go in one transaction. Returns the
+  /// scan's frame count. NotFound, or Conflict when the scan is no longer receiving (the blobs
+  /// are removed again). Blobs of a batch interrupted by a crash have no row and are swept by
+  /// recover().
   std::int64_t add_frames(const std::string& id, const std::vector<FrameInput>& frames);
   /// The acknowledged frames of a scan, in order.
   std::vector<FrameRecord> frames(const std::string& id);
@@ -185,58 +136,77 @@ class Store {
   Record retry(Kind kind, const std::string& id);
   /// receiving|queued|running -> cancelled (Conflict when already over).
   Record cancel(Kind kind, const std::string& id);
-  /// Deletes the record, its frames and then its files (NotFound if absent). A running job is
-  /// cancelled first; its worker notices.
+  /// Deletes the record, its frames and then its blobs (NotFound if absent). A running job's
+  /// worker notices (still_running turns false).
   void remove(Kind kind, const std::string& id);
 
-  /// Takes the oldest queued job: running, attempts + 1. nullopt when the queue is empty.
+  /// Takes the oldest queued job (or one whose worker's lease expired): running, attempts + 1,
+  /// its lease (Record::lease) renewed by the heartbeat until complete/fail/requeue. nullopt
+  /// when there is nothing to take.
   std::optional<Record> claim_next();
-  /// Stage and progress of a running job (ignored once it is no longer running).
-  void set_progress(const std::string& id, const std::string& stage, double progress);
-  /// running -> done with statistics; false if it was cancelled or deleted meanwhile.
-  bool complete(const std::string& id, const nlohmann::json& stats);
-  /// running (a job) or receiving (a live scan whose camera failed) -> failed with the reason;
-  /// false if it was cancelled or deleted meanwhile.
+  /// Stage and progress of a claimed job (ignored once it is no longer this claim's).
+  void set_progress(const Record& job, const std::string& stage, double progress);
+  /// running -> done with statistics; false if it was cancelled, deleted or its lease lost.
+  bool complete(const Record& job, const nlohmann::json& stats);
+  /// A claimed job -> failed with the reason; false if it is no longer this claim's.
+  bool fail(const Record& job, const std::string& error);
+  /// A receiving scan (a live scan whose camera failed) -> failed; false if not receiving.
   bool fail(const std::string& id, const std::string& error);
-  /// running -> queued without using up an attempt (the daemon is stopping, not crashing).
-  void requeue(const std::string& id);
-  /// Whether the job is still meant to run (exists and is running).
-  bool still_running(const std::string& id);
+  /// A claimed job back to the queue without using up an attempt (the daemon is stopping).
+  void requeue(const Record& job);
+  /// Whether the claimed job is still meant to run (exists, running, lease still held).
+  bool still_running(const Record& job);
 
-  /// The record's directory and its outputs' directory (created by the job).
-  std::filesystem::path record_dir(Kind kind, const std::string& id) const;
-  std::filesystem::path output_dir(Kind kind, const std::string& id) const;
+  /// A record's outputs (written by its job before it completes).
+  void put_output(Kind kind, const std::string& id, const std::string& name,
+                  std::string_view bytes);
+  bool has_output(Kind kind, const std::string& id, const std::string& name);
+  std::string read_output(Kind kind, const std::string& id, const std::string& name);
+  /// Any blob by key (frames: FrameRecord::depth_key); NotFound when absent.
+  std::string read_blob(const std::string& key);
 
   /// Records per state of one kind, for /metrics.
-  std::map<std::string, std::int64_t> count_by_state(Kind kind);
-  /// Bytes of frames and outputs on disk, for /metrics (a walk of the data directory).
+  std::map<State, std::int64_t> count_by_state(Kind kind);
+  /// Bytes of blobs stored, for /metrics.
   std::uint64_t bytes_stored() const;
-  /// Whether a write transaction can be taken and a file created (for /readyz); the reason if not.
+  /// Whether the records and the blobs can be written now (for /readyz); the reason if not.
   std::optional<std::string> check_writable();
+  /// Lease renewals since start, and leases this process lost (found taken over on renewal).
+  std::uint64_t lease_renewals() const { return renewals_; }
+  std::uint64_t leases_lost() const { return lost_; }
 
   /// Test hook called at each step of a durable write and around commits ("commit",
   /// "committed"); see files.hpp.
   void set_step_hook(StepHook hook);
 
-  class Connection;
-
  private:
-  std::unique_ptr<Connection> acquire();
-  void release(std::unique_ptr<Connection> c);
   StepHook hook() const;
-  friend class Lease;
+  void hold(const Record& job);
+  void release(const Record& job);
+  void heartbeat();
 
-  struct WalPolicy;
-
-  std::filesystem::path dir_;
   StoreOptions options_;
-  std::unique_ptr<WalPolicy> wal_;  // before pool_: connections refer to it
+  std::unique_ptr<RecordStore> records_;
+  std::unique_ptr<BlobStore> blobs_;
   mutable std::mutex recovery_mutex_;
   Recovery last_recovery_;
-  std::mutex pool_mutex_;
-  std::vector<std::unique_ptr<Connection>> pool_;
   mutable std::mutex hook_mutex_;
   StepHook hook_;
+  // Leases this process holds (id -> generation), and those the heartbeat found lost.
+  std::mutex leases_mutex_;
+  std::condition_variable leases_wake_;
+  std::map<std::string, std::int64_t> held_;
+  std::map<std::string, std::int64_t> lost_ids_;
+  bool stopping_ = false;
+  std::thread heartbeat_;
+  std::atomic<std::uint64_t> renewals_{0}, lost_{0};
 };
+
+/// The store fusiond runs on. `records`: empty or "sqlite" for fusiond.db in `data_dir`, or a
+/// PostgreSQL URL ("postgresql://user@host:port/db", libpq's syntax). `blobs`: empty for
+/// `data_dir`, or a directory (shared by every node). Throws std::invalid_argument for a URL
+/// it does not understand, Unavailable when the database cannot be reached.
+std::unique_ptr<Store> open_store(const std::filesystem::path& data_dir, const std::string& records,
+                                  const std::string& blobs, const StoreOptions& options);
 
 }  // namespace fusion::store

@@ -76,7 +76,9 @@ class ApiTest : public ::testing::Test {
   }
   std::size_t files_under(const fs::path& p) {
     std::size_t n = 0;
-    for (const auto& e : fs::recursive_directory_iterator(p)) n += e.is_regular_file();
+    std::error_code ec;  // no folder yet: blobs create it with their first file
+    for (auto it = fs::recursive_directory_iterator(p, ec); !ec && it != fs::end(it); ++it)
+      n += it->is_regular_file();
     return n;
   }
 
@@ -165,7 +167,7 @@ TEST_F(ApiTest, UploadRefusesFloatUnderflowFarPosesAndHexOrPaddedTimestamps) {
 
 TEST_F(ApiTest, BadFramesGetFourHundredsAndTheScanStaysUsable) {
   const std::string id = new_scan();
-  const fs::path frames_dir = store->record_dir(store::Kind::Scan, id) / "frames";
+  const fs::path frames_dir = dir / "scans" / id / "frames";
   const auto& f = frames[0];
   std::string corrupt = f.depth_png;
   corrupt.resize(corrupt.size() / 2);  // truncated

@@ -160,7 +160,7 @@ TEST_F(HttpTest, ScanUploadedFrameByFrameBecomesADownloadableEnhancedMesh) {
             std::string::npos);
 
   // DELETE frees the files.
-  const fs::path rdir = store->record_dir(store::Kind::Scan, id);
+  const fs::path rdir = dir / "scans" / id;
   ASSERT_TRUE(fs::exists(rdir / "out" / "mesh-enhanced.ply"));
   auto del = client->Delete(("/v1/scans/" + id).c_str());
   EXPECT_EQ(del->status, 204);
@@ -189,7 +189,7 @@ TEST_F(HttpTest, MeshJobsEnhanceUploadedMeshesAndReportFailures) {
   EXPECT_NE(failed["error"].get<std::string>().find("colo"), std::string::npos) << failed.dump();
   expect_json_error(client->Get(("/v1/meshes/" + bad_id + "/mesh").c_str()), 409, "not_done");
   EXPECT_EQ(client->Delete(("/v1/meshes/" + id).c_str())->status, 204);
-  EXPECT_FALSE(fs::exists(store->record_dir(store::Kind::Mesh, id)));
+  EXPECT_FALSE(fs::exists(dir / "meshes" / id));
 }
 
 TEST_F(HttpTest, EightConcurrentUploadersNumberEveryFrameOnceWithoutA5xx) {
@@ -336,7 +336,7 @@ TEST_F(HttpTest, OneCorruptStoredFrameIsSkippedWithAWarningAndTheScanEndsDone) {
   const auto frames = test::synthetic_scan(kFrames, k);
   const std::string id = create_scan();
   for (int i = 0; i < kFrames; ++i) ASSERT_EQ(post_frame(*client, id, frames[i])->status, 202);
-  damage(store->frames(id).at(3).depth_file);
+  damage(dir / store->frames(id).at(3).depth_key);
   ASSERT_EQ(client->Post(("/v1/scans/" + id + "/finish").c_str())->status, 202);
   json done = wait_for(*client, "/v1/scans/" + id, {"done", "failed"}, 120);
   ASSERT_EQ(done["state"], "done") << done.dump();
@@ -345,7 +345,8 @@ TEST_F(HttpTest, OneCorruptStoredFrameIsSkippedWithAWarningAndTheScanEndsDone) {
   ASSERT_EQ(done["stats"]["corrupt_frames"].size(), 1u);
   const std::string warning = done["stats"]["corrupt_frames"][0];
   EXPECT_EQ(warning.rfind("frame 3: ", 0), 0u) << warning;
-  EXPECT_EQ(warning.find(store->data_dir().string()), std::string::npos) << warning;
+  EXPECT_EQ(warning.find(dir.string()), std::string::npos) << warning;
+  EXPECT_EQ(warning.find("scans/"), std::string::npos) << warning;
 }
 
 TEST_F(HttpTest, AFailedScanRetriedEndsDoneAndOnlyAFailedOneCanBeRetried) {
@@ -355,7 +356,8 @@ TEST_F(HttpTest, AFailedScanRetriedEndsDoneAndOnlyAFailedOneCanBeRetried) {
   for (int i = 0; i < kFrames; ++i) ASSERT_EQ(post_frame(*client, id, frames[i])->status, 202);
   expect_json_error(client->Post(("/v1/scans/" + id + "/retry").c_str()), 409, "conflict");
   std::vector<std::pair<fs::path, std::string>> saved;
-  for (const auto& f : store->frames(id)) saved.emplace_back(f.depth_file, damage(f.depth_file));
+  for (const auto& f : store->frames(id))
+    saved.emplace_back(dir / f.depth_key, damage(dir / f.depth_key));
   ASSERT_EQ(client->Post(("/v1/scans/" + id + "/finish").c_str())->status, 202);
   json failed = wait_for(*client, "/v1/scans/" + id, {"done", "failed"}, 120);
   ASSERT_EQ(failed["state"], "failed") << failed.dump();

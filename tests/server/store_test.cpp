@@ -32,9 +32,9 @@ class StoreTest : public ::testing::Test {
   void TearDown() override { fs::remove_all(dir); }
 
   // Regular files under the scan's frames folder.
-  static std::size_t frame_files(Store& s, const std::string& id) {
+  std::size_t frame_files(Store&, const std::string& id) const {
     std::size_t n = 0;
-    for (const auto& e : fs::directory_iterator(s.record_dir(Kind::Scan, id) / "frames"))
+    for (const auto& e : fs::directory_iterator(dir / "scans" / id / "frames"))
       n += e.is_regular_file();
     return n;
   }
@@ -66,7 +66,7 @@ TEST_F(StoreTest, ConcurrentWritersNumberFramesWithoutGapsOrDuplicates) {
   for (std::size_t i = 0; i < frames.size(); ++i) {
     EXPECT_EQ(frames[i].index, std::int64_t(i));
     stamps.insert(frames[i].timestamp);
-    EXPECT_TRUE(fs::exists(frames[i].depth_file));
+    EXPECT_TRUE(s.blobs().exists(frames[i].depth_key));
   }
   EXPECT_EQ(stamps.size(), frames.size());  // every upload landed exactly once
   EXPECT_EQ(s.get(Kind::Scan, r.id).frames, kThreads * kEach);
@@ -123,14 +123,14 @@ TEST_F(StoreTest, CrashBetweenAnyTwoStepsLosesNothingAcknowledgedAndLeavesNoStra
     // Every file left is one a row refers to, and every referenced file is whole.
     std::size_t referenced = 0;
     for (const auto& f : frames) {
-      ASSERT_TRUE(fs::exists(f.depth_file));
-      referenced += 1 + !f.color_file.empty();
+      ASSERT_TRUE(fs::exists(dir / f.depth_key));
+      referenced += 1 + !f.color_key.empty();
     }
     EXPECT_EQ(frame_files(s, id), referenced);
-    EXPECT_EQ(read_file(frames.front().depth_file), "first");
+    EXPECT_EQ(s.read_blob(frames.front().depth_key), "first");
     if (expected_frames == 2) {
-      EXPECT_EQ(read_file(frames[1].depth_file), "depth-bytes");
-      EXPECT_EQ(read_file(frames[1].color_file), "color-bytes");
+      EXPECT_EQ(s.read_blob(frames[1].depth_key), "depth-bytes");
+      EXPECT_EQ(s.read_blob(frames[1].color_key), "color-bytes");
     }
   }
 }
@@ -182,7 +182,7 @@ TEST_F(StoreTest, StatesMoveOnlyForwardAndDeleteFreesTheFiles) {
   s.cancel(Kind::Scan, r.id);
   EXPECT_THROW(s.cancel(Kind::Scan, r.id), Conflict);
   EXPECT_FALSE(s.claim_next());
-  const fs::path rdir = s.record_dir(Kind::Scan, r.id);
+  const fs::path rdir = dir / "scans" / r.id;
   std::uintmax_t bytes = 0;
   for (const auto& e : fs::recursive_directory_iterator(rdir))
     if (e.is_regular_file()) bytes += e.file_size();
@@ -206,7 +206,7 @@ TEST_F(StoreTest, ListingPagesInCreationOrderAndFiltersByState) {
   auto page2 = s.list(Kind::Scan, std::nullopt, 10, page1.back().id);
   ASSERT_EQ(page2.size(), 3u);
   EXPECT_EQ(page2[0].id, ids[2]);
-  auto queued = s.list(Kind::Scan, std::string(kQueued), 10, std::nullopt);
+  auto queued = s.list(Kind::Scan, kQueued, 10, std::nullopt);
   ASSERT_EQ(queued.size(), 1u);
   EXPECT_EQ(queued[0].id, ids[3]);
   EXPECT_TRUE(s.list(Kind::Mesh, std::nullopt, 10, std::nullopt).empty());
@@ -257,9 +257,9 @@ TEST_F(StoreTest, GroupCommitIsAllOrNothingAcrossCrashesAndRefusedOnceFinished) 
     if (expected == 4) {
       for (int i = 0; i < 3; ++i) {
         EXPECT_EQ(frames[1 + i].index, 1 + i);
-        EXPECT_EQ(frames[1 + i].depth_file.extension(), ".raw");
-        EXPECT_EQ(read_file(frames[1 + i].depth_file), "raw-" + std::to_string(i));
-        EXPECT_EQ(frames[1 + i].color_file.empty(), i == 1);
+        EXPECT_EQ(fs::path(frames[1 + i].depth_key).extension(), ".raw");
+        EXPECT_EQ(s.read_blob(frames[1 + i].depth_key), "raw-" + std::to_string(i));
+        EXPECT_EQ(frames[1 + i].color_key.empty(), i == 1);
       }
     }
   }

@@ -190,13 +190,13 @@ TEST_F(StreamTest, WholeStreamIsStoredInGroupCommitsAndReconstructed) {
   auto stored = store->frames(id);
   ASSERT_EQ(stored.size(), 6u);
   for (std::size_t i = 0; i < stored.size(); ++i) {
-    EXPECT_EQ(stored[i].depth_file.extension(), i % 2 ? ".png" : ".raw") << i;
+    EXPECT_EQ(fs::path(stored[i].depth_key).extension(), i % 2 ? ".png" : ".raw") << i;
     EXPECT_NEAR(stored[i].timestamp, frames[i].timestamp, 1e-9);
     ASSERT_TRUE(stored[i].pose);
     for (int e = 0; e < 16; ++e) EXPECT_NEAR((*stored[i].pose)[e], frames[i].pose[e], 1e-12);
   }
   // The raw frame reads back bit-exactly as the depth it came from.
-  daemon::StoreFrameSource source(stored, k, 5000, "room");
+  daemon::StoreFrameSource source(store->blobs(), stored, k, 5000, "room");
   const auto depth0 = ingest::read_png16(frames[0].depth_png, "f0");
   EXPECT_EQ(source.frame(0).depth, depth0.pixels);
 
