@@ -11,6 +11,8 @@ packages=(
   libvulkan-dev mesa-vulkan-drivers glslang-tools vulkan-validationlayers vulkan-tools
   libopenmesh-dev libusb-1.0-0-dev libcpp-httplib-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev libeigen3-dev libsqlite3-dev libpng-dev libjpeg62-turbo-dev
+  libpq-dev   # the PostgreSQL record store (fusiond --store postgresql://...)
+  postgresql  # initdb/pg_ctl for the tests' throwaway clusters (run as its `postgres` user)
   chromium
   python3-open3d  # the benchmarks' peer (tests/bench), run with /usr/bin/python3
 )

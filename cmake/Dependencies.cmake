@@ -56,6 +56,12 @@ if(NOT SQLite3_FOUND)
   fusion_missing("SQLite 3" "libsqlite3-dev")
 endif()
 
+# PostgreSQL's client library, for the multi-node record store (fusiond --store postgresql://).
+pkg_check_modules(LIBPQ QUIET IMPORTED_TARGET libpq)
+if(NOT LIBPQ_FOUND)
+  fusion_missing("libpq" "libpq-dev")
+endif()
+
 find_package(PNG QUIET)
 if(NOT PNG_FOUND)
   fusion_missing("libpng" "libpng-dev")

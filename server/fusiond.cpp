@@ -35,6 +35,13 @@ const char* kUsage =
     "  --listen HOST:PORT     address to serve on (default 127.0.0.1:8080; port 0 = any)\n"
     "  --data DIR             the store: database, frames, outputs (default ./fusiond-data;\n"
     "                         created if missing)\n"
+    "  --store URL            the records: 'sqlite' (default: DATA/fusiond.db) or a PostgreSQL\n"
+    "                         URL, postgresql://USER[:PASSWORD]@HOST[:PORT]/DB[?...], shared\n"
+    "                         by every node; fusiond creates and migrates the schema\n"
+    "  --blobs DIR            frames and outputs (default DATA); a directory every node mounts\n"
+    "                         (NFS, a ReadWriteMany volume) when the records are shared\n"
+    "  --lease-s S            a running job's lease, renewed every S/3 s; a job whose worker\n"
+    "                         died is taken over by another once S s passed (default 30)\n"
     "  --workers N            jobs run at once, sharing the GPU (default 1)\n"
     "  --max-connections N    connections open at once, each served on its own thread; more\n"
     "                         get 503 (default 512)\n"
@@ -86,6 +93,9 @@ const char* kUsage =
 struct Config {
   std::string listen = "127.0.0.1:8080";
   std::string data = "fusiond-data";
+  std::string store;
+  std::string blobs;
+  double lease_s = 30;
   int workers = 1;
   int max_connections = 512;
   int max_body_memory_mb = 1024;
@@ -124,6 +134,12 @@ void apply(Config& c, const std::string& name, const std::string& value) {
     c.listen = value;
   else if (name == "data")
     c.data = value;
+  else if (name == "store")
+    c.store = value;
+  else if (name == "blobs")
+    c.blobs = value;
+  else if (name == "lease-s")
+    c.lease_s = to_int(name, value, 1, 86400);
   else if (name == "workers")
     c.workers = to_int(name, value, 1, 64);
   else if (name == "max-connections" || name == "http-threads")
@@ -272,7 +288,8 @@ int run(int argc, char** argv) {
   store::StoreOptions sto;
   sto.max_attempts = c.max_attempts;
   sto.quarantine_any = c.quarantine_unknown;
-  std::unique_ptr<store::Store> opened = store::open_store(c.data, "", "", sto);
+  sto.lease_s = c.lease_s;
+  std::unique_ptr<store::Store> opened = store::open_store(c.data, c.store, c.blobs, sto);
   store::Store& store = *opened;
   store::Recovery rec = store.recover();
   std::cerr << "fusiond: store (" << store.describe() << "): " << rec.requeued

@@ -6,6 +6,7 @@
 #include <random>
 
 #include "server/store/dir_blobs.hpp"
+#include "server/store/postgres_records.hpp"
 #include "server/store/sqlite_records.hpp"
 
 namespace fusion::store {
@@ -442,6 +443,10 @@ std::unique_ptr<Store> open_store(const fs::path& data_dir, const std::string& r
   if (records.empty() || records == "sqlite") {
     r = std::make_unique<SqliteRecordStore>(fs::path(data_dir) / "fusiond.db",
                                             sqlite_options(options));
+  } else if (records.rfind("postgresql://", 0) == 0 || records.rfind("postgres://", 0) == 0) {
+    PostgresRecordStore::Options p;
+    p.connections = options.connections;
+    r = std::make_unique<PostgresRecordStore>(records, p);
   } else {
     throw std::invalid_argument("--store: '" + records +
                                 "' is neither sqlite nor a postgresql://USER@HOST:PORT/DB URL");
