@@ -43,3 +43,7 @@ add_executable(bench_ingest ingest.cpp ${PROJECT_SOURCE_DIR}/tests/ingest/test_j
 target_link_libraries(bench_ingest PRIVATE fusion_http fusion_synthetic JPEG::JPEG GTest::gtest
                                            nlohmann_json::nlohmann_json)
 set_target_properties(bench_ingest PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
+
+add_executable(bench_queue queue.cpp)
+target_link_libraries(bench_queue PRIVATE fusion_store PkgConfig::LIBPQ Threads::Threads)
+set_target_properties(bench_queue PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
