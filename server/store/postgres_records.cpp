@@ -157,7 +157,9 @@ std::unique_ptr<PostgresRecordStore::Connection> PostgresRecordStore::acquire() 
 
 void PostgresRecordStore::release(std::unique_ptr<Connection> c) {
   std::lock_guard lock(pool_mutex_);
-  if (c && c->ok() && static_cast<int>(pool_.size()) < options_.connections)
+  // Only a connection outside any transaction goes back (a failed ROLLBACK leaves one open).
+  if (c && c->ok() && PQtransactionStatus(c->raw()) == PQTRANS_IDLE &&
+      static_cast<int>(pool_.size()) < options_.connections)
     pool_.push_back(std::move(c));
 }
 
