@@ -40,6 +40,9 @@ const char* kUsage =
     "                         by every node; fusiond creates and migrates the schema\n"
     "  --blobs DIR            frames and outputs (default DATA); a directory every node mounts\n"
     "                         (NFS, a ReadWriteMany volume) when the records are shared\n"
+    "  --role all|api|worker  all (default): serve the API and run jobs; api: serve the API and\n"
+    "                         run no jobs; worker: run jobs, serve only /healthz, /readyz and\n"
+    "                         /metrics\n"
     "  --lease-s S            a running job's lease, renewed every S/3 s; a job whose worker\n"
     "                         died is taken over by another once S s passed (default 30)\n"
     "  --workers N            jobs run at once, sharing the GPU (default 1)\n"
@@ -95,6 +98,7 @@ struct Config {
   std::string data = "fusiond-data";
   std::string store;
   std::string blobs;
+  std::string role = "all";
   double lease_s = 30;
   int workers = 1;
   int max_connections = 512;
@@ -138,7 +142,11 @@ void apply(Config& c, const std::string& name, const std::string& value) {
     c.store = value;
   else if (name == "blobs")
     c.blobs = value;
-  else if (name == "lease-s")
+  else if (name == "role") {
+    if (value != "all" && value != "api" && value != "worker")
+      throw std::invalid_argument("--role: '" + value + "' is not all, api or worker");
+    c.role = value;
+  } else if (name == "lease-s")
     c.lease_s = to_int(name, value, 1, 86400);
   else if (name == "workers")
     c.workers = to_int(name, value, 1, 64);
@@ -266,6 +274,7 @@ int run(int argc, char** argv) {
   so.stream.batch_frames = static_cast<std::size_t>(c.stream_batch_frames);
   so.stream.batch_ms = c.stream_batch_ms;
   so.cors_origins = c.cors_origins;
+  so.probes_only = c.role == "worker";
   if (!c.token_file.empty()) {
     auto tokens = std::make_shared<http::Tokens>(http::Tokens::load(c.token_file));
     std::cerr << "fusiond: " << tokens->size() << " tokens from " << c.token_file << "\n";
@@ -320,6 +329,7 @@ int run(int argc, char** argv) {
                               : daemon::LiveScans::replay(store, &workers, c.kinect_replay);
   http::Api api(store, &workers, metrics, ctx, ctx_error);
   api.set_live_scans(live.get());
+  api.set_runs_jobs(c.role != "api");
   if (c.web != "none") {
     if (!std::filesystem::is_regular_file(std::filesystem::path(c.web) / "index.html"))
       throw std::invalid_argument("--web: " + c.web + " has no index.html");
@@ -330,12 +340,13 @@ int run(int argc, char** argv) {
   }
   http::HttpServer server(api, so);
   server.bind();
-  workers.start();
+  if (c.role != "api") workers.start();
   if (!c.port_file.empty()) {
     std::ofstream(c.port_file + ".tmp") << server.port() << "\n";
     std::rename((c.port_file + ".tmp").c_str(), c.port_file.c_str());
   }
-  std::cerr << "fusiond: listening on http://" << so.host << ":" << server.port() << "\n";
+  std::cerr << "fusiond: role " << c.role << ", listening on http://" << so.host << ":"
+            << server.port() << "\n";
 
   std::thread watcher([&] {
     int sig = 0;

@@ -134,10 +134,12 @@ Response Api::healthz() {
 }
 
 Response Api::readyz() {
-  if (!context_) throw ApiError(503, "not_ready", "no Vulkan device: " + context_error_);
+  if (!context_ && runs_jobs_)
+    throw ApiError(503, "not_ready", "no Vulkan device: " + context_error_);
   if (auto why = store_.check_writable())
     throw ApiError(503, "not_ready", "the store is not writable: " + *why);
-  nlohmann::json body = {{"status", "ready"}, {"device", context_->info().name}};
+  nlohmann::json body = {{"status", "ready"}};
+  if (context_) body["device"] = context_->info().name;
   const store::Recovery rec = store_.last_recovery();
   if (!rec.quarantine.empty())
     body["quarantine"] = {{"path", rec.quarantine},
@@ -166,6 +168,24 @@ Response Api::metrics() {
   o << "# HELP fusiond_store_checkpoints WAL checkpoints into fusiond.db since start.\n"
        "# TYPE fusiond_store_checkpoints counter\n"
     << "fusiond_store_checkpoints " << store_.checkpoints() << "\n";
+  std::int64_t queued = 0, running = 0;
+  for (auto kind : {store::Kind::Scan, store::Kind::Mesh}) {
+    const auto counts = store_.count_by_state(kind);
+    queued += counts.at(store::kQueued);
+    running += counts.at(store::kRunning);
+  }
+  o << "# HELP fusiond_queue_depth Jobs waiting for a worker, over every node.\n"
+       "# TYPE fusiond_queue_depth gauge\n"
+    << "fusiond_queue_depth " << queued << "\n"
+    << "# HELP fusiond_jobs_running Jobs running, over every node.\n"
+       "# TYPE fusiond_jobs_running gauge\n"
+    << "fusiond_jobs_running " << running << "\n"
+    << "# HELP fusiond_lease_renewals_total Job leases this node renewed.\n"
+       "# TYPE fusiond_lease_renewals_total counter\n"
+    << "fusiond_lease_renewals_total " << store_.lease_renewals() << "\n"
+    << "# HELP fusiond_leases_lost_total Job leases this node found taken over.\n"
+       "# TYPE fusiond_leases_lost_total counter\n"
+    << "fusiond_leases_lost_total " << store_.leases_lost() << "\n";
   o << "# HELP fusiond_workers_busy Jobs running now.\n# TYPE fusiond_workers_busy gauge\n"
     << "fusiond_workers_busy " << (workers_ ? workers_->busy() : 0) << "\n";
   o << "# HELP fusiond_device_info The Vulkan device jobs run on.\n"

@@ -82,6 +82,9 @@ class Api {
   void set_web_root(std::filesystem::path root) { web_root_ = std::move(root); }
   /// Serves /v1/devices and live Kinect scans through `live` (null: no devices).
   void set_live_scans(daemon::LiveScans* live) { live_ = live; }
+  /// Whether this process runs jobs (--role all or worker): only then does /readyz need a
+  /// Vulkan device; an api node is ready with the store alone.
+  void set_runs_jobs(bool runs_jobs) { runs_jobs_ = runs_jobs; }
 
   /// What the stream route (stream.hpp), which bypasses handle(), works on.
   store::Store& store() { return store_; }
@@ -119,6 +122,7 @@ class Api {
   std::string context_error_;
   std::filesystem::path web_root_;
   daemon::LiveScans* live_ = nullptr;
+  bool runs_jobs_ = true;
   mutable std::mutex streams_mu_;
   std::set<std::string> streaming_;  // scans with a stream being read
   Response devices(const Request& r);

@@ -109,6 +109,11 @@ void HttpServer::add_cors(const Request& r, Response& out) const {
 std::optional<Response> HttpServer::refuse_early(const httplib::Request& req) const {
   // As the routes will see it (a read's access_token parameter stands for its header).
   const Request head = translate(req);
+  if (options_.probes_only && head.path != "/healthz" && head.path != "/readyz" &&
+      head.path != "/metrics")
+    return error_response(404, "not_served",
+                          "this fusiond is a worker node (--role worker): it serves only "
+                          "/healthz, /readyz and /metrics; send API requests to an api node");
   if (auto denied =
           authorize(options_.tokens.get(), head.method, head.path, head.header("authorization")))
     return denied;

@@ -51,6 +51,9 @@ struct ServerOptions {
   std::shared_ptr<const Tokens> tokens;
   /// Origins answered with CORS headers (and whose OPTIONS preflights are answered); "*" is any.
   std::vector<std::string> cors_origins;
+  /// A worker node (fusiond --role worker): only /healthz, /readyz and /metrics are served,
+  /// anything else gets 404 not_served naming the role.
+  bool probes_only = false;
 };
 
 class HttpServer {

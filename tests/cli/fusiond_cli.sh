@@ -7,7 +7,7 @@ help=$("$fusiond" --help)
 for flag in --listen --data --workers --http-threads --max-body-mb --read-timeout \
             --write-timeout --max-attempts --device --port-file --config --token-file \
             --cors-origin --max-streams --max-frame-mb --stream-batch-frames --stream-batch-ms \
-            --web --kinect-replay --quarantine-unknown; do
+            --web --kinect-replay --quarantine-unknown --store --blobs --role --lease-s; do
   grep -q -- "$flag" <<<"$help" || { echo "--help does not mention $flag"; exit 1; }
 done
 set +e
@@ -22,6 +22,22 @@ set +e
 out=$("$fusiond" --workers 0 2>&1); rc=$?
 set -e
 [[ $rc == 2 && $out == *"--workers"* ]] || { echo "bad --workers: rc=$rc $out"; exit 1; }
+# Bad stores and roles: a clear error naming the flag or the database, never a crash.
+set +e
+out=$("$fusiond" --store mysql://db/x 2>&1); rc=$?
+set -e
+[[ $rc == 2 && $out == *"--store"* ]] || { echo "bad --store: rc=$rc $out"; exit 1; }
+set +e
+out=$(FUSION_VK_DEVICE=none-such "$fusiond" --store postgresql://nobody@127.0.0.1:1/none \
+      --data "/tmp/fusiond-cli-store-$$" 2>&1); rc=$?
+set -e
+rm -rf "/tmp/fusiond-cli-store-$$"
+[[ $rc == 1 && $out == *"postgresql: cannot connect"* ]] ||
+  { echo "unreachable --store: rc=$rc $out"; exit 1; }
+set +e
+out=$("$fusiond" --role boss 2>&1); rc=$?
+set -e
+[[ $rc == 2 && $out == *"--role"* ]] || { echo "bad --role: rc=$rc $out"; exit 1; }
 # A port in use: hold one with python, then ask fusiond for it.
 dir=$(mktemp -d)
 trap 'kill $holder 2>/dev/null || true; rm -rf "$dir"' EXIT
