@@ -83,6 +83,14 @@ target_link_libraries(store_tests PRIVATE fusion_store PkgConfig::LIBPQ Threads:
                                           GTest::gtest_main)
 gtest_discover_tests(store_tests DISCOVERY_MODE PRE_TEST)
 
+# One api and two worker fusiond processes on one PostgreSQL and one blob directory.
+add_executable(multinode_tests server/multinode_test.cpp)
+target_link_libraries(multinode_tests PRIVATE fusion_synthetic fusion_pipeline PkgConfig::LIBPQ
+                                              PkgConfig::HTTPLIB GTest::gtest_main)
+target_compile_definitions(multinode_tests PRIVATE FUSIOND_BINARY="$<TARGET_FILE:fusiond>")
+add_dependencies(multinode_tests fusiond)
+gtest_discover_tests(multinode_tests DISCOVERY_MODE PRE_TEST PROPERTIES TIMEOUT 400)
+
 add_executable(http_tests server/http_test.cpp server/hardening_test.cpp)
 target_link_libraries(http_tests PRIVATE fusion_http fusion_test_support fusion_synthetic
                                          GTest::gtest_main)

@@ -1,0 +1,198 @@
+// fusiond on several "machines": one api node and two worker nodes, separate processes sharing
+// one PostgreSQL (a throwaway cluster) and one blob directory. Scans are uploaded through the
+// api node; one worker is killed with SIGKILL in the middle of a job; the other takes the job
+// over once its lease runs out. Every scan ends done exactly once (the fencing token: only one
+// "done" in the workers' logs), with every acknowledged frame, and every mesh downloads from
+// the api node. Worker nodes serve only the probes.
+
+#include <gtest/gtest.h>
+#include <httplib.h>
+#include <fcntl.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <set>
+#include <sstream>
+#include <thread>
+
+#include "mesh/io.hpp"
+#include "tests/server/pg_cluster.hpp"
+#include "tests/server/scan_support.hpp"
+#include "tests/server/temp_dir.hpp"
+
+namespace fusion::test {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+// One fusiond process; its stderr goes to `log`.
+class Node {
+ public:
+  Node(const fs::path& dir, std::vector<std::string> args) : dir_(dir), args_(std::move(args)) {}
+  ~Node() {
+    if (pid_ > 0) kill(SIGKILL);
+  }
+  void start() {
+    fs::create_directories(dir_);
+    const fs::path port_file = dir_ / "port";
+    fs::remove(port_file);
+    std::vector<std::string> argv = {FUSIOND_BINARY, "--listen", "127.0.0.1:0", "--data",
+                                     (dir_ / "data").string(), "--port-file", port_file.string(),
+                                     "--web", "none"};
+    argv.insert(argv.end(), args_.begin(), args_.end());
+    pid_ = ::fork();
+    if (pid_ == 0) {
+      const int fd = ::open(log().c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+      if (fd >= 0) ::dup2(fd, 2);
+      std::vector<char*> c;
+      for (auto& a : argv) c.push_back(a.data());
+      c.push_back(nullptr);
+      ::execv(FUSIOND_BINARY, c.data());
+      ::_exit(127);
+    }
+    const auto t0 = Clock::now();
+    while (!fs::exists(port_file) && Clock::now() - t0 < std::chrono::seconds(30))
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    ASSERT_TRUE(fs::exists(port_file)) << "fusiond did not start: " << read_log();
+    std::ifstream(port_file) >> port_;
+  }
+  void kill(int sig) {
+    ::kill(pid_, sig);
+    int status = 0;
+    ::waitpid(pid_, &status, 0);
+    pid_ = -1;
+  }
+  int port() const { return port_; }
+  fs::path log() const { return dir_ / "log"; }
+  std::string read_log() const {
+    std::ifstream in(log());
+    std::stringstream s;
+    s << in.rdbuf();
+    return s.str();
+  }
+  // A gauge or counter's value from /metrics (-1 when absent).
+  double metric(const std::string& name) const {
+    httplib::Client c("127.0.0.1", port_);
+    auto r = c.Get("/metrics");
+    if (!r) return -1;
+    std::istringstream in(r->body);
+    for (std::string line; std::getline(in, line);)
+      if (line.rfind(name + " ", 0) == 0) return std::stod(line.substr(name.size() + 1));
+    return -1;
+  }
+
+ private:
+  fs::path dir_;
+  std::vector<std::string> args_;
+  pid_t pid_ = -1;
+  int port_ = 0;
+};
+
+std::size_t count(const std::string& text, const std::string& what) {
+  std::size_t n = 0;
+  for (auto at = text.find(what); at != std::string::npos; at = text.find(what, at + 1)) ++n;
+  return n;
+}
+
+TEST(MultiNode, AKilledWorkersJobIsTakenOverAndEveryScanEndsDoneExactlyOnce) {
+  std::string why;
+  PgCluster* pg = PgCluster::shared(&why);
+  if (!pg) GTEST_SKIP() << "no PostgreSQL for this test: " << why;
+  const fs::path root = fresh_temp_path("multinode");
+  const std::string url = pg->fresh_database();
+  const std::string blobs = (root / "blobs").string();
+  fs::create_directories(blobs);
+  const std::vector<std::string> shared = {"--store", url, "--blobs", blobs, "--lease-s", "2"};
+  auto with = [&](std::vector<std::string> extra) {
+    extra.insert(extra.begin(), shared.begin(), shared.end());
+    return extra;
+  };
+  Node api(root / "api", with({"--role", "api"}));
+  Node w1(root / "w1", with({"--role", "worker"}));
+  Node w2(root / "w2", with({"--role", "worker"}));
+  ASSERT_NO_FATAL_FAILURE(api.start());  // creates the schema
+  ASSERT_NO_FATAL_FAILURE(w1.start());
+  ASSERT_NO_FATAL_FAILURE(w2.start());
+
+  // Worker nodes answer the probes only.
+  httplib::Client wc("127.0.0.1", w1.port());
+  EXPECT_EQ(wc.Get("/healthz")->status, 200);
+  EXPECT_EQ(wc.Get("/v1/scans")->status, 404);
+  EXPECT_NE(wc.Get("/v1/scans")->body.find("not_served"), std::string::npos);
+
+  httplib::Client c("127.0.0.1", api.port());
+  c.set_read_timeout(60, 0);
+  EXPECT_EQ(c.Get("/readyz")->status, 200) << c.Get("/readyz")->body;
+  const proto::Intrinsics k = small_intrinsics();
+  constexpr int kScans = 3, kFrames = 24;
+  const auto frames = synthetic_scan(kFrames, k);
+  std::vector<std::string> ids;
+  for (int s = 0; s < kScans; ++s) {
+    auto r = c.Post("/v1/scans", scan_request(k).dump(), "application/json");
+    ASSERT_EQ(r->status, 201) << r->body;
+    ids.push_back(json::parse(r->body)["id"]);
+    for (const auto& f : frames) {
+      httplib::MultipartFormDataItems items = {
+          {"depth", f.depth_png, "depth.png", "image/png"},
+          {"color", f.color_png, "color.png", "image/png"},
+          {"timestamp", std::to_string(f.timestamp), "", ""}};
+      auto fr = c.Post(("/v1/scans/" + ids.back() + "/frames").c_str(), items);
+      ASSERT_TRUE(fr);
+      ASSERT_EQ(fr->status, 202) << fr->body;
+    }
+  }
+  EXPECT_EQ(api.metric("fusiond_workers_busy"), 0);  // the api node runs no jobs
+  for (const auto& id : ids)
+    ASSERT_EQ(c.Post(("/v1/scans/" + id + "/finish").c_str())->status, 202);
+
+  // Kill -9 whichever worker is running a job first.
+  Node* victim = nullptr;
+  for (auto t0 = Clock::now(); !victim && Clock::now() - t0 < std::chrono::seconds(60);) {
+    for (Node* w : {&w1, &w2})
+      if (w->metric("fusiond_workers_busy") >= 1) victim = w;
+    if (!victim) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  ASSERT_TRUE(victim) << "no worker started a job";
+  victim->kill(SIGKILL);
+  Node& survivor = victim == &w1 ? w2 : w1;
+
+  std::map<std::string, json> done;
+  for (auto t0 = Clock::now(); done.size() < ids.size() && Clock::now() - t0 < std::chrono::seconds(240);) {
+    for (const auto& id : ids) {
+      auto r = c.Get(("/v1/scans/" + id).c_str());
+      if (!r || r->status != 200) continue;
+      json j = json::parse(r->body);
+      if (j["state"] == "done" || j["state"] == "failed") done[id] = j;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  }
+  ASSERT_EQ(done.size(), ids.size()) << survivor.read_log();
+  const std::string logs = survivor.read_log() + victim->read_log();
+  int taken_over = 0;
+  for (const auto& id : ids) {
+    const json& j = done[id];
+    ASSERT_EQ(j["state"], "done") << j.dump();
+    EXPECT_EQ(j["frames"], kFrames);
+    EXPECT_EQ(j["stats"]["frames"]["integrated"], kFrames);
+    taken_over += j["attempts"].get<int>() == 2;
+    EXPECT_EQ(count(logs, "scan " + id + " done"), 1u) << logs;  // completed exactly once
+    auto mesh = c.Get(("/v1/scans/" + id + "/mesh").c_str());
+    ASSERT_EQ(mesh->status, 200);
+    EXPECT_GT(mesh::read_mesh(mesh->body, mesh::Format::Ply, "mesh").mesh.faces.size(), 500u);
+  }
+  EXPECT_EQ(taken_over, 1);  // the killed worker's job, claimed again after its lease
+  EXPECT_EQ(api.metric("fusiond_queue_depth"), 0);
+  EXPECT_GT(survivor.metric("fusiond_lease_renewals_total"), 0);
+  api.kill(SIGTERM);
+  survivor.kill(SIGTERM);
+  fs::remove_all(root);
+}
+
+}  // namespace
+}  // namespace fusion::test
