@@ -338,25 +338,25 @@ void PostgresRecordStore::remove(Kind kind, const std::string& id) {
 std::optional<Record> PostgresRecordStore::claim(const std::string& worker, double lease_s,
                                                  int max_attempts) {
   return with([&](Connection& c) -> std::optional<Record> {
-    Tx t(c);
-    // Jobs whose worker died (lease expired) and that used up their attempts fail here.
-    c.exec("UPDATE records SET state = $1, lease_expires = NULL, updated = $2, error = "
-           "'the worker running this job stopped ' || attempts || ' times (its lease expired); "
-           "not retried again' WHERE id IN (SELECT id FROM records WHERE state = $3 AND "
-           "lease_expires < " DB_NOW " AND attempts >= $4 FOR UPDATE SKIP LOCKED)",
-           {st(kFailed), num(now_s()), st(kRunning), num(max_attempts)});
-    // The oldest job nobody holds: rows other claimers locked are skipped, not waited for.
+    // One statement, so one round trip and one commit: first the jobs whose worker died (lease
+    // expired) after using up their attempts are failed, then the oldest job nobody holds is
+    // taken; rows other claimers locked are skipped, not waited for.
     const std::string sql =
-        std::string("UPDATE records SET state = $1, stage = 'starting', progress = 0, "
-                    "attempts = attempts + 1, lease_generation = lease_generation + 1, "
-                    "lease_expires = " DB_NOW " + $2, worker = $3, updated = $4 "
-                    "WHERE id = (SELECT id FROM records WHERE state = $5 OR (state = $1 AND "
-                    "lease_expires < " DB_NOW ") ORDER BY queued, seq LIMIT 1 "
-                    "FOR UPDATE SKIP LOCKED) RETURNING ") +
+        std::string(
+            "WITH dead AS (UPDATE records SET state = $6, lease_expires = NULL, updated = $4, "
+            "error = 'the worker running this job stopped ' || attempts || ' times (its lease "
+            "expired); not retried again' WHERE id IN (SELECT id FROM records WHERE state = $1 "
+            "AND lease_expires < " DB_NOW " AND attempts >= $7 FOR UPDATE SKIP LOCKED) "
+            "RETURNING id) "
+            "UPDATE records SET state = $1, stage = 'starting', progress = 0, "
+            "attempts = attempts + 1, lease_generation = lease_generation + 1, "
+            "lease_expires = " DB_NOW " + $2, worker = $3, updated = $4 "
+            "WHERE id = (SELECT id FROM records WHERE state = $5 OR (state = $1 AND "
+            "lease_expires < " DB_NOW " AND attempts < $7) ORDER BY queued, seq LIMIT 1 "
+            "FOR UPDATE SKIP LOCKED) RETURNING ") +
         kColumns;
     PgResult r = c.exec(sql.c_str(), {st(kRunning), num(lease_s), worker, num(now_s()),
-                                      st(kQueued)});
-    t.commit();
+                                      st(kQueued), st(kFailed), num(max_attempts)});
     if (r.rows() == 0) return std::nullopt;
     return read_record(r, 0);
   });
