@@ -1,6 +1,9 @@
 #include "server/store/postgres_records.hpp"
 
+#include <algorithm>
+#include <chrono>
 #include <iterator>
+#include <thread>
 
 #include "server/store/postgres_conn.hpp"
 
@@ -169,8 +172,22 @@ int PostgresRecordStore::reconnects() const {
 
 template <class F>
 auto PostgresRecordStore::with(F&& f) {
-  for (int attempt = 0;; ++attempt) {
-    std::unique_ptr<Connection> c = acquire();
+  const auto deadline = std::chrono::steady_clock::now() +
+                        std::chrono::duration<double>(options_.retry_s);
+  auto pause = std::chrono::milliseconds(50);
+  auto wait_or_throw = [&](const std::string& why) {
+    if (std::chrono::steady_clock::now() + pause > deadline) throw Unavailable(why);
+    std::this_thread::sleep_for(pause);
+    pause = std::min(pause * 2, std::chrono::milliseconds(500));
+  };
+  for (;;) {
+    std::unique_ptr<Connection> c;
+    try {
+      c = acquire();
+    } catch (const Unavailable& e) {
+      wait_or_throw(e.what());  // the server is restarting or out of reach: a while longer
+      continue;
+    }
     try {
       if constexpr (std::is_void_v<decltype(f(*c))>) {
         f(*c);
@@ -182,13 +199,13 @@ auto PostgresRecordStore::with(F&& f) {
         return out;
       }
     } catch (const ConnectionLost& e) {
-      // The pool's other connections are likely dead too: drop them, reconnect once.
+      // The pool's other connections are likely dead too: drop them and reconnect.
       {
         std::lock_guard lock(pool_mutex_);
         pool_.clear();
         ++reconnects_;
       }
-      if (attempt >= 1) throw Unavailable(e.what());
+      wait_or_throw(e.what());
     } catch (...) {
       release(std::move(c));
       throw;

@@ -4,7 +4,9 @@
 // by whichever process comes first (under an advisory lock). Claims take the oldest queued job
 // with SELECT ... FOR UPDATE SKIP LOCKED, so concurrent workers never wait for or take the same
 // row; lease times are the database's clock, so nodes' clocks need not agree. A connection the
-// server dropped (a restart, a failover) is reopened and the operation tried once more.
+// server dropped (a restart, a failover) is reopened and the operation tried again for up to
+// Options::retry_s (an operation whose commit was lost with the connection may run twice:
+// every one is a state move or a fenced update, which a second run refuses or repeats).
 
 #include <memory>
 #include <mutex>
@@ -20,6 +22,9 @@ class PostgresRecordStore : public RecordStore {
   struct Options {
     int connections = 8;      // pooled connections kept open
     int connect_timeout_s = 5;
+    // How long an operation keeps retrying while the server is unreachable or restarting
+    // (fresh connections, backing off from 50 ms to 500 ms) before it throws Unavailable.
+    double retry_s = 5;
   };
   /// Connects to `url` (libpq's URI or key=value syntax) and creates or migrates the schema.
   /// Unavailable, with libpq's reason, when it cannot connect; StoreMismatch when the schema is

@@ -322,7 +322,11 @@ std::optional<Record> Store::claim_next() {
 }
 
 void Store::set_progress(const Record& job, const std::string& stage, double progress) {
-  records_->set_progress(lease_of(job), stage, progress);
+  try {
+    records_->set_progress(lease_of(job), stage, progress);
+  } catch (const Unavailable&) {
+    // Progress is advice: a database briefly out of reach must not fail the job.
+  }
 }
 
 bool Store::complete(const Record& job, const nlohmann::json& stats) {
@@ -352,7 +356,12 @@ bool Store::still_running(const Record& job) {
     auto it = lost_ids_.find(job.id);
     if (it != lost_ids_.end() && it->second == job.lease) return false;
   }
-  return records_->still_running(lease_of(job));
+  try {
+    return records_->still_running(lease_of(job));
+  } catch (const Unavailable&) {
+    // Out of reach for now: keep working; the fenced complete() decides whether it counts.
+    return true;
+  }
 }
 
 void Store::hold(const Record& job) {

@@ -3,7 +3,7 @@
 // api node; one worker is killed with SIGKILL in the middle of a job; the other takes the job
 // over once its lease runs out. Every scan ends done exactly once (the fencing token: only one
 // "done" in the workers' logs), with every acknowledged frame, and every mesh downloads from
-// the api node. Worker nodes serve only the probes.
+// the api node, with a PostgreSQL restart mid-run. Worker nodes serve only the probes.
 
 #include <gtest/gtest.h>
 #include <httplib.h>
@@ -161,6 +161,7 @@ TEST(MultiNode, AKilledWorkersJobIsTakenOverAndEveryScanEndsDoneExactlyOnce) {
   ASSERT_TRUE(victim) << "no worker started a job";
   victim->kill(SIGKILL);
   Node& survivor = victim == &w1 ? w2 : w1;
+  pg->restart();  // mid-run: every node reconnects, no job is lost
 
   std::map<std::string, json> done;
   for (auto t0 = Clock::now(); done.size() < ids.size() && Clock::now() - t0 < std::chrono::seconds(240);) {

@@ -248,7 +248,9 @@ TEST_F(PostgresTest, BadOrUnreachableUrlsAreClearErrors) {
 
 TEST_F(PostgresTest, ARestartedServerIsReconnectedToAndNothingIsLost) {
   const std::string url = cluster->fresh_database();
-  PostgresRecordStore s(url, {});
+  PostgresRecordStore::Options o;
+  o.retry_s = 1.5;
+  PostgresRecordStore s(url, o);
   Record r;
   r.id = random_hex(16);
   r.state = kQueued;
@@ -267,6 +269,33 @@ TEST_F(PostgresTest, ARestartedServerIsReconnectedToAndNothingIsLost) {
   cluster->start();
   EXPECT_TRUE(s.complete({job->id, job->lease}, {}));
   EXPECT_EQ(s.find(r.id)->state, kDone);
+}
+
+TEST_F(PostgresTest, CallsDuringARestartWaitForTheServerInsteadOfFailing) {
+  PostgresRecordStore s(cluster->fresh_database(), {});  // retry_s 5
+  std::thread restart([&] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    cluster->restart();
+  });
+  int errors = 0;
+  std::set<std::string> ids;
+  for (auto t0 = std::chrono::steady_clock::now();
+       std::chrono::steady_clock::now() - t0 < std::chrono::seconds(2);) {
+    Record r;
+    r.id = random_hex(16);
+    r.spec = nlohmann::json::object();
+    try {
+      s.insert(r);
+      ids.insert(r.id);
+    } catch (const std::exception& e) {
+      ++errors;
+      ADD_FAILURE() << e.what();
+    }
+  }
+  restart.join();
+  EXPECT_EQ(errors, 0);
+  EXPECT_GE(s.reconnects(), 1);
+  for (const auto& id : ids) EXPECT_TRUE(s.find(id)) << id;  // every acknowledged insert is there
 }
 
 TEST_F(PostgresTest, TheHeartbeatKeepsALongJobsLeaseAndAnotherNodeWaits) {
