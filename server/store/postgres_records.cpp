@@ -379,14 +379,22 @@ std::optional<Record> PostgresRecordStore::claim(const std::string& worker, doub
   });
 }
 
-// Every fenced update: the job is running under this claim's lease generation, checked in the
-// same statement (one transaction) that writes.
-#define FENCED " WHERE id = $1 AND state = 'running' AND lease_generation = $2"
+// Every fenced statement: the job is running ($3) under this claim's lease generation ($2),
+// checked in the same statement (one transaction) that writes; its own values follow from $4.
+#define FENCED " WHERE id = $1 AND lease_generation = $2 AND state = $3"
+
+namespace {
+std::vector<Param> fenced(const JobLease& job, std::vector<Param> more) {
+  std::vector<Param> p = {job.id, num(job.generation), st(kRunning)};
+  p.insert(p.end(), more.begin(), more.end());
+  return p;
+}
+}  // namespace
 
 bool PostgresRecordStore::renew(const JobLease& job, double lease_s) {
   return with([&](Connection& c) {
-    return c.exec("UPDATE records SET lease_expires = " DB_NOW " + $3" FENCED,
-                  {job.id, num(job.generation), num(lease_s)})
+    return c.exec("UPDATE records SET lease_expires = " DB_NOW " + $4" FENCED,
+                  fenced(job, {num(lease_s)}))
                .affected() == 1;
   });
 }
@@ -394,26 +402,26 @@ bool PostgresRecordStore::renew(const JobLease& job, double lease_s) {
 bool PostgresRecordStore::set_progress(const JobLease& job, const std::string& stage,
                                        double progress) {
   return with([&](Connection& c) {
-    return c.exec("UPDATE records SET stage = $3, progress = $4, updated = $5" FENCED,
-                  {job.id, num(job.generation), stage, num(progress), num(now_s())})
+    return c.exec("UPDATE records SET stage = $4, progress = $5, updated = $6" FENCED,
+                  fenced(job, {stage, num(progress), num(now_s())}))
                .affected() == 1;
   });
 }
 
 bool PostgresRecordStore::complete(const JobLease& job, const nlohmann::json& stats) {
   return with([&](Connection& c) {
-    return c.exec("UPDATE records SET state = 'done', stage = 'done', progress = 1, stats = $3, "
-                  "updated = $4, lease_expires = NULL" FENCED,
-                  {job.id, num(job.generation), stats.dump(), num(now_s())})
+    return c.exec("UPDATE records SET state = $4, stage = 'done', progress = 1, stats = $5, "
+                  "updated = $6, lease_expires = NULL" FENCED,
+                  fenced(job, {st(kDone), stats.dump(), num(now_s())}))
                .affected() == 1;
   });
 }
 
 bool PostgresRecordStore::fail(const JobLease& job, const std::string& error) {
   return with([&](Connection& c) {
-    return c.exec("UPDATE records SET state = 'failed', error = $3, updated = $4, "
+    return c.exec("UPDATE records SET state = $4, error = $5, updated = $6, "
                   "lease_expires = NULL" FENCED,
-                  {job.id, num(job.generation), error, num(now_s())})
+                  fenced(job, {st(kFailed), error, num(now_s())}))
                .affected() == 1;
   });
 }
@@ -429,16 +437,16 @@ bool PostgresRecordStore::fail_receiving(const std::string& id, const std::strin
 
 bool PostgresRecordStore::requeue(const JobLease& job) {
   return with([&](Connection& c) {
-    return c.exec("UPDATE records SET state = 'queued', stage = 'queued', progress = 0, "
-                  "attempts = GREATEST(attempts - 1, 0), lease_expires = NULL, updated = $3" FENCED,
-                  {job.id, num(job.generation), num(now_s())})
+    return c.exec("UPDATE records SET state = $4, stage = 'queued', progress = 0, "
+                  "attempts = GREATEST(attempts - 1, 0), lease_expires = NULL, updated = $5" FENCED,
+                  fenced(job, {st(kQueued), num(now_s())}))
                .affected() == 1;
   });
 }
 
 bool PostgresRecordStore::still_running(const JobLease& job) {
   return with([&](Connection& c) {
-    return c.exec("SELECT 1 FROM records" FENCED, {job.id, num(job.generation)}).rows() == 1;
+    return c.exec("SELECT 1 FROM records" FENCED, fenced(job, {})).rows() == 1;
   });
 }
 
