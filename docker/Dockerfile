@@ -17,12 +17,12 @@ RUN JOBS=${JOBS} bash setup.sh \
 
 FROM debian:12-slim
 ENV DEBIAN_FRONTEND=noninteractive
-# Runtime libraries of fusiond/fusion (ldd), the Vulkan loader with Mesa's drivers (lavapipe),
+# Runtime libraries of fusiond/fusion (ldd; libpq5 for --store postgresql://), the Vulkan loader with Mesa's drivers (lavapipe),
 # vulkan-tools for `vulkaninfo` when debugging a GPU, curl for the health check.
 RUN apt-get update -qq \
  && apt-get install -y -qq --no-install-recommends \
       libvulkan1 mesa-vulkan-drivers vulkan-tools libusb-1.0-0 libpng16-16 libjpeg62-turbo \
-      libsqlite3-0 libcpp-httplib0.11 libstdc++6 curl ca-certificates \
+      libsqlite3-0 libpq5 libcpp-httplib0.11 libstdc++6 curl ca-certificates \
  && rm -rf /var/lib/apt/lists/*
 COPY --from=build /src/build/fusiond /src/build/fusion /usr/local/bin/
 COPY --from=build /src/server/web /opt/fusiond/web
