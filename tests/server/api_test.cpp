@@ -288,6 +288,13 @@ TEST_F(ApiTest, HealthReadinessAndMetrics) {
   EXPECT_NE(m.body.find("fusiond_http_requests_total{method=\"POST\",code=\"201\"} 1"),
             std::string::npos);
   EXPECT_NE(m.body.find("fusiond_bytes_stored "), std::string::npos);
+  // What an autoscaler reads: the queue over every node, and this node's leases.
+  EXPECT_NE(m.body.find("fusiond_queue_depth 0\n"), std::string::npos) << m.body;
+  EXPECT_NE(m.body.find("fusiond_jobs_running 0\n"), std::string::npos) << m.body;
+  EXPECT_NE(m.body.find("fusiond_lease_renewals_total 0\n"), std::string::npos) << m.body;
+  // An api node (runs no jobs) is ready without a GPU: the store is what it needs.
+  api->set_runs_jobs(false);
+  EXPECT_EQ(call("GET", "/readyz").status, 200);
 }
 
 }  // namespace
