@@ -77,8 +77,9 @@ add_executable(server_tests server/store_test.cpp server/recovery_test.cpp serve
 target_link_libraries(server_tests PRIVATE fusion_service fusion_synthetic GTest::gtest_main)
 gtest_discover_tests(server_tests DISCOVERY_MODE PRE_TEST)
 
-# The record stores' contract on SQLite and on PostgreSQL (a throwaway cluster per process).
-add_executable(store_tests server/record_store_test.cpp)
+# The record stores' contract on SQLite and on PostgreSQL (a throwaway cluster per process),
+# and the blob store's on a directory.
+add_executable(store_tests server/record_store_test.cpp server/blob_store_test.cpp)
 target_link_libraries(store_tests PRIVATE fusion_store PkgConfig::LIBPQ Threads::Threads
                                           GTest::gtest_main)
 gtest_discover_tests(store_tests DISCOVERY_MODE PRE_TEST)

@@ -3,6 +3,7 @@
 #include <fcntl.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cstring>
 #include <fstream>
@@ -181,6 +182,25 @@ void DirBlobStore::move(const std::string& prefix, const std::string& to) {
   std::error_code ec;
   fs::create_directories(dest.parent_path(), ec);
   if (!ec) fs::rename(from, dest, ec);
+  if (ec && fs::is_directory(from) && fs::is_directory(dest)) {
+    // Part of this prefix was moved there before: move the rest blob by blob (same keys).
+    ec.clear();
+    std::vector<fs::path> files, dirs = {from};
+    for (auto it = fs::recursive_directory_iterator(from, ec);
+         !ec && it != fs::recursive_directory_iterator(); it.increment(ec))
+      (it->is_directory(ec) ? dirs : files).push_back(it->path());
+    if (!ec) {
+      for (const fs::path& f : files) move(fs::relative(f, root_).generic_string(), to);
+      // The emptied directories, deepest first; one that is not empty stays.
+      std::sort(dirs.begin(), dirs.end(), [](const fs::path& a, const fs::path& b) {
+        return a.native().size() > b.native().size();
+      });
+      std::error_code rm;
+      for (const fs::path& d : dirs) fs::remove(d, rm);
+      fsync_dir(from.parent_path());
+      return;
+    }
+  }
   if (ec)
     throw std::runtime_error("cannot move " + from.string() + " to " + dest.string() +
                              " (nothing was deleted): " + ec.message());
