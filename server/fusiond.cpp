@@ -35,6 +35,16 @@ const char* kUsage =
     "  --listen HOST:PORT     address to serve on (default 127.0.0.1:8080; port 0 = any)\n"
     "  --data DIR             the store: database, frames, outputs (default ./fusiond-data;\n"
     "                         created if missing)\n"
+    "  --store URL            the records: 'sqlite' (default: DATA/fusiond.db) or a PostgreSQL\n"
+    "                         URL, postgresql://USER[:PASSWORD]@HOST[:PORT]/DB[?...], shared\n"
+    "                         by every node; fusiond creates and migrates the schema\n"
+    "  --blobs DIR            frames and outputs (default DATA); a directory every node mounts\n"
+    "                         (NFS, a ReadWriteMany volume) when the records are shared\n"
+    "  --role all|api|worker  all (default): serve the API and run jobs; api: serve the API and\n"
+    "                         run no jobs; worker: run jobs, serve only /healthz, /readyz and\n"
+    "                         /metrics\n"
+    "  --lease-s S            a running job's lease, renewed every S/3 s; a job whose worker\n"
+    "                         died is taken over by another once S s passed (default 30)\n"
     "  --workers N            jobs run at once, sharing the GPU (default 1)\n"
     "  --live-fusion on|off   fuse open scans while their frames arrive, with a live preview\n"
     "                         (default on); off: a scan is fused after finish\n"
@@ -92,6 +102,10 @@ const char* kUsage =
 struct Config {
   std::string listen = "127.0.0.1:8080";
   std::string data = "fusiond-data";
+  std::string store;
+  std::string blobs;
+  std::string role = "all";
+  double lease_s = 30;
   int workers = 1;
   daemon::LiveFusionOptions live;
   int max_connections = 512;
@@ -131,6 +145,16 @@ void apply(Config& c, const std::string& name, const std::string& value) {
     c.listen = value;
   else if (name == "data")
     c.data = value;
+  else if (name == "store")
+    c.store = value;
+  else if (name == "blobs")
+    c.blobs = value;
+  else if (name == "role") {
+    if (value != "all" && value != "api" && value != "worker")
+      throw std::invalid_argument("--role: '" + value + "' is not all, api or worker");
+    c.role = value;
+  } else if (name == "lease-s")
+    c.lease_s = to_int(name, value, 1, 86400);
   else if (name == "workers")
     c.workers = to_int(name, value, 1, 64);
   else if (name == "live-fusion") {
@@ -267,6 +291,7 @@ int run(int argc, char** argv) {
   so.stream.batch_frames = static_cast<std::size_t>(c.stream_batch_frames);
   so.stream.batch_ms = c.stream_batch_ms;
   so.cors_origins = c.cors_origins;
+  so.probes_only = c.role == "worker";
   if (!c.token_file.empty()) {
     auto tokens = std::make_shared<http::Tokens>(http::Tokens::load(c.token_file));
     std::cerr << "fusiond: " << tokens->size() << " tokens from " << c.token_file << "\n";
@@ -289,15 +314,17 @@ int run(int argc, char** argv) {
   store::StoreOptions sto;
   sto.max_attempts = c.max_attempts;
   sto.quarantine_any = c.quarantine_unknown;
-  store::Store store(c.data, sto);
+  sto.lease_s = c.lease_s;
+  std::unique_ptr<store::Store> opened = store::open_store(c.data, c.store, c.blobs, sto);
+  store::Store& store = *opened;
   store::Recovery rec = store.recover();
-  std::cerr << "fusiond: store " << store.data_dir().string() << ": " << rec.requeued
+  std::cerr << "fusiond: store (" << store.describe() << "): " << rec.requeued
             << " interrupted jobs re-queued, " << rec.failed << " failed after " << c.max_attempts
             << " attempts, " << rec.removed_temporaries << " unfinished temporaries removed\n";
   if (!rec.quarantine.empty())
     std::cerr << "fusiond: WARNING: " << rec.quarantined_dirs << " record directories and "
               << rec.quarantined_files << " frame files had no row in the database; moved to "
-              << (store.data_dir() / rec.quarantine).string() << " (nothing deleted)\n";
+              << store.blobs().describe() << "/" << rec.quarantine << " (nothing deleted)\n";
 
   std::shared_ptr<gpu::Context> ctx;
   std::string ctx_error;
@@ -319,6 +346,7 @@ int run(int argc, char** argv) {
                               : daemon::LiveScans::replay(store, &workers, c.kinect_replay);
   http::Api api(store, &workers, metrics, ctx, ctx_error);
   api.set_live_scans(live.get());
+  api.set_runs_jobs(c.role != "api");
   if (c.web != "none") {
     if (!std::filesystem::is_regular_file(std::filesystem::path(c.web) / "index.html"))
       throw std::invalid_argument("--web: " + c.web + " has no index.html");
@@ -329,12 +357,13 @@ int run(int argc, char** argv) {
   }
   http::HttpServer server(api, so);
   server.bind();
-  workers.start();
+  if (c.role != "api") workers.start();
   if (!c.port_file.empty()) {
     std::ofstream(c.port_file + ".tmp") << server.port() << "\n";
     std::rename((c.port_file + ".tmp").c_str(), c.port_file.c_str());
   }
-  std::cerr << "fusiond: listening on http://" << so.host << ":" << server.port() << "\n";
+  std::cerr << "fusiond: role " << c.role << ", listening on http://" << so.host << ":"
+            << server.port() << "\n";
 
   std::thread watcher([&] {
     int sig = 0;

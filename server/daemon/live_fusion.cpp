@@ -35,7 +35,7 @@ struct LiveFusion::Session {
   std::string id;
   std::optional<ScanSpec> spec;
   std::string error;  // why it is not fused live (bad spec, GPU failure); empty otherwise
-  std::string state;  // the record's state at the last poll
+  store::State state = store::kReceiving;  // the record's state at the last poll
   // Admission: the GPU memory it reserves out of the total, once admitted.
   bool admitted = false;
   std::uint64_t reserve = 0;
@@ -138,7 +138,7 @@ void LiveFusion::poll() {
   std::vector<store::Record> open;
   std::optional<std::string> after;
   for (;;) {
-    auto page = store_.list(store::Kind::Scan, std::string(store::kReceiving), 1000, after);
+    auto page = store_.list(store::Kind::Scan, store::kReceiving, 1000, after);
     open.insert(open.end(), page.begin(), page.end());
     if (page.size() < 1000) break;
     after = page.back().id;
@@ -322,7 +322,7 @@ bool LiveFusion::turn(Session& s) {
       if (o.max_gpu_memory_mb == 0) o.max_gpu_memory_mb = std::max<std::uint64_t>(s.reserve >> 20, 1);
       s.fusion = std::make_unique<pipeline::Fusion>(context_, s.spec->intrinsics, o);
     }
-    StoreFrameSource source({records.begin() + std::ptrdiff_t(from),
+    StoreFrameSource source(store_.blobs(), {records.begin() + std::ptrdiff_t(from),
                              records.begin() + std::ptrdiff_t(from + count)},
                             s.spec->intrinsics, s.spec->depth_scale, s.id);
     for (std::size_t i = 0; i < count; ++i) {
@@ -333,7 +333,7 @@ bool LiveFusion::turn(Session& s) {
         f = source.frame(i);
       } catch (const std::runtime_error& e) {
         std::lock_guard lock(mutex_);
-        s.corrupt.push_back(corrupt_frame_note(r, e.what()));
+        s.corrupt.push_back(corrupt_frame_note(s.id, r, e.what()));
       }
       s.frames.decode_ms += seconds(Clock::now() - td) * 1000;
       pipeline::FrameResult result;

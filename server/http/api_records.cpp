@@ -33,13 +33,11 @@ Response Api::create_scan(const Request& r) {
 
 Response Api::list(store::Kind kind, const Request& r) {
   only_params(r, {"state", "limit", "after"});
-  auto state = param(r, "state");
-  if (state) {
-    static const std::set<std::string> states = {store::kReceiving, store::kQueued,
-                                                 store::kRunning,   store::kDone,
-                                                 store::kFailed,    store::kCancelled};
-    if (!states.count(*state))
-      bad_request("invalid_parameter", "state: '" + *state + "' is not a state");
+  auto state_param = param(r, "state");
+  std::optional<store::State> state;
+  if (state_param) {
+    state = store::parse_state(*state_param);
+    if (!state) bad_request("invalid_parameter", "state: '" + *state_param + "' is not a state");
   }
   const int limit =
       static_cast<int>(param(r, "limit") ? parse_int("limit", *param(r, "limit"), 1, 1000) : 100);
@@ -57,7 +55,8 @@ Response Api::add_frame(const std::string& id, const Request& r) {
   only_params(r, {});
   store::Record rec = store_.get(store::Kind::Scan, id);
   if (rec.state != store::kReceiving)
-    throw store::Conflict("scan " + id + " is " + rec.state + ", not receiving frames");
+    throw store::Conflict("scan " + id + " is " + store::state_name(rec.state) +
+                          ", not receiving frames");
   if (!r.multipart)
     throw ApiError(415, "unsupported_media_type",
                    "frames are multipart/form-data with a 'depth' part, not '" +
@@ -128,8 +127,7 @@ Response Api::remove(store::Kind kind, const std::string& id) {
 
 Response Api::get_mesh(store::Kind kind, const std::string& id, const Request& r) {
   store::Record rec = store_.get(kind, id);
-  const fs::path out = store_.output_dir(kind, id);
-  fs::path file;
+  std::string file;
   if (kind == store::Kind::Scan) {
     only_params(r, {"format", "variant"});
     auto variant = param(r, "variant");
@@ -137,20 +135,19 @@ Response Api::get_mesh(store::Kind kind, const std::string& id, const Request& r
       bad_request("invalid_parameter", "variant: '" + *variant + "' is not raw or enhanced");
     const mesh::Format f = parse_format(param(r, "format"));
     require_done(rec);
-    std::error_code ec;
-    const bool has_enhanced = fs::exists(out / daemon::kEnhancedMesh, ec);
+    const bool has_enhanced = store_.has_output(kind, id, daemon::kEnhancedMesh);
     if (variant && *variant == "enhanced" && !has_enhanced)
       throw ApiError(404, "not_found",
                      "scan " + id +
                          " has no enhanced mesh: it was created without "
                          "options.enhance");
     const bool enhanced = variant ? *variant == "enhanced" : has_enhanced;
-    file = out / (enhanced ? daemon::kEnhancedMesh : daemon::kRawMesh);
+    file = enhanced ? daemon::kEnhancedMesh : daemon::kRawMesh;
     const std::string base = (rec.name.empty() ? id : rec.name) + (enhanced ? "" : "-raw");
-    if (f == mesh::Format::Ply) return file_response(file, media_type(f), base + ".ply");
+    std::string ply = store_.read_output(kind, id, file);
+    if (f == mesh::Format::Ply) return blob_response(std::move(ply), media_type(f), base + ".ply");
     Response resp;
-    resp.body = mesh::write_mesh(
-        mesh::read_mesh(store::read_file(file), mesh::Format::Ply, file.string()).mesh, f);
+    resp.body = mesh::write_mesh(mesh::read_mesh(ply, mesh::Format::Ply, file).mesh, f);
     resp.content_type = media_type(f);
     resp.headers.emplace_back("Content-Disposition",
                               "attachment; filename=\"" + base + "." + mesh::format_name(f) + "\"");
@@ -159,12 +156,12 @@ Response Api::get_mesh(store::Kind kind, const std::string& id, const Request& r
   only_params(r, {"format"});
   const mesh::Format f = parse_format(param(r, "format"));
   require_done(rec);
-  file = out / daemon::kMeshOutput;
+  file = daemon::kMeshOutput;
   const std::string base = rec.name.empty() ? id : rec.name;
-  if (f == mesh::Format::Ply) return file_response(file, media_type(f), base + ".ply");
+  std::string ply = store_.read_output(kind, id, file);
+  if (f == mesh::Format::Ply) return blob_response(std::move(ply), media_type(f), base + ".ply");
   Response resp;
-  resp.body = mesh::write_mesh(
-      mesh::read_mesh(store::read_file(file), mesh::Format::Ply, file.string()).mesh, f);
+  resp.body = mesh::write_mesh(mesh::read_mesh(ply, mesh::Format::Ply, file).mesh, f);
   resp.content_type = media_type(f);
   return resp;
 }
@@ -181,7 +178,7 @@ Response Api::get_trajectory(const std::string& id) {
         return resp;
       }
   require_done(rec);
-  return file_response(store_.output_dir(store::Kind::Scan, id) / daemon::kTrajectory,
+  return blob_response(store_.read_output(store::Kind::Scan, id, daemon::kTrajectory),
                        "text/plain; charset=utf-8", "");
 }
 
@@ -201,12 +198,12 @@ Response Api::get_preview(const std::string& id, const Request& r) {
     if (rec.state == store::kReceiving || rec.state == store::kQueued ||
         rec.state == store::kRunning)
       throw ApiError(409, "not_done",
-                     "scan " + id + " is " + rec.state +
+                     "scan " + id + " is " + store::state_name(rec.state) +
                          " and has no live preview yet (it shows once a frame is fused)");
     require_done(rec);
-    const fs::path file = store_.output_dir(store::Kind::Scan, id) /
-                          (color ? daemon::kPreviewColor : daemon::kPreview);
-    image = daemon::LivePreview{store::read_file(file), {}};
+    image = daemon::LivePreview{
+        store_.read_output(store::Kind::Scan, id, color ? daemon::kPreviewColor : daemon::kPreview),
+        {}};
     image->etag = daemon::entity_tag(image->png);
   }
   Response resp;

@@ -33,11 +33,11 @@ void write_trajectory(const std::filesystem::path& path, const std::vector<Stamp
   std::filesystem::path tmp = path;
   tmp += ".tmp";
   {
+    const std::string text = format_trajectory(traj);
     std::FILE* f = std::fopen(tmp.c_str(), "w");
     if (!f) throw std::runtime_error(path.string() + ": cannot write");
-    const std::string text = format_trajectory(traj);
-    const bool written = std::fwrite(text.data(), 1, text.size(), f) == text.size();
-    if (std::fclose(f) != 0 || !written) throw std::runtime_error(path.string() + ": write failed");
+    const bool ok = std::fwrite(text.data(), 1, text.size(), f) == text.size();
+    if (std::fclose(f) != 0 || !ok) throw std::runtime_error(path.string() + ": write failed");
   }
   std::filesystem::rename(tmp, path);
 }

@@ -16,7 +16,7 @@ struct StampedPose {
   proto::Pose T_world_camera{};
 };
 
-/// `trajectory` as the text of a TUM-format file (with a comment line first).
+/// `trajectory` in TUM format, as write_trajectory writes it.
 std::string format_trajectory(const std::vector<StampedPose>& trajectory);
 /// Writes `trajectory` in TUM format (atomically).
 void write_trajectory(const std::filesystem::path& path,
