@@ -47,7 +47,9 @@ const char* kUsage =
     "                         died is taken over by another once S s passed (default 30)\n"
     "  --workers N            jobs run at once, sharing the GPU (default 1)\n"
     "  --live-fusion on|off   fuse open scans while their frames arrive, with a live preview\n"
-    "                         (default on); off: a scan is fused after finish\n"
+    "                         (default on with --role all; off: a scan is fused after finish;\n"
+    "                         api and worker nodes do not fuse live, which would only duplicate\n"
+    "                         the work across nodes)\n"
     "  --fusion-workers N     GPU threads fusing open scans, taking turns (default 1)\n"
     "  --live-scans N         open scans fused at once; more wait for a slot (default 4)\n"
     "  --live-gpu-memory-mb N  GPU memory for all open scans' volumes together; each takes its\n"
@@ -340,6 +342,9 @@ int run(int argc, char** argv) {
   }
 
   daemon::Metrics metrics;
+  // Live fusion needs the node that fuses a scan to also serve its previews and, usually, run
+  // its job: only --role all does both.
+  if (c.role != "all") c.live.enabled = false;
   daemon::Workers workers(store, ctx, ctx_error, metrics, c.workers, c.live);
   std::unique_ptr<daemon::LiveScans> live =
       c.kinect_replay.empty() ? daemon::LiveScans::libusb(store, &workers)
