@@ -18,7 +18,7 @@ target_link_libraries(fusion_kinect PUBLIC fusion_proto nlohmann_json::nlohmann_
                                            Threads::Threads PRIVATE PkgConfig::LIBUSB)
 
 # server/pipeline: a reconstruction job, frames -> gpu/fusion -> mesh -> files.
-add_library(fusion_pipeline STATIC pipeline/reconstruct.cpp pipeline/fusion.cpp pipeline/trajectory.cpp
+add_library(fusion_pipeline STATIC pipeline/options.cpp pipeline/reconstruct.cpp pipeline/fusion.cpp pipeline/trajectory.cpp
                                    pipeline/enhance.cpp)
 target_link_libraries(fusion_pipeline PRIVATE Eigen3::Eigen PUBLIC fusion_gpu_fusion fusion_mesh fusion_mesh_gpu fusion_ingest
                                              nlohmann_json::nlohmann_json)

@@ -75,62 +75,6 @@ void make_clean(mesh::Arrays& m, bool strict, const char* stage_name, nlohmann::
 
 }  // namespace
 
-EnhanceOptions::Equalize parse_equalize(const std::string& name) {
-  if (name == "none") return EnhanceOptions::Equalize::None;
-  if (name == "global") return EnhanceOptions::Equalize::Global;
-  if (name == "adaptive") return EnhanceOptions::Equalize::Adaptive;
-  throw std::invalid_argument("--equalize must be none, global or adaptive, not '" + name + "'");
-}
-
-EnhanceOptions::Smooth parse_smooth(const std::string& name) {
-  if (name == "none") return EnhanceOptions::Smooth::None;
-  if (name == "isotropic") return EnhanceOptions::Smooth::Isotropic;
-  if (name == "anisotropic") return EnhanceOptions::Smooth::Anisotropic;
-  throw std::invalid_argument("--smooth must be none, isotropic or anisotropic, not '" + name +
-                              "'");
-}
-
-EnhanceOptions::FitBackend parse_fit_backend(const std::string& name) {
-  if (name == "auto") return EnhanceOptions::FitBackend::Auto;
-  if (name == "gpu") return EnhanceOptions::FitBackend::Gpu;
-  if (name == "cpu") return EnhanceOptions::FitBackend::Cpu;
-  throw std::invalid_argument("--fit-device must be auto, gpu or cpu, not '" + name + "'");
-}
-
-EnhanceOptions thesis_chain() {
-  EnhanceOptions o;
-  o.subdivide = 1;
-  o.smooth = EnhanceOptions::Smooth::Isotropic;
-  o.equalize = EnhanceOptions::Equalize::Global;
-  return o;
-}
-
-bool any_stage(const EnhanceOptions& o) {
-  return o.subdivide > 0 || o.smooth != EnhanceOptions::Smooth::None ||
-         o.equalize != EnhanceOptions::Equalize::None;
-}
-
-void validate(const EnhanceOptions& o) {
-  if (o.subdivide < 0 || o.subdivide > 8)
-    throw std::invalid_argument("subdivide: " + std::to_string(o.subdivide) +
-                                " iterations (use 0..8; each multiplies the faces by 4)");
-  if (!std::isfinite(o.omega) || o.omega < 0 || o.omega > 0.125)
-    throw std::invalid_argument("omega: " + std::to_string(o.omega) +
-                                " is outside [0, 1/8] (1/16 is the classic butterfly)");
-  if (o.smooth != EnhanceOptions::Smooth::None &&
-      (o.smooth_iterations < 1 || o.smooth_iterations > 1000))
-    throw std::invalid_argument("iterations: " + std::to_string(o.smooth_iterations) +
-                                " is outside 1..1000");
-  if (o.equalize == EnhanceOptions::Equalize::Adaptive) {
-    if (o.regions < 1 || o.regions > mesh::kMaxEqualizeRegions)
-      throw std::invalid_argument("regions: " + std::to_string(o.regions) + " is outside 1.." +
-                                  std::to_string(mesh::kMaxEqualizeRegions));
-    if (!std::isfinite(o.clip_limit) || o.clip_limit <= 1)
-      throw std::invalid_argument("clip limit: " + std::to_string(o.clip_limit) +
-                                  " must be a number above 1");
-  }
-}
-
 nlohmann::json histogram_summary(const std::array<std::uint64_t, 256>& h) {
   std::uint64_t n = 0;
   double sum = 0, sum2 = 0;

@@ -22,44 +22,6 @@ double ms_since(Clock::time_point t0) {
 
 }  // namespace
 
-void validate(const ReconstructOptions& o) {
-  auto bad = [](const std::string& m) { throw std::invalid_argument(m); };
-  if (!(o.voxel_size_m >= 0.0005f && o.voxel_size_m <= 0.5f))
-    bad("--voxel-size must be between 0.0005 and 0.5 m");
-  const bool dense = o.volume == ReconstructOptions::VolumeKind::Dense;
-  const float side = o.volume_size_m.value_or(3.0f);
-  if (o.volume_size_m || dense) {
-    if (!(side > o.voxel_size_m * 4) || !std::isfinite(side))
-      bad("--volume-size must span at least four voxels");
-    if (dense && side / o.voxel_size_m > 1024)
-      bad("--volume-size / --voxel-size gives more than 1024 voxels per axis (the dense volume's "
-          "limit; the hashed volume has none)");
-  }
-  if (o.volume_origin_m)
-    for (float v : *o.volume_origin_m)
-      if (!std::isfinite(v)) bad("--volume-origin must be finite");
-  if (o.truncation_m < 0 || (o.truncation_m > 0 && o.truncation_m < 2 * o.voxel_size_m))
-    bad("--truncation must be at least two voxels");
-  if (!(o.min_depth_m >= 0) || !(o.max_depth_m > o.min_depth_m))
-    bad("need 0 <= min depth < max depth");
-  if (o.max_gpu_memory_mb != 0 && (o.max_gpu_memory_mb < 1 || o.max_gpu_memory_mb > (1u << 20)))
-    bad("--max-gpu-memory-mb must be 1..1048576 (0: half the device's memory)");
-  if (o.max_host_memory_mb > (1u << 22)) bad("--max-host-memory-mb must be at most 4194304");
-  if (std::string why = budget_problem(o.max_gpu_memory_mb, o.max_host_memory_mb); !why.empty())
-    bad(why);
-}
-
-std::string budget_problem(std::uint64_t gpu_mb, std::uint64_t host_mb) {
-  if (gpu_mb == 0) return {};  // half the device's memory: checked when the volume is made
-  // 64 blocks of 4 KiB plus 64 bytes of table each, and 64 bytes of table per host block.
-  const std::uint64_t need = 64 * (4096 + 64) + (host_mb << 20) / 64;
-  if ((gpu_mb << 20) >= need) return {};
-  return "--max-gpu-memory-mb " + std::to_string(gpu_mb) + " cannot hold the hash table for " +
-         std::to_string(host_mb) + " MiB of swapped blocks (needs at least " +
-         std::to_string((need + (1 << 20) - 1) >> 20) +
-         " MiB); raise it or lower --max-host-memory-mb";
-}
-
 nlohmann::json intrinsics_json(const proto::Intrinsics& k) {
   return {{"width", k.width}, {"height", k.height}, {"fx", k.fx},
           {"fy", k.fy},       {"cx", k.cx},         {"cy", k.cy}};

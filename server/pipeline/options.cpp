@@ -1,0 +1,108 @@
+// The options of a reconstruction and of the enhancement chain: names parsed and ranges checked,
+// kept apart from the stages themselves so that the request parsers (server/daemon/spec.cpp) and
+// their fuzz targets (tests/fuzz) link without the GPU.
+
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+#include "server/pipeline/enhance.hpp"
+#include "server/pipeline/reconstruct.hpp"
+
+namespace fusion::pipeline {
+
+EnhanceOptions::Equalize parse_equalize(const std::string& name) {
+  if (name == "none") return EnhanceOptions::Equalize::None;
+  if (name == "global") return EnhanceOptions::Equalize::Global;
+  if (name == "adaptive") return EnhanceOptions::Equalize::Adaptive;
+  throw std::invalid_argument("--equalize must be none, global or adaptive, not '" + name + "'");
+}
+
+EnhanceOptions::Smooth parse_smooth(const std::string& name) {
+  if (name == "none") return EnhanceOptions::Smooth::None;
+  if (name == "isotropic") return EnhanceOptions::Smooth::Isotropic;
+  if (name == "anisotropic") return EnhanceOptions::Smooth::Anisotropic;
+  throw std::invalid_argument("--smooth must be none, isotropic or anisotropic, not '" + name +
+                              "'");
+}
+
+EnhanceOptions::FitBackend parse_fit_backend(const std::string& name) {
+  if (name == "auto") return EnhanceOptions::FitBackend::Auto;
+  if (name == "gpu") return EnhanceOptions::FitBackend::Gpu;
+  if (name == "cpu") return EnhanceOptions::FitBackend::Cpu;
+  throw std::invalid_argument("--fit-device must be auto, gpu or cpu, not '" + name + "'");
+}
+
+EnhanceOptions thesis_chain() {
+  EnhanceOptions o;
+  o.subdivide = 1;
+  o.smooth = EnhanceOptions::Smooth::Isotropic;
+  o.equalize = EnhanceOptions::Equalize::Global;
+  return o;
+}
+
+bool any_stage(const EnhanceOptions& o) {
+  return o.subdivide > 0 || o.smooth != EnhanceOptions::Smooth::None ||
+         o.equalize != EnhanceOptions::Equalize::None;
+}
+
+void validate(const EnhanceOptions& o) {
+  if (o.subdivide < 0 || o.subdivide > 8)
+    throw std::invalid_argument("subdivide: " + std::to_string(o.subdivide) +
+                                " iterations (use 0..8; each multiplies the faces by 4)");
+  if (!std::isfinite(o.omega) || o.omega < 0 || o.omega > 0.125)
+    throw std::invalid_argument("omega: " + std::to_string(o.omega) +
+                                " is outside [0, 1/8] (1/16 is the classic butterfly)");
+  if (o.smooth != EnhanceOptions::Smooth::None &&
+      (o.smooth_iterations < 1 || o.smooth_iterations > 1000))
+    throw std::invalid_argument("iterations: " + std::to_string(o.smooth_iterations) +
+                                " is outside 1..1000");
+  if (o.equalize == EnhanceOptions::Equalize::Adaptive) {
+    if (o.regions < 1 || o.regions > mesh::kMaxEqualizeRegions)
+      throw std::invalid_argument("regions: " + std::to_string(o.regions) + " is outside 1.." +
+                                  std::to_string(mesh::kMaxEqualizeRegions));
+    if (!std::isfinite(o.clip_limit) || o.clip_limit <= 1)
+      throw std::invalid_argument("clip limit: " + std::to_string(o.clip_limit) +
+                                  " must be a number above 1");
+  }
+}
+
+void validate(const ReconstructOptions& o) {
+  auto bad = [](const std::string& m) { throw std::invalid_argument(m); };
+  if (!(o.voxel_size_m >= 0.0005f && o.voxel_size_m <= 0.5f))
+    bad("--voxel-size must be between 0.0005 and 0.5 m");
+  const bool dense = o.volume == ReconstructOptions::VolumeKind::Dense;
+  const float side = o.volume_size_m.value_or(3.0f);
+  if (o.volume_size_m || dense) {
+    if (!(side > o.voxel_size_m * 4) || !std::isfinite(side))
+      bad("--volume-size must span at least four voxels");
+    if (dense && side / o.voxel_size_m > 1024)
+      bad("--volume-size / --voxel-size gives more than 1024 voxels per axis (the dense volume's "
+          "limit; the hashed volume has none)");
+  }
+  if (o.volume_origin_m)
+    for (float v : *o.volume_origin_m)
+      if (!std::isfinite(v)) bad("--volume-origin must be finite");
+  if (o.truncation_m < 0 || (o.truncation_m > 0 && o.truncation_m < 2 * o.voxel_size_m))
+    bad("--truncation must be at least two voxels");
+  if (!(o.min_depth_m >= 0) || !(o.max_depth_m > o.min_depth_m))
+    bad("need 0 <= min depth < max depth");
+  if (o.max_gpu_memory_mb != 0 && (o.max_gpu_memory_mb < 1 || o.max_gpu_memory_mb > (1u << 20)))
+    bad("--max-gpu-memory-mb must be 1..1048576 (0: half the device's memory)");
+  if (o.max_host_memory_mb > (1u << 22)) bad("--max-host-memory-mb must be at most 4194304");
+  if (std::string why = budget_problem(o.max_gpu_memory_mb, o.max_host_memory_mb); !why.empty())
+    bad(why);
+}
+
+std::string budget_problem(std::uint64_t gpu_mb, std::uint64_t host_mb) {
+  if (gpu_mb == 0) return {};  // half the device's memory: checked when the volume is made
+  // 64 blocks of 4 KiB plus 64 bytes of table each, and 64 bytes of table per host block.
+  const std::uint64_t need = 64 * (4096 + 64) + (host_mb << 20) / 64;
+  if ((gpu_mb << 20) >= need) return {};
+  return "--max-gpu-memory-mb " + std::to_string(gpu_mb) + " cannot hold the hash table for " +
+         std::to_string(host_mb) + " MiB of swapped blocks (needs at least " +
+         std::to_string((need + (1 << 20) - 1) >> 20) +
+         " MiB); raise it or lower --max-host-memory-mb";
+}
+
+}  // namespace fusion::pipeline
