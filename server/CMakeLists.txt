@@ -36,7 +36,7 @@ set_target_properties(fusion PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINAR
 add_library(fusion_service STATIC store/files.cpp store/store.cpp store/recovery.cpp daemon/spec.cpp
                                   daemon/jobs.cpp daemon/metrics.cpp daemon/live_scans.cpp http/api.cpp
                                   http/api_records.cpp http/api_util.cpp http/errors.cpp
-                                  http/stream.cpp http/auth.cpp http/static_files.cpp)
+                                  http/stream.cpp http/frame_stream.cpp http/request_parse.cpp http/auth.cpp http/static_files.cpp)
 target_link_libraries(fusion_service PUBLIC fusion_pipeline fusion_ingest fusion_mesh
                                             nlohmann_json::nlohmann_json SQLite::SQLite3)
 add_library(fusion_http STATIC http/server.cpp http/connection.cpp)

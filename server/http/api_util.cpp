@@ -1,9 +1,7 @@
 #include "server/http/api_util.hpp"
 
-#include <charconv>
 #include <cmath>
 #include <ctime>
-#include <sstream>
 
 #include "server/http/errors.hpp"
 #include "server/store/files.hpp"
@@ -33,10 +31,6 @@ Response json_response(int status, const json& body) {
   r.body = safe_dump(body);
   r.body += '\n';
   return r;
-}
-
-[[noreturn]] void bad_request(const std::string& code, const std::string& message) {
-  throw ApiError(400, code, message);
 }
 
 json record_json(const store::Record& r) {
@@ -78,80 +72,6 @@ std::optional<std::string> param(const Request& r, const std::string& key) {
   auto it = r.query.find(key);
   if (it == r.query.end()) return std::nullopt;
   return it->second;
-}
-
-long long parse_int(const std::string& field, const std::string& text, long long lo, long long hi) {
-  long long v = 0;
-  auto [p, ec] = std::from_chars(text.data(), text.data() + text.size(), v);
-  if (ec != std::errc() || p != text.data() + text.size() || text.empty())
-    bad_request("invalid_parameter", field + ": '" + text + "' is not an integer");
-  if (v < lo || v > hi)
-    bad_request("invalid_parameter", field + ": " + text + " is outside " + std::to_string(lo) +
-                                         ".." + std::to_string(hi));
-  return v;
-}
-
-double parse_number(const std::string& field, const std::string& text) {
-  // strtod accepts a superset of JSON numbers (hex, leading blanks, "inf"): only decimal digits,
-  // signs, '.' and exponents pass, then what is left over and non-finite values are refused.
-  if (text.find_first_not_of("0123456789+-.eE") != std::string::npos)
-    bad_request("invalid_field", field + ": '" + text + "' is not a decimal number");
-  char* end = nullptr;
-  double v = std::strtod(text.c_str(), &end);
-  if (text.empty() || end != text.c_str() + text.size() || !std::isfinite(v))
-    bad_request("invalid_field", field + ": '" + text + "' is not a finite number");
-  return v;
-}
-
-// The farthest a camera may be from the world origin along an axis (10 km).
-constexpr double kMaxTranslationM = 1e4;
-
-// Sixteen numbers, row-major camera-to-world, as a JSON array or separated by commas/blanks.
-proto::Pose parse_pose_text(const std::string& text) {
-  std::vector<double> values;
-  std::string t = text;
-  if (!t.empty() && t.front() == '[') {
-    json j = json::parse(t, nullptr, false);
-    if (j.is_discarded() || !j.is_array())
-      bad_request("invalid_field", "pose: not a JSON array of 16 numbers");
-    for (const auto& v : j) {
-      if (!v.is_number()) bad_request("invalid_field", "pose: not a JSON array of 16 numbers");
-      values.push_back(v.get<double>());
-    }
-  } else {
-    for (char& c : t)
-      if (c == ',') c = ' ';
-    std::istringstream in(t);
-    std::string token;
-    while (in >> token) values.push_back(parse_number("pose", token));
-  }
-  if (values.size() != 16)
-    bad_request("invalid_field",
-                "pose: " + std::to_string(values.size()) + " numbers, need 16 (row-major 4x4)");
-  proto::Pose p{};
-  for (int i = 0; i < 16; ++i) {
-    if (!std::isfinite(values[i])) bad_request("invalid_field", "pose: not finite");
-    p[i] = values[i];
-  }
-  if (std::abs(p[12]) > 1e-6 || std::abs(p[13]) > 1e-6 || std::abs(p[14]) > 1e-6 ||
-      std::abs(p[15] - 1) > 1e-6)
-    bad_request("invalid_field", "pose: the last row must be 0 0 0 1");
-  for (int row = 0; row < 3; ++row)
-    if (std::abs(p[row * 4 + 3]) > kMaxTranslationM)
-      bad_request("invalid_field", "pose: translation " + json(p[row * 4 + 3]).dump() +
-                                       " m is beyond " + json(kMaxTranslationM).dump() + " m");
-  // The rotation must be orthonormal (R R^T = I within 1e-3) with determinant +1.
-  for (int a = 0; a < 3; ++a)
-    for (int b = 0; b < 3; ++b) {
-      double d = 0;
-      for (int k = 0; k < 3; ++k) d += p[a * 4 + k] * p[b * 4 + k];
-      if (std::abs(d - (a == b ? 1.0 : 0.0)) > 1e-3)
-        bad_request("invalid_field", "pose: the upper-left 3x3 is not a rotation");
-    }
-  const double det = p[0] * (p[5] * p[10] - p[6] * p[9]) - p[1] * (p[4] * p[10] - p[6] * p[8]) +
-                     p[2] * (p[4] * p[9] - p[5] * p[8]);
-  if (det < 0) bad_request("invalid_field", "pose: the rotation is a reflection");
-  return p;
 }
 
 std::optional<mesh::Format> format_from_content_type(const std::string& content_type) {

@@ -13,19 +13,16 @@
 
 #include "mesh/io.hpp"
 #include "server/http/api.hpp"
+#include "server/http/request_parse.hpp"
 
 namespace fusion::http::detail {
 
 /// `body` as a JSON answer (invalid UTF-8 in its strings replaced, never thrown over).
 Response json_response(int status, const nlohmann::json& body);
-[[noreturn]] void bad_request(const std::string& code, const std::string& message);
 nlohmann::json record_json(const store::Record& r);
 /// Refuses query parameters outside `known` (400 unknown_parameter) and repeated ones.
 void only_params(const Request& r, const std::set<std::string>& known);
 std::optional<std::string> param(const Request& r, const std::string& key);
-long long parse_int(const std::string& field, const std::string& text, long long lo, long long hi);
-double parse_number(const std::string& field, const std::string& text);
-proto::Pose parse_pose_text(const std::string& text);
 std::optional<mesh::Format> format_from_content_type(const std::string& content_type);
 std::string media_type(mesh::Format f);
 mesh::Format parse_format(const std::optional<std::string>& name);
