@@ -12,6 +12,7 @@ packages=(
   libopenmesh-dev libusb-1.0-0-dev libcpp-httplib-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev libeigen3-dev libsqlite3-dev libpng-dev libjpeg62-turbo-dev
   chromium
+  clang libclang-rt-14-dev  # the libFuzzer targets (tests/fuzz)
   python3-open3d  # the benchmarks' peer (tests/bench), run with /usr/bin/python3
 )
 

@@ -109,3 +109,6 @@ target_link_libraries(live_scan_tests PRIVATE fusion_http fusion_test_support fu
                                               fusion_kinect_synth GTest::gtest_main)
 gtest_discover_tests(live_scan_tests PROPERTIES ENVIRONMENT "FUSION_VK_VALIDATION=1"
                      DISCOVERY_MODE PRE_TEST)
+
+# libFuzzer targets for every parser of outside bytes, built with clang when it is there.
+include(fuzz/Fuzz.cmake)
