@@ -93,6 +93,7 @@ paths:
         '409': {description: The scan no longer receives frames, content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
         '413': {description: Body over the server's limit, content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
         '415': {$ref: '#/components/responses/Error'}
+        '507': {description: 'The server''s disk is full (code insufficient_storage); nothing of this request was stored', content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
   /v1/scans/{id}/stream:
     parameters: [{$ref: '#/components/parameters/Id'}]
     post:
@@ -121,6 +122,7 @@ paths:
         '413': {description: A frame over --max-frame-mb (code frame_too_large), content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
         '415': {$ref: '#/components/responses/Error'}
         '503': {description: 'More than --max-streams streams at once (code too_many_streams, Retry-After: 1)', content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
+        '507': {description: 'The server''s disk is full (code insufficient_storage); frames received whole before it are kept (frames_received, frames)', content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
   /v1/scans/{id}/finish:
     parameters: [{$ref: '#/components/parameters/Id'}]
     post:
@@ -190,6 +192,7 @@ paths:
         '400': {description: 'invalid_mesh, invalid_parameter, invalid_field, unknown_parameter', content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
         '413': {$ref: '#/components/responses/Error'}
         '415': {$ref: '#/components/responses/Error'}
+        '507': {$ref: '#/components/responses/Error'}
     get:
       summary: List mesh jobs (same parameters as GET /v1/scans); the array is `meshes`
       responses:
@@ -279,7 +282,7 @@ paths:
   /readyz:
     get:
       security: []
-      summary: A Vulkan context is up and the store takes writes
+      summary: A Vulkan context is up and the store takes writes (after a write failed for a full disk, not until 4 MiB are free again)
       responses:
         '200': {description: '{"status": "ready", "device"}'}
         '503': {$ref: '#/components/responses/Error'}

@@ -50,7 +50,7 @@ json record_json(const store::Record& r) {
   } else {
     j["enhance"] = r.spec.value("enhance", json::object());
   }
-  if (!r.error.empty()) j["error"] = r.error;
+  if (!r.error.empty()) j["error"] = hide_paths(r.error);  // a job's error names stored files
   if (!r.stats.is_null()) j["stats"] = r.stats;
   return j;
 }

@@ -23,7 +23,7 @@ struct ErrorKind {
 /// The mapping: ApiError keeps its own status; SpecError 400 with its code; store::NotFound 404;
 /// store::Conflict 409; image errors 400 wrong_size / invalid_image; mesh::FormatError 400
 /// invalid_mesh; nlohmann::json errors (reading a client's JSON) 400 invalid_json; daemon::NoDevice
-/// 404 no_device; DeviceConflict 409 device_busy; std::invalid_argument 400 bad_request; anything
+/// 404 no_device; DeviceConflict 409 device_busy; store::StorageFull 507 insufficient_storage; std::invalid_argument 400 bad_request; anything
 /// else 500 internal.
 ErrorKind classify(const std::exception& e);
 
@@ -36,6 +36,11 @@ std::string safe_dump(const nlohmann::json& j);
 
 /// Whether `text` is valid UTF-8.
 bool valid_utf8(const std::string& text);
+
+/// `text` with every absolute path of two or more components (a word starting with '/') cut to
+/// its last component: what 5xx messages and job errors show clients, which must not learn the
+/// server's directory layout ("/srv/fusiond/scans/ab/x.png: write: ..." -> "x.png: write: ...").
+std::string hide_paths(const std::string& text);
 
 /// `text` cut to at most `max` bytes (with "..." when cut) for echoing client input in messages.
 std::string clip(const std::string& text, std::size_t max = 200);

@@ -16,12 +16,7 @@ namespace {
 namespace fs = std::filesystem;
 
 [[noreturn]] void fail(const std::string& what, const fs::path& path, int err) {
-  std::string message = path.string();
-  message += ": ";
-  message += what;
-  message += ": ";
-  message += std::strerror(err);
-  throw std::runtime_error(message);
+  throw_io_error(what, path, err);
 }
 
 void step(const StepHook& hook, std::string_view name) {
@@ -47,6 +42,16 @@ std::string temp_suffix() {
 }
 
 }  // namespace
+
+void throw_io_error(const std::string& what, const fs::path& path, int err) {
+  std::string message = path.string();
+  message += ": ";
+  message += what;
+  message += ": ";
+  message += std::strerror(err);
+  if (err == ENOSPC || err == EDQUOT) throw StorageFull(message);
+  throw std::runtime_error(message);
+}
 
 void fsync_dir(const fs::path& dir) {
   fsync_path(dir, O_RDONLY | O_DIRECTORY);

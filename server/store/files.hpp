@@ -6,18 +6,32 @@
 
 #include <filesystem>
 #include <functional>
+#include <stdexcept>
 #include <string>
 #include <string_view>
 
 namespace fusion::store {
+
+/// A write failed because the disk, or the user's quota, is full (ENOSPC, EDQUOT, SQLITE_FULL):
+/// the API answers 507 insufficient_storage and /readyz says not ready until there is room.
+class StorageFull : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+/// Throws "<path>: <what>: <errno text>": StorageFull for ENOSPC and EDQUOT, std::runtime_error
+/// for any other errno.
+[[noreturn]] void throw_io_error(const std::string& what, const std::filesystem::path& path,
+                                 int err);
 
 /// Called with the name of each step just before it runs ("write", "fsync", "rename",
 /// "fsync-dir"; the store adds "commit" and "committed"): tests record the order or fake a crash
 /// between two steps by throwing or exiting from it.
 using StepHook = std::function<void(std::string_view step)>;
 
-/// Writes `bytes` to `path` durably in the order above. Throws std::runtime_error naming the file
-/// and the errno text on any failure (the temporary is removed then).
+/// Writes `bytes` to `path` durably in the order above. Throws std::runtime_error (StorageFull
+/// when the disk is full) naming the file and the errno text on any failure (the temporary is
+/// removed then).
 void write_durable(const std::filesystem::path& path, std::string_view bytes,
                    const StepHook& hook = {});
 

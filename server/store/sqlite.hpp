@@ -49,9 +49,10 @@ class Store::Connection {
 
   void exec(const char* sql) {
     char* err = nullptr;
-    if (sqlite3_exec(db_, sql, nullptr, nullptr, &err) != SQLITE_OK) {
+    if (const int rc = sqlite3_exec(db_, sql, nullptr, nullptr, &err); rc != SQLITE_OK) {
       std::string message = std::string("database: ") + (err ? err : "error") + " in " + sql;
       sqlite3_free(err);
+      if (rc == SQLITE_FULL) throw StorageFull(message);
       throw std::runtime_error(message);
     }
   }
@@ -91,7 +92,9 @@ class Store::Connection {
       int rc = sqlite3_step(s_);
       if (rc == SQLITE_ROW) return true;
       if (rc == SQLITE_DONE) return false;
-      throw std::runtime_error(std::string("database: ") + sqlite3_errmsg(db_));
+      const std::string message = std::string("database: ") + sqlite3_errmsg(db_);
+      if (rc == SQLITE_FULL) throw StorageFull(message);
+      throw std::runtime_error(message);
     }
     std::string text(int c) const {
       auto p = sqlite3_column_text(s_, c);

@@ -3,6 +3,7 @@
 #include "server/store/sqlite.hpp"
 
 #include <fcntl.h>
+#include <sys/statvfs.h>
 #include <sqlite3.h>
 #include <unistd.h>
 
@@ -201,6 +202,16 @@ void Store::set_step_hook(StepHook hook) {
   hook_ = std::move(hook);
 }
 
+void Store::write_watched(const fs::path& path, std::string_view bytes, const StepHook& hook) {
+  try {
+    write_durable(path, bytes, hook);
+    storage_full_ = false;
+  } catch (const StorageFull&) {
+    storage_full_ = true;
+    throw;
+  }
+}
+
 StepHook Store::hook() const {
   std::lock_guard lock(hook_mutex_);
   return hook_;
@@ -249,7 +260,7 @@ Record Store::create_mesh_job(const std::string& name, const nlohmann::json& spe
   fs::path dir = record_dir(Kind::Mesh, r.id);
   fs::create_directories(dir);
   fsync_dir(dir.parent_path());
-  write_durable(dir / ("input." + extension), input, hook());
+  write_watched(dir / ("input." + extension), input, hook());
   Lease c(*this);
   auto s = c->prepare(
       "INSERT INTO records(id, kind, name, state, spec, queued, created, updated) "
@@ -311,11 +322,11 @@ std::int64_t Store::add_frame(const std::string& id, std::string_view depth_png,
   const std::string token = random_hex(8);
   const fs::path depth_file = frames_dir / (token + ".depth.png");
   fs::path color_file;
-  write_durable(depth_file, depth_png, h);
+  write_watched(depth_file, depth_png, h);
   try {
     if (!color.empty()) {
       color_file = frames_dir / (token + ".color." + color_extension);
-      write_durable(color_file, color, h);
+      write_watched(color_file, color, h);
     }
     Lease c(*this);
     Transaction t(*c.operator->());
@@ -367,7 +378,7 @@ std::int64_t Store::add_frames(const std::string& id, const std::vector<FrameInp
   auto write_plain = [&](const fs::path& path, std::string_view bytes) {
     // No temporary: the name is fresh and no row refers to it until the commit below.
     int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
-    if (fd < 0) throw std::runtime_error(path.string() + ": create: " + std::strerror(errno));
+    if (fd < 0) throw_io_error("create", path, errno);
     written.push_back(path);
     std::size_t done = 0;
     while (done < bytes.size()) {
@@ -376,12 +387,11 @@ std::int64_t Store::add_frames(const std::string& id, const std::vector<FrameInp
       if (n <= 0) {
         const int err = n < 0 ? errno : EIO;
         ::close(fd);
-        throw std::runtime_error(path.string() + ": write: " + std::strerror(err));
+        throw_io_error("write", path, err);
       }
       done += static_cast<std::size_t>(n);
     }
-    if (::close(fd) != 0)
-      throw std::runtime_error(path.string() + ": close: " + std::strerror(errno));
+    if (::close(fd) != 0) throw_io_error("close", path, errno);
   };
   try {
     {
@@ -413,8 +423,7 @@ std::int64_t Store::add_frames(const std::string& id, const std::vector<FrameInp
       const int rc = ::syncfs(fd);
       const int err = errno;
       ::close(fd);
-      if (rc != 0)
-        throw std::runtime_error(frames_dir.string() + ": syncfs: " + std::strerror(err));
+      if (rc != 0) throw_io_error("syncfs", frames_dir, err);
     }
     if (h) h("fsync-dir");
     fsync_dir(frames_dir);
@@ -447,7 +456,12 @@ std::int64_t Store::add_frames(const std::string& id, const std::vector<FrameInp
     if (h) h("commit");
     t.commit();
     if (h) h("committed");
+    storage_full_ = false;
     return index;
+  } catch (const StorageFull&) {
+    storage_full_ = true;
+    for (const auto& p : written) remove_quietly(p);
+    throw;
   } catch (...) {
     for (const auto& p : written) remove_quietly(p);
     throw;
@@ -618,6 +632,17 @@ std::uint64_t Store::bytes_stored() const {
 
 std::optional<std::string> Store::check_writable() {
   try {
+    // After a write failed for a full disk, a tiny probe could fit where frames do not: ready
+    // again only once the file system has room for a frame (a depth and colour pair).
+    if (storage_full_) {
+      struct statvfs fs_info {};
+      if (::statvfs(dir_.c_str(), &fs_info) == 0 &&
+          std::uint64_t{fs_info.f_bavail} * fs_info.f_frsize < kRoomAfterFull)
+        return "the disk is full (" + std::to_string(std::uint64_t{fs_info.f_bavail} *
+                                                      fs_info.f_frsize >> 10) +
+               " KiB free); uploads fail with 507 until there is room";
+      storage_full_ = false;
+    }
     write_durable(dir_ / ".readyz", "ok");
     Lease c(*this);
     Transaction t(*c.operator->());

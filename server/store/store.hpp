@@ -14,6 +14,7 @@
 // files without a row (a crash between the two, or rows lost with a damaged WAL) are moved to
 // the quarantine by recover(), never deleted.
 
+#include <atomic>
 #include <cstdint>
 #include <filesystem>
 #include <map>
@@ -45,6 +46,9 @@ class Conflict : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
 };
+
+/// Free bytes a full store needs again before /readyz says ready (two 640x480 frames, raw).
+inline constexpr std::uint64_t kRoomAfterFull = 4u << 20;
 
 /// What a record is: a scan (frames uploaded, then reconstructed) or a mesh-enhancement job.
 enum class Kind { Scan, Mesh };
@@ -212,6 +216,7 @@ class Store {
   /// Bytes of frames and outputs on disk, for /metrics (a walk of the data directory).
   std::uint64_t bytes_stored() const;
   /// Whether a write transaction can be taken and a file created (for /readyz); the reason if not.
+  /// After a write failed for a full disk, not until the file system has kRoomAfterFull free.
   std::optional<std::string> check_writable();
 
   /// Test hook called at each step of a durable write and around commits ("commit",
@@ -224,6 +229,9 @@ class Store {
   std::unique_ptr<Connection> acquire();
   void release(std::unique_ptr<Connection> c);
   StepHook hook() const;
+  // write_durable, noting in storage_full_ whether the disk was full.
+  void write_watched(const std::filesystem::path& path, std::string_view bytes,
+                     const StepHook& hook);
   friend class Lease;
 
   struct WalPolicy;
@@ -237,6 +245,8 @@ class Store {
   std::vector<std::unique_ptr<Connection>> pool_;
   mutable std::mutex hook_mutex_;
   StepHook hook_;
+  // The last write of frames or an input failed with StorageFull (cleared by one that worked).
+  std::atomic<bool> storage_full_{false};
 };
 
 }  // namespace fusion::store
