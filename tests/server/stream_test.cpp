@@ -259,6 +259,28 @@ TEST_F(StreamTest, CutMidFrameKeepsOnlyWholeFramesAndGetSaysHowMany) {
   EXPECT_EQ(j["frames"], 6);
 }
 
+// A stream sent with a Content-Length over the server's body limit (not chunked) is refused
+// with 413 from its header, as any other body: not read, then answered 400 truncated_stream.
+TEST_F(StreamTest, ContentLengthStreamOverTheBodyLimitIs413AndStoresNothing) {
+  options.max_body_bytes = 64u << 10;
+  start();
+  const auto frames = test::synthetic_scan(4, k);
+  const std::string id = create_scan();
+  const std::string body = sw::preamble() + frames_bytes(frames, 4) + sw::end();
+  ASSERT_GT(body.size(), options.max_body_bytes);
+  auto r = client->Post(("/v1/scans/" + id + "/stream").c_str(), body, kType);
+  json j = body_of(r);
+  EXPECT_EQ(r->status, 413) << j.dump();
+  EXPECT_EQ(j["error"]["code"], "payload_too_large") << j.dump();
+  EXPECT_EQ(frame_count(id), 0);
+  // Under the limit the same route takes a Content-Length stream.
+  const std::string small = sw::preamble() + frames_bytes(frames, 1) + sw::end();
+  ASSERT_LT(small.size(), options.max_body_bytes);
+  r = client->Post(("/v1/scans/" + id + "/stream").c_str(), small, kType);
+  EXPECT_EQ(r->status, 200) << r->body;
+  EXPECT_EQ(frame_count(id), 1);
+}
+
 TEST_F(StreamTest, GarbageAndOversizeFramesAre4xxAndKeepTheWholeFramesBefore) {
   start();
   const auto frames = test::synthetic_scan(2, k);
