@@ -122,6 +122,21 @@ Response Api::remove(store::Kind kind, const std::string& id) {
   return r;
 }
 
+namespace {
+
+// A mesh the store holds, for converting: it is ours, so one that does not read back is a server
+// fault (500, not the client's 400 invalid_mesh), named without the server's directories.
+mesh::Arrays stored_mesh(const fs::path& file) {
+  try {
+    return mesh::read_mesh(store::read_file(file), mesh::Format::Ply, file.filename().string())
+        .mesh;
+  } catch (const mesh::FormatError& e) {
+    throw std::runtime_error(std::string("the stored mesh does not read back: ") + e.what());
+  }
+}
+
+}  // namespace
+
 Response Api::get_mesh(store::Kind kind, const std::string& id, const Request& r) {
   store::Record rec = store_.get(kind, id);
   const fs::path out = store_.output_dir(kind, id);
@@ -145,8 +160,7 @@ Response Api::get_mesh(store::Kind kind, const std::string& id, const Request& r
     const std::string base = (rec.name.empty() ? id : rec.name) + (enhanced ? "" : "-raw");
     if (f == mesh::Format::Ply) return file_response(file, media_type(f), base + ".ply");
     Response resp;
-    resp.body = mesh::write_mesh(
-        mesh::read_mesh(store::read_file(file), mesh::Format::Ply, file.string()).mesh, f);
+    resp.body = mesh::write_mesh(stored_mesh(file), f);
     resp.content_type = media_type(f);
     resp.headers.emplace_back("Content-Disposition",
                               "attachment; filename=\"" + base + "." + mesh::format_name(f) + "\"");
@@ -159,8 +173,7 @@ Response Api::get_mesh(store::Kind kind, const std::string& id, const Request& r
   const std::string base = rec.name.empty() ? id : rec.name;
   if (f == mesh::Format::Ply) return file_response(file, media_type(f), base + ".ply");
   Response resp;
-  resp.body = mesh::write_mesh(
-      mesh::read_mesh(store::read_file(file), mesh::Format::Ply, file.string()).mesh, f);
+  resp.body = mesh::write_mesh(stored_mesh(file), f);
   resp.content_type = media_type(f);
   return resp;
 }

@@ -1,4 +1,4 @@
-// A full disk (issue 19, item 7): ENOSPC and EDQUOT become store::StorageFull, which the API
+// A full disk and server paths (issue 19, item 7): ENOSPC and EDQUOT become store::StorageFull, which the API
 // answers 507 insufficient_storage, storing nothing of the request; /readyz says not ready until
 // the file system has room again; and no error message a client sees names a server path. The
 // real full disk is a 8 MiB tmpfs, mounted where the test may (root in a container), skipped
@@ -66,6 +66,44 @@ TEST(FullDisk, HidePathsKeepsWordsRoutesAndRelativeNames) {
             "frames/000001.png: bad, 1/2 done, /healthz");
   EXPECT_EQ(hide_paths("(/x/y) [/p/q]"), "(y) [q]");
   EXPECT_EQ(hide_paths(""), "");
+}
+
+// A stored mesh that no longer reads back, and a job error naming a stored frame: the client sees
+// neither the data directory nor a 400 that blames its request.
+TEST(ServerPaths, StoredFilesAreNamedWithoutTheirDirectories) {
+  const fs::path dir = test::fresh_temp_path("server-paths");
+  {
+    store::Store store(dir);
+    daemon::Metrics metrics;
+    Api api(store, nullptr, metrics, nullptr, "no device in this test");
+    const store::Record job = store.create_mesh_job("m", json{{"enhance", json::object()}},
+                                                    "ply\nformat ascii 1.0\nend_header\n", "ply");
+    ASSERT_TRUE(store.claim_next());
+    fs::create_directories(store.output_dir(store::Kind::Mesh, job.id));
+    std::ofstream(store.output_dir(store::Kind::Mesh, job.id) / "mesh.ply") << "not a ply";
+    ASSERT_TRUE(store.complete(job.id, json::object()));
+    Request get;
+    get.method = "GET";
+    get.path = "/v1/meshes/" + job.id + "/mesh";
+    get.query.emplace("format", "obj");
+    const Response r = api.handle(get);
+    EXPECT_EQ(r.status, 500) << r.body;
+    const std::string m = json::parse(r.body)["error"]["message"];
+    EXPECT_EQ(m.find(dir.string()), std::string::npos) << m;
+    EXPECT_NE(m.find("mesh.ply"), std::string::npos) << m;
+
+    const store::Record other = store.create_mesh_job("n", json{{"enhance", json::object()}},
+                                                      "x", "ply");
+    ASSERT_TRUE(store.claim_next());
+    ASSERT_TRUE(store.fail(other.id, (dir / "meshes" / other.id / "input.ply").string() +
+                                         ": not a mesh"));
+    get.path = "/v1/meshes/" + other.id;
+    get.query.clear();
+    const Response failed = api.handle(get);
+    ASSERT_EQ(failed.status, 200) << failed.body;
+    EXPECT_EQ(json::parse(failed.body)["error"], "input.ply: not a mesh") << failed.body;
+  }
+  fs::remove_all(dir);
 }
 
 // An 8 MiB tmpfs at a fresh path, unmounted (lazily) by the destructor; mounted() false where
