@@ -9,6 +9,7 @@
 #include <cstdlib>
 #include <optional>
 #include <span>
+#include <stdexcept>
 #include <vector>
 
 #include "server/ingest/kinect/decode.hpp"
@@ -47,7 +48,13 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     const unsigned which = data[at] % 3;
     const std::size_t len = std::min<std::size_t>(data[at + 1] | (data[at + 2] << 8), size - at - 3);
     at += 3;
-    if (!parsers[which]) parsers[which].emplace(*formats[which]);
+    if (!parsers[which]) {
+      try {
+        parsers[which].emplace(*formats[which]);
+      } catch (const std::invalid_argument&) {
+        return 0;  // a small format of one packet per frame: refused, as it must be
+      }
+    }
     StreamParser& p = *parsers[which];
     const bool done = p.push(std::span(data + at, len), tag * 1000, tag);
     ++pushed[which];

@@ -128,6 +128,32 @@ TEST(KinectStream, WaitsForAStartOfFrame) {
   EXPECT_EQ(parser.stats().dropped_frames, 0u);
 }
 
+// Found by fuzzing (tests/fuzz/kinect_packets_fuzz.cpp): with one packet per frame a start of
+// frame is never an end, and the middle packets after it were written past the frame's buffer.
+// Such a format is refused; a two-packet one assembles and resyncs within its buffer.
+TEST(KinectStream, FormatsOfOnePacketPerFrameAreRefusedAndSmallOnesStayInBounds) {
+  EXPECT_THROW(StreamParser(StreamFormat{0x70, 11, 11}), std::invalid_argument);
+  EXPECT_THROW(StreamParser(StreamFormat{0x70, 32, 11}), std::invalid_argument);
+  EXPECT_THROW(StreamParser(StreamFormat{0x70, 0, 11}), std::invalid_argument);
+  const StreamFormat two{0x70, 6, 11};  // 6 + 5 bytes
+  StreamParser parser(two);
+  auto packet = [](std::uint8_t flag, std::uint8_t seq, std::size_t payload) {
+    std::vector<std::uint8_t> p(kPacketHeaderBytes + payload, 0x5A);
+    write_packet_header(p.data(), flag, seq, 7);
+    return p;
+  };
+  // SOF then middle packets (the crashing input's pattern): resyncs, nothing delivered.
+  EXPECT_FALSE(parser.push(packet(two.sof(), 0, 6)));
+  EXPECT_FALSE(parser.push(packet(two.mof(), 1, 6)));
+  EXPECT_FALSE(parser.push(packet(two.mof(), 2, 6)));
+  EXPECT_EQ(parser.stats().frames, 0u);
+  EXPECT_GE(parser.stats().resyncs, 1u);
+  // A whole frame after that.
+  EXPECT_FALSE(parser.push(packet(two.sof(), 3, 6)));
+  EXPECT_TRUE(parser.push(packet(two.eof(), 4, 5)));
+  EXPECT_EQ(parser.frame().data, std::vector<std::uint8_t>(11, 0x5A));
+}
+
 TEST(KinectStream, AFrameThatLostAPacketIsSkippedNotDeliveredHalfFilled) {
   Sequence s = depth_sequence(3);
   s.packets.erase(s.packets.begin() + 242 + 100);  // frame 1 loses its packet 100

@@ -1,6 +1,8 @@
 #include "server/ingest/kinect/stream.hpp"
 
 #include <cstring>
+#include <stdexcept>
+#include <string>
 
 namespace fusion::ingest::kinect {
 
@@ -24,8 +26,17 @@ void write_packet_header(std::uint8_t* out, std::uint8_t flag, std::uint8_t seq,
   for (int i = 0; i < 4; ++i) out[8 + i] = static_cast<std::uint8_t>(timestamp >> (8 * i));
 }
 
-StreamParser::StreamParser(const StreamFormat& format)
-    : format_(format), buffer_(format.frame_bytes) {}
+StreamParser::StreamParser(const StreamFormat& format) : format_(format) {
+  // A frame is a start packet, middle packets and an end packet, told apart by their flags: with
+  // one packet per frame its start could never be its end, and the slots would run past the
+  // frame's buffer.
+  if (format.payload_bytes == 0 || format.frame_bytes == 0 || format.packets() < 2)
+    throw std::invalid_argument("Kinect stream format: a frame of " +
+                                std::to_string(format.frame_bytes) + " bytes in packets of " +
+                                std::to_string(format.payload_bytes) +
+                                " needs at least two packets (start and end of frame)");
+  buffer_.assign(format.frame_bytes, 0);
+}
 
 void StreamParser::resync() {
   if (started()) ++stats_.dropped_frames;
@@ -89,6 +100,10 @@ bool StreamParser::push(std::span<const std::uint8_t> packet, std::uint64_t host
   }
   if (pkt_num_ == 0) first_tag_ = tag;
 
+  if (pkt_num_ >= packets) {  // unreachable by the flag checks above; never write past the frame
+    resync();
+    return false;
+  }
   const std::size_t slot = pkt_num_ == packets - 1 ? format_.last_payload() : format_.payload_bytes;
   if (payload.size() > slot) {
     // Dropped without advancing: the next packet then shows a gap of one.

@@ -102,6 +102,7 @@ struct RawFrame {
 /// Not thread-safe: one parser per stream, fed from one thread.
 class StreamParser {
  public:
+  /// std::invalid_argument for a format whose frames are not at least two packets long.
   explicit StreamParser(const StreamFormat& format);
 
   /// Feeds one packet (12-byte header + payload). `tag` identifies it to the caller (a record
