@@ -14,6 +14,7 @@ packages=(
   libpq-dev   # the PostgreSQL record store (fusiond --store postgresql://...)
   postgresql  # initdb/pg_ctl for the tests' throwaway clusters (run as its `postgres` user)
   chromium
+  clang libclang-rt-14-dev  # the libFuzzer targets (tests/fuzz)
   python3-open3d  # the benchmarks' peer (tests/bench), run with /usr/bin/python3
 )
 

@@ -18,7 +18,7 @@ target_link_libraries(fusion_kinect PUBLIC fusion_proto nlohmann_json::nlohmann_
                                            Threads::Threads PRIVATE PkgConfig::LIBUSB)
 
 # server/pipeline: a reconstruction job, frames -> gpu/fusion -> mesh -> files.
-add_library(fusion_pipeline STATIC pipeline/reconstruct.cpp pipeline/fusion.cpp pipeline/trajectory.cpp
+add_library(fusion_pipeline STATIC pipeline/options.cpp pipeline/reconstruct.cpp pipeline/fusion.cpp pipeline/trajectory.cpp
                                    pipeline/enhance.cpp)
 target_link_libraries(fusion_pipeline PRIVATE Eigen3::Eigen PUBLIC fusion_gpu_fusion fusion_mesh fusion_mesh_gpu fusion_ingest
                                              nlohmann_json::nlohmann_json)
@@ -42,7 +42,7 @@ target_link_libraries(fusion_store PUBLIC fusion_proto nlohmann_json::nlohmann_j
 add_library(fusion_service STATIC daemon/spec.cpp
                                   daemon/jobs.cpp daemon/live_fusion.cpp daemon/metrics.cpp daemon/live_scans.cpp http/api.cpp
                                   http/api_records.cpp http/api_util.cpp http/errors.cpp
-                                  http/stream.cpp http/auth.cpp http/static_files.cpp)
+                                  http/stream.cpp http/frame_stream.cpp http/request_parse.cpp http/auth.cpp http/static_files.cpp)
 target_link_libraries(fusion_service PUBLIC fusion_store fusion_pipeline fusion_ingest fusion_mesh
                                             nlohmann_json::nlohmann_json)
 add_library(fusion_http STATIC http/server.cpp http/connection.cpp)

@@ -125,6 +125,20 @@ Response Api::remove(store::Kind kind, const std::string& id) {
   return r;
 }
 
+namespace {
+
+// A mesh the store holds, for converting: it is ours, so one that does not read back is a server
+// fault (500, not the client's 400 invalid_mesh), named without the server's directories.
+mesh::Arrays stored_mesh(const std::string& ply, const std::string& name) {
+  try {
+    return mesh::read_mesh(ply, mesh::Format::Ply, name).mesh;
+  } catch (const mesh::FormatError& e) {
+    throw std::runtime_error(std::string("the stored mesh does not read back: ") + e.what());
+  }
+}
+
+}  // namespace
+
 Response Api::get_mesh(store::Kind kind, const std::string& id, const Request& r) {
   store::Record rec = store_.get(kind, id);
   std::string file;
@@ -147,7 +161,7 @@ Response Api::get_mesh(store::Kind kind, const std::string& id, const Request& r
     std::string ply = store_.read_output(kind, id, file);
     if (f == mesh::Format::Ply) return blob_response(std::move(ply), media_type(f), base + ".ply");
     Response resp;
-    resp.body = mesh::write_mesh(mesh::read_mesh(ply, mesh::Format::Ply, file).mesh, f);
+    resp.body = mesh::write_mesh(stored_mesh(ply, file), f);
     resp.content_type = media_type(f);
     resp.headers.emplace_back("Content-Disposition",
                               "attachment; filename=\"" + base + "." + mesh::format_name(f) + "\"");
@@ -161,7 +175,7 @@ Response Api::get_mesh(store::Kind kind, const std::string& id, const Request& r
   std::string ply = store_.read_output(kind, id, file);
   if (f == mesh::Format::Ply) return blob_response(std::move(ply), media_type(f), base + ".ply");
   Response resp;
-  resp.body = mesh::write_mesh(mesh::read_mesh(ply, mesh::Format::Ply, file).mesh, f);
+  resp.body = mesh::write_mesh(stored_mesh(ply, file), f);
   resp.content_type = media_type(f);
   return resp;
 }

@@ -1,6 +1,7 @@
 #include "server/store/dir_blobs.hpp"
 
 #include <fcntl.h>
+#include <sys/statvfs.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -20,7 +21,7 @@ namespace fs = std::filesystem;
 // Writes a new file under a fresh name (no temporary: nothing refers to it yet), not flushed.
 void write_new(const fs::path& path, std::string_view bytes) {
   int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
-  if (fd < 0) throw std::runtime_error(path.string() + ": create: " + std::strerror(errno));
+  if (fd < 0) throw_io_error("create", path, errno);
   std::size_t done = 0;
   while (done < bytes.size()) {
     ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
@@ -28,11 +29,11 @@ void write_new(const fs::path& path, std::string_view bytes) {
     if (n <= 0) {
       const int err = n < 0 ? errno : EIO;
       ::close(fd);
-      throw std::runtime_error(path.string() + ": write: " + std::strerror(err));
+      throw_io_error("write", path, err);
     }
     done += static_cast<std::size_t>(n);
   }
-  if (::close(fd) != 0) throw std::runtime_error(path.string() + ": close: " + std::strerror(errno));
+  if (::close(fd) != 0) throw_io_error("close", path, errno);
 }
 
 void syncfs_of(const fs::path& dir) {
@@ -41,7 +42,7 @@ void syncfs_of(const fs::path& dir) {
   const int rc = ::syncfs(fd);
   const int err = errno;
   ::close(fd);
-  if (rc != 0) throw std::runtime_error(dir.string() + ": syncfs: " + std::strerror(err));
+  if (rc != 0) throw_io_error("syncfs", dir, err);
 }
 
 }  // namespace
@@ -100,8 +101,20 @@ void DirBlobStore::make_parents(const fs::path& file) {
 
 void DirBlobStore::put(const std::string& key, std::string_view bytes) {
   const fs::path p = path(key);
-  make_parents(p);
-  write_durable(p, bytes, hook());
+  watch_full([&] {
+    make_parents(p);
+    write_durable(p, bytes, hook());
+  });
+}
+
+void DirBlobStore::watch_full(const std::function<void()>& write) {
+  try {
+    write();
+    full_ = false;
+  } catch (const StorageFull&) {
+    full_ = true;
+    throw;
+  }
 }
 
 void DirBlobStore::put_batch(const std::vector<std::pair<std::string, std::string_view>>& blobs) {
@@ -123,6 +136,12 @@ void DirBlobStore::put_batch(const std::vector<std::pair<std::string, std::strin
     syncfs_of(*dirs.begin());
     if (h) h("fsync-dir");
     for (const fs::path& d : dirs) fsync_dir(d);
+    full_ = false;
+  } catch (const StorageFull&) {
+    full_ = true;
+    std::error_code ec;
+    for (const fs::path& p : written) fs::remove(p, ec);
+    throw;
   } catch (...) {
     std::error_code ec;
     for (const fs::path& p : written) fs::remove(p, ec);
@@ -232,6 +251,18 @@ std::uint64_t DirBlobStore::bytes_stored() const {
 }
 
 std::optional<std::string> DirBlobStore::check_writable() {
+  // After a write failed for a full disk, a tiny probe could fit where frames do not: ready again
+  // only once the file system has room for a frame (a depth and colour pair).
+  if (full_) {
+    struct statvfs info {};
+    if (::statvfs(root_.c_str(), &info) == 0) {
+      const std::uint64_t free = std::uint64_t{info.f_bavail} * info.f_frsize;
+      if (free < kRoomAfterFull)
+        return "the disk is full (" + std::to_string(free >> 10) +
+               " KiB free); uploads fail with 507 until there is room";
+    }
+    full_ = false;
+  }
   try {
     write_durable(root_ / ".readyz", "ok");
     return std::nullopt;

@@ -4,7 +4,10 @@
 // is write_durable (temporary, fsync, rename, fsync of the directory); a batch is written under
 // fresh names and flushed with one syncfs(2).
 
+#include <atomic>
+#include <cstdint>
 #include <filesystem>
+#include <functional>
 
 #include "server/store/blob_store.hpp"
 
@@ -35,7 +38,16 @@ class DirBlobStore : public BlobStore {
   std::filesystem::path path(const std::string& key) const;  // checks the key
   void make_parents(const std::filesystem::path& file);       // created durably
 
+  // Runs a write, noting whether it failed for a full disk (StorageFull) or succeeded.
+  void watch_full(const std::function<void()>& write);
+
   std::filesystem::path root_;
+  // The last write failed with StorageFull (cleared by one that worked): check_writable then
+  // wants kRoomAfterFull free before it says ready again.
+  std::atomic<bool> full_{false};
 };
+
+/// Free bytes a full store needs again before /readyz says ready (two 640x480 frames, raw).
+inline constexpr std::uint64_t kRoomAfterFull = 4u << 20;
 
 }  // namespace fusion::store

@@ -182,7 +182,11 @@ class HardeningTest : public test::GpuTest, protected test::LoopbackService {
  protected:
   void SetUp() override {
     GpuTest::SetUp();
-    open(test::temp_path("hardening"), ctx);
+    // The HTTP layer under hostile clients, without live fusion of the uploads: on lavapipe that
+    // would take both cores away from the sockets being measured (bench_live measures it).
+    daemon::LiveFusionOptions no_live;
+    no_live.enabled = false;
+    open(test::temp_path("hardening"), ctx, no_live);
     options.max_body_bytes = 1u << 20;
     k = test::small_intrinsics();
   }
