@@ -7,7 +7,7 @@ cd "$(dirname "$0")"
 
 # Every Debian package the build, the tests and the benchmarks need.
 packages=(
-  build-essential cmake ninja-build pkg-config python3
+  build-essential cmake ninja-build pkg-config python3 python3-yaml
   libvulkan-dev mesa-vulkan-drivers glslang-tools vulkan-validationlayers vulkan-tools
   libopenmesh-dev libusb-1.0-0-dev libcpp-httplib-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev libeigen3-dev libsqlite3-dev libpng-dev libjpeg62-turbo-dev

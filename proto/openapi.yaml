@@ -345,24 +345,24 @@ components:
           properties:
             width: {type: integer, minimum: 8, maximum: 4096}
             height: {type: integer, minimum: 8, maximum: 4096}
-            fx: {type: number, exclusiveMinimum: 0}
-            fy: {type: number, exclusiveMinimum: 0}
-            cx: {type: number}
-            cy: {type: number}
-        depth_scale: {type: number, exclusiveMinimum: 0, description: raw depth units per metre (TUM 5000, Kinect mm 1000)}
+            fx: {type: number, exclusiveMinimum: 0, maximum: 100000}
+            fy: {type: number, exclusiveMinimum: 0, maximum: 100000}
+            cx: {type: number, minimum: -100000, maximum: 100000}
+            cy: {type: number, minimum: -100000, maximum: 100000}
+        depth_scale: {type: number, exclusiveMinimum: 0, maximum: 1000000, description: raw depth units per metre (TUM 5000, Kinect mm 1000)}
         options:
           type: object
           additionalProperties: false
           properties:
             voxel_size_m: {type: number, minimum: 0.0005, maximum: 0.5, default: 0.01}
             volume: {type: string, enum: [hashed, dense], default: hashed, description: "hashed: blocks of 8^3 voxels in a GPU hash table, unbounded, memory following the surface; dense: one grid of volume_size_m^3"}
-            volume_size_m: {type: number, minimum: 0.01, maximum: 100, description: "cube side: optional bounds of the hashed volume (voxels outside are not fused), the dense grid's size (default 3; at most 512 voxels per axis)"}
+            volume_size_m: {type: number, minimum: 0.01, maximum: 100, description: "cube side: optional bounds of the hashed volume (voxels outside are not fused), the dense grid's size (default 3; at most 1024 voxels per axis)"}
             volume_origin_m: {type: array, items: {type: number}, minItems: 3, maxItems: 3, description: "world position of that cube's minimum corner; default: centred on the first camera's optical axis, 0.4 m in front of it"}
             max_gpu_memory_mb: {type: integer, minimum: 0, maximum: 1048576, default: 0, description: "device memory of the hashed volume (0: half the device's); past it, blocks far from the camera are swapped to host memory"}
             max_host_memory_mb: {type: integer, minimum: 0, maximum: 4194304, default: 4096, description: "host memory for swapped blocks; the job fails with a message naming the budget only when both are full"}
-            truncation_m: {type: number, default: 0, description: 0 = four voxels}
-            min_depth_m: {type: number, default: 0.2}
-            max_depth_m: {type: number, default: 4}
+            truncation_m: {type: number, minimum: 0, maximum: 2, default: 0, description: "0 = four voxels; else at least two voxels"}
+            min_depth_m: {type: number, minimum: 0, maximum: 20, default: 0.2}
+            max_depth_m: {type: number, exclusiveMinimum: 0, maximum: 20, default: 4, description: above min_depth_m}
             poses: {type: string, enum: [icp, given], default: icp}
             enhance: {$ref: '#/components/schemas/Enhance'}
     Scan:
@@ -380,7 +380,7 @@ components:
         streaming: {type: boolean, description: a frame stream holds the scan now}
         live: {$ref: '#/components/schemas/LiveFusion'}
         intrinsics: {type: object}
-        depth_scale: {type: number}
+        depth_scale: {type: number, exclusiveMinimum: 0, maximum: 1000000}
         options: {type: object}
         created: {type: string, format: date-time}
         updated: {type: string, format: date-time}

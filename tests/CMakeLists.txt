@@ -33,6 +33,10 @@ gtest_discover_tests(gpu_tests
   DISCOVERY_MODE PRE_TEST)
 
 add_test(NAME cli.info COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/info.sh $<TARGET_FILE:fusion>)
+# proto/openapi.yaml documents every option range the code checks, as the code checks it.
+add_test(NAME cli.openapi_ranges
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/cli/openapi_ranges.py
+                 $<TARGET_FILE:fusion> ${PROJECT_SOURCE_DIR}/proto/openapi.yaml)
 add_test(NAME cli.no_driver COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/no_driver.sh $<TARGET_FILE:fusion>)
 
 add_subdirectory(bench)

@@ -4,6 +4,8 @@
 #include <iostream>
 #include <string>
 
+#include <nlohmann/json.hpp>
+
 #include "gpu/vk/error.hpp"
 #include "server/cli/enhance_command.hpp"
 #include "server/cli/info.hpp"
@@ -11,6 +13,7 @@
 #include "server/cli/mesh_commands.hpp"
 #include "server/cli/reconstruct_command.hpp"
 #include "server/cli/upload_command.hpp"
+#include "server/pipeline/option_ranges.hpp"
 
 namespace {
 
@@ -27,6 +30,7 @@ void usage(std::ostream& out) {
          "  capture    record a live Kinect v1 over libusb into a .kcap file\n"
          "  kinect-replay  decode a .kcap capture into a 7-Scenes-style folder\n"
          "  upload     stream a dataset or capture to fusiond, download the mesh\n"
+         "  options    the range of every numeric option (request field and flag), as JSON\n"
          "run 'fusion <command> --help' for a command's options\n";
 }
 
@@ -48,6 +52,19 @@ int main(int argc, char** argv) {
     if (command == "capture") return fusion::cli::run_capture(argc, argv);
     if (command == "kinect-replay") return fusion::cli::run_kinect_replay(argc, argv);
     if (command == "upload") return fusion::cli::run_upload(argc, argv);
+    if (command == "options") {
+      // The ranges requests and flags are checked against (server/pipeline/option_ranges.hpp).
+      nlohmann::json all = nlohmann::json::array();
+      for (const auto& r : fusion::pipeline::ranges::kAll)
+        all.push_back({{"field", r.field},
+                       {"flag", r.flag},
+                       {"min", r.min},
+                       {"max", r.max},
+                       {"min_exclusive", r.min_exclusive},
+                       {"integer", r.integer}});
+      std::cout << nlohmann::json{{"options", all}}.dump(2) << "\n";
+      return 0;
+    }
     if (command == "-h" || command == "--help" || command == "help") {
       usage(std::cout);
       return 0;

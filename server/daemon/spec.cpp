@@ -58,6 +58,15 @@ long long integer(const json& object, const std::string& where, const char* key,
   return i;
 }
 
+double number(const json& object, const std::string& where, const pipeline::OptionRange& r) {
+  return number(object, where, r.field, r.min, r.max, r.min_exclusive);
+}
+
+long long integer(const json& object, const std::string& where, const pipeline::OptionRange& r) {
+  return integer(object, where, r.field, static_cast<long long>(r.min),
+                 static_cast<long long>(r.max));
+}
+
 std::string text(const json& object, const std::string& where, const char* key) {
   const json& v = object.at(key);
   if (!v.is_string()) invalid(field_name(where, key), "must be a string");
@@ -71,8 +80,8 @@ pipeline::EnhanceOptions parse_enhance(const json& o, const std::string& where) 
   pipeline::EnhanceOptions e;
   e.fit_backend = pipeline::EnhanceOptions::FitBackend::Auto;
   if (o.contains("subdivide"))
-    e.subdivide = static_cast<int>(integer(o, where, "subdivide", 0, kMaxSubdivide));
-  if (o.contains("omega")) e.omega = number(o, where, "omega", 0, 0.125);
+    e.subdivide = static_cast<int>(integer(o, where, pipeline::ranges::kSubdivide));
+  if (o.contains("omega")) e.omega = number(o, where, pipeline::ranges::kOmega);
   // The names are checked here so that the message names the JSON field (the pipeline's own
   // parsers speak of the CLI's flags).
   auto one_of = [&](const char* key, std::initializer_list<const char*> names) {
@@ -90,7 +99,7 @@ pipeline::EnhanceOptions parse_enhance(const json& o, const std::string& where) 
   if (o.contains("equalize"))
     e.equalize = pipeline::parse_equalize(one_of("equalize", {"none", "global", "adaptive"}));
   if (o.contains("iterations"))
-    e.smooth_iterations = static_cast<int>(integer(o, where, "iterations", 1, 1000));
+    e.smooth_iterations = static_cast<int>(integer(o, where, pipeline::ranges::kIterations));
   return e;
 }
 
@@ -120,14 +129,14 @@ ScanSpec parse_scan_spec(const json& body) {
   only_known(k, "intrinsics", {"width", "height", "fx", "fy", "cx", "cy"});
   for (const char* key : {"width", "height", "fx", "fy", "cx", "cy"})
     if (!k.contains(key)) invalid(std::string("intrinsics.") + key, "required");
-  s.intrinsics.width = static_cast<std::uint32_t>(integer(k, "intrinsics", "width", 8, 4096));
-  s.intrinsics.height = static_cast<std::uint32_t>(integer(k, "intrinsics", "height", 8, 4096));
-  s.intrinsics.fx = static_cast<float>(number(k, "intrinsics", "fx", 0, 1e5, true));
-  s.intrinsics.fy = static_cast<float>(number(k, "intrinsics", "fy", 0, 1e5, true));
-  s.intrinsics.cx = static_cast<float>(number(k, "intrinsics", "cx", -1e5, 1e5));
-  s.intrinsics.cy = static_cast<float>(number(k, "intrinsics", "cy", -1e5, 1e5));
+  s.intrinsics.width = static_cast<std::uint32_t>(integer(k, "intrinsics", pipeline::ranges::kWidth));
+  s.intrinsics.height = static_cast<std::uint32_t>(integer(k, "intrinsics", pipeline::ranges::kHeight));
+  s.intrinsics.fx = static_cast<float>(number(k, "intrinsics", pipeline::ranges::kFx));
+  s.intrinsics.fy = static_cast<float>(number(k, "intrinsics", pipeline::ranges::kFy));
+  s.intrinsics.cx = static_cast<float>(number(k, "intrinsics", pipeline::ranges::kCx));
+  s.intrinsics.cy = static_cast<float>(number(k, "intrinsics", pipeline::ranges::kCy));
   if (!body.contains("depth_scale")) invalid("depth_scale", "required (raw units per metre)");
-  s.depth_scale = static_cast<float>(number(body, "", "depth_scale", 0, 1e6, true));
+  s.depth_scale = static_cast<float>(number(body, "", pipeline::ranges::kDepthScale));
 
   auto& r = s.reconstruct;
   if (body.contains("options")) {
@@ -137,9 +146,9 @@ ScanSpec parse_scan_spec(const json& body) {
                 "min_depth_m", "max_depth_m", "max_gpu_memory_mb", "max_host_memory_mb", "poses",
                 "enhance"});
     if (o.contains("voxel_size_m"))
-      r.voxel_size_m = static_cast<float>(number(o, "options", "voxel_size_m", 0.0005, 0.5));
+      r.voxel_size_m = static_cast<float>(number(o, "options", pipeline::ranges::kVoxelSize));
     if (o.contains("volume_size_m"))
-      r.volume_size_m = static_cast<float>(number(o, "options", "volume_size_m", 0.01, 100));
+      r.volume_size_m = static_cast<float>(number(o, "options", pipeline::ranges::kVolumeSize));
     if (o.contains("volume_origin_m")) {
       const json& v = o["volume_origin_m"];
       if (!v.is_array() || v.size() != 3)
@@ -164,16 +173,16 @@ ScanSpec parse_scan_spec(const json& body) {
     }
     if (o.contains("max_gpu_memory_mb"))
       r.max_gpu_memory_mb =
-          static_cast<std::uint64_t>(integer(o, "options", "max_gpu_memory_mb", 0, 1 << 20));
+          static_cast<std::uint64_t>(integer(o, "options", pipeline::ranges::kMaxGpuMemory));
     if (o.contains("max_host_memory_mb"))
       r.max_host_memory_mb =
-          static_cast<std::uint64_t>(integer(o, "options", "max_host_memory_mb", 0, 1 << 22));
+          static_cast<std::uint64_t>(integer(o, "options", pipeline::ranges::kMaxHostMemory));
     if (o.contains("truncation_m"))
-      r.truncation_m = static_cast<float>(number(o, "options", "truncation_m", 0, 2));
+      r.truncation_m = static_cast<float>(number(o, "options", pipeline::ranges::kTruncation));
     if (o.contains("min_depth_m"))
-      r.min_depth_m = static_cast<float>(number(o, "options", "min_depth_m", 0, 20));
+      r.min_depth_m = static_cast<float>(number(o, "options", pipeline::ranges::kMinDepth));
     if (o.contains("max_depth_m"))
-      r.max_depth_m = static_cast<float>(number(o, "options", "max_depth_m", 0, 20, true));
+      r.max_depth_m = static_cast<float>(number(o, "options", pipeline::ranges::kMaxDepth));
     if (o.contains("poses")) {
       std::string p = text(o, "options", "poses");
       if (p == "icp")

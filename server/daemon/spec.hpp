@@ -9,6 +9,7 @@
 
 #include "proto/frame.hpp"
 #include "server/pipeline/enhance.hpp"
+#include "server/pipeline/option_ranges.hpp"
 #include "server/pipeline/reconstruct.hpp"
 
 namespace fusion::daemon {
@@ -27,7 +28,7 @@ class SpecError : public std::invalid_argument {
 
 /// Limits the service puts on what one request may ask for (tighter than the CLI's: a remote
 /// client must not be able to ask for a volume or a subdivision that exhausts the machine).
-inline constexpr int kMaxSubdivide = 3;
+inline constexpr int kMaxSubdivide = static_cast<int>(pipeline::ranges::kSubdivide.max);
 inline constexpr float kMaxVoxelsPerAxis = 512;
 
 /// A scan as POST /v1/scans describes it.

@@ -7,6 +7,7 @@
 #include <string>
 
 #include "server/pipeline/enhance.hpp"
+#include "server/pipeline/option_ranges.hpp"
 #include "server/pipeline/reconstruct.hpp"
 
 namespace fusion::pipeline {
@@ -50,13 +51,14 @@ void validate(const EnhanceOptions& o) {
   if (o.subdivide < 0 || o.subdivide > 8)
     throw std::invalid_argument("subdivide: " + std::to_string(o.subdivide) +
                                 " iterations (use 0..8; each multiplies the faces by 4)");
-  if (!std::isfinite(o.omega) || o.omega < 0 || o.omega > 0.125)
+  if (!std::isfinite(o.omega) || !in_range(ranges::kOmega, o.omega))
     throw std::invalid_argument("omega: " + std::to_string(o.omega) +
                                 " is outside [0, 1/8] (1/16 is the classic butterfly)");
   if (o.smooth != EnhanceOptions::Smooth::None &&
-      (o.smooth_iterations < 1 || o.smooth_iterations > 1000))
+      !in_range(ranges::kIterations, o.smooth_iterations))
     throw std::invalid_argument("iterations: " + std::to_string(o.smooth_iterations) +
-                                " is outside 1..1000");
+                                " is outside 1.." +
+                                std::to_string(static_cast<int>(ranges::kIterations.max)));
   if (o.equalize == EnhanceOptions::Equalize::Adaptive) {
     if (o.regions < 1 || o.regions > mesh::kMaxEqualizeRegions)
       throw std::invalid_argument("regions: " + std::to_string(o.regions) + " is outside 1.." +
@@ -69,7 +71,7 @@ void validate(const EnhanceOptions& o) {
 
 void validate(const ReconstructOptions& o) {
   auto bad = [](const std::string& m) { throw std::invalid_argument(m); };
-  if (!(o.voxel_size_m >= 0.0005f && o.voxel_size_m <= 0.5f))
+  if (!in_range(ranges::kVoxelSize, o.voxel_size_m))
     bad("--voxel-size must be between 0.0005 and 0.5 m");
   const bool dense = o.volume == ReconstructOptions::VolumeKind::Dense;
   const float side = o.volume_size_m.value_or(3.0f);
@@ -87,9 +89,10 @@ void validate(const ReconstructOptions& o) {
     bad("--truncation must be at least two voxels");
   if (!(o.min_depth_m >= 0) || !(o.max_depth_m > o.min_depth_m))
     bad("need 0 <= min depth < max depth");
-  if (o.max_gpu_memory_mb != 0 && (o.max_gpu_memory_mb < 1 || o.max_gpu_memory_mb > (1u << 20)))
+  if (!in_range(ranges::kMaxGpuMemory, double(o.max_gpu_memory_mb)))
     bad("--max-gpu-memory-mb must be 1..1048576 (0: half the device's memory)");
-  if (o.max_host_memory_mb > (1u << 22)) bad("--max-host-memory-mb must be at most 4194304");
+  if (!in_range(ranges::kMaxHostMemory, double(o.max_host_memory_mb)))
+    bad("--max-host-memory-mb must be at most 4194304");
   if (std::string why = budget_problem(o.max_gpu_memory_mb, o.max_host_memory_mb); !why.empty())
     bad(why);
 }
