@@ -12,6 +12,7 @@ packages=(
   libopenmesh-dev libusb-1.0-0-dev libcpp-httplib-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev libeigen3-dev libsqlite3-dev libpng-dev libjpeg62-turbo-dev
   libpq-dev   # the PostgreSQL record store (fusiond --store postgresql://...)
+  libcurl4-openssl-dev  # the S3 blob store (fusiond --blobs s3://...): HTTP and libcrypto
   postgresql  # initdb/pg_ctl for the tests' throwaway clusters (run as its `postgres` user)
   chromium
   python3-open3d  # the benchmarks' peer (tests/bench), run with /usr/bin/python3
@@ -44,6 +45,17 @@ lock_sum=$(sha256sum "$web/package-lock.json" | cut -d' ' -f1)
 if [[ ! -f $stamp || $(cat "$stamp") != "$lock_sum" ]]; then
   echo "setup: npm ci --prefix $web"
   npm ci --prefix "$web" --no-audit --no-fund
+  echo "$lock_sum" >"$stamp"
+fi
+
+# s3rver, the S3-protocol server the S3 blob store's tests run against, pinned by
+# tests/s3/package-lock.json (the tests skip where it is missing).
+s3=tests/s3
+stamp=$s3/node_modules/.fusiond-lock.sha256
+lock_sum=$(sha256sum "$s3/package-lock.json" | cut -d' ' -f1)
+if [[ ! -f $stamp || $(cat "$stamp") != "$lock_sum" ]]; then
+  echo "setup: npm ci --prefix $s3"
+  npm ci --prefix "$s3" --no-audit --no-fund
   echo "$lock_sum" >"$stamp"
 fi
 

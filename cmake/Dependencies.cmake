@@ -62,6 +62,17 @@ if(NOT LIBPQ_FOUND)
   fusion_missing("libpq" "libpq-dev")
 endif()
 
+# libcurl (OpenSSL flavour) for the S3 blob store (fusiond --blobs s3://); its SigV4 signature is
+# computed with OpenSSL's libcrypto, which libcurl4-openssl-dev pulls in.
+find_package(CURL QUIET)
+if(NOT CURL_FOUND)
+  fusion_missing("libcurl" "libcurl4-openssl-dev")
+endif()
+find_package(OpenSSL QUIET COMPONENTS Crypto)
+if(NOT OpenSSL_FOUND)
+  fusion_missing("OpenSSL's libcrypto" "libssl-dev")
+endif()
+
 find_package(PNG QUIET)
 if(NOT PNG_FOUND)
   fusion_missing("libpng" "libpng-dev")

@@ -35,10 +35,12 @@ set_target_properties(fusion PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINAR
 # server/store, server/daemon, server/http: the fusiond service (store -> jobs -> API -> sockets).
 add_library(fusion_store STATIC store/files.cpp store/store.cpp store/recovery.cpp
                                 store/dir_blobs.cpp store/sqlite_records.cpp
-                                store/postgres_records.cpp)
+                                store/postgres_records.cpp store/s3_sign.cpp
+                                store/s3_client.cpp store/s3_blobs.cpp)
 target_include_directories(fusion_store PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(fusion_store PUBLIC fusion_proto nlohmann_json::nlohmann_json
-                                   PRIVATE SQLite::SQLite3 PkgConfig::LIBPQ)
+                                   PRIVATE SQLite::SQLite3 PkgConfig::LIBPQ
+                                           CURL::libcurl OpenSSL::Crypto)
 add_library(fusion_service STATIC daemon/spec.cpp
                                   daemon/jobs.cpp daemon/live_fusion.cpp daemon/metrics.cpp daemon/live_scans.cpp http/api.cpp
                                   http/api_records.cpp http/api_util.cpp http/errors.cpp

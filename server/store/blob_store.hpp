@@ -19,6 +19,11 @@
 
 namespace fusion::store {
 
+/// Throws std::invalid_argument unless `key` is a blob key or a prefix ("scans/<id>/"): relative,
+/// no empty, "." or ".." segment, no NUL. Keys are made by the store from checked ids; this
+/// refuses anything that could leave a backend's root.
+void check_key(const std::string& key);
+
 class BlobStore {
  public:
   virtual ~BlobStore() = default;

@@ -46,6 +46,17 @@ void syncfs_of(const fs::path& dir) {
 
 }  // namespace
 
+void check_key(const std::string& key) {
+  bool ok = !key.empty() && key.front() != '/' && key.find('\0') == std::string::npos;
+  for (std::size_t at = 0; ok && at <= key.size();) {
+    const std::size_t end = std::min(key.find('/', at), key.size());
+    const std::string_view seg(key.data() + at, end - at);
+    if (seg == "." || seg == ".." || (seg.empty() && end != key.size())) ok = false;
+    at = end + 1;
+  }
+  if (!ok) throw std::invalid_argument("'" + key + "' is not a blob key");
+}
+
 std::string BlobStore::read(const std::string& key) const {
   auto in = open(key);
   std::string data((std::istreambuf_iterator<char>(*in)), std::istreambuf_iterator<char>());
@@ -74,15 +85,7 @@ DirBlobStore::DirBlobStore(const fs::path& root) : root_(root) {
 }
 
 fs::path DirBlobStore::path(const std::string& key) const {
-  // Keys are made by the store from checked ids; refuse anything that could leave the root.
-  bool ok = !key.empty() && key.front() != '/' && key.find('\0') == std::string::npos;
-  for (std::size_t at = 0; ok && at <= key.size();) {
-    const std::size_t end = std::min(key.find('/', at), key.size());
-    const std::string_view seg(key.data() + at, end - at);
-    if (seg == "." || seg == ".." || (seg.empty() && end != key.size())) ok = false;
-    at = end + 1;
-  }
-  if (!ok) throw std::invalid_argument("'" + key + "' is not a blob key");
+  check_key(key);
   return root_ / key;
 }
 

@@ -6,6 +6,7 @@
 #include <random>
 
 #include "server/store/dir_blobs.hpp"
+#include "server/store/s3_blobs.hpp"
 #include "server/store/postgres_records.hpp"
 #include "server/store/sqlite_records.hpp"
 
@@ -447,7 +448,16 @@ std::unique_ptr<Store> open_store(const fs::path& data_dir, const std::string& r
                                   const std::string& blobs, const StoreOptions& options) {
   if ((records.empty() || records == "sqlite") && blobs.empty())
     return std::make_unique<Store>(data_dir, options);
-  std::unique_ptr<DirBlobStore> b = std::make_unique<DirBlobStore>(blobs.empty() ? data_dir : fs::path(blobs));
+  std::unique_ptr<BlobStore> b;
+  s3::Config s3 = options.s3;
+  if (s3::parse_url(blobs, s3)) {
+    s3::fill_from_environment(s3);
+    std::error_code ec;  // the SQLite records stay in --data
+    fs::create_directories(data_dir, ec);
+    b = std::make_unique<S3BlobStore>(s3);
+  } else {
+    b = std::make_unique<DirBlobStore>(blobs.empty() ? data_dir : fs::path(blobs));
+  }
   std::unique_ptr<RecordStore> r;
   if (records.empty() || records == "sqlite") {
     r = std::make_unique<SqliteRecordStore>(fs::path(data_dir) / "fusiond.db",

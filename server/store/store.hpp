@@ -31,6 +31,7 @@
 
 #include "server/store/blob_store.hpp"
 #include "server/store/record_store.hpp"
+#include "server/store/s3_client.hpp"
 #include "server/store/types.hpp"
 
 namespace fusion::store {
@@ -53,6 +54,9 @@ struct StoreOptions {
   double lease_s = 30;
   // This process's name in the records' worker column (default: host:pid).
   std::string worker;
+  // Endpoint, region, credentials and retry time of an s3:// blob store (--s3-*; what is
+  // empty is taken from the AWS_* environment variables).
+  s3::Config s3;
 };
 
 /// What recover() did at start-up.

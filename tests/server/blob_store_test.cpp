@@ -1,8 +1,7 @@
 // The blob store's contract, on the directory backend (the one a single node and a shared
-// NFS / ReadWriteMany volume use): put and read back, streamed reads, listing by prefix and by
-// child, removal, the quarantine's move, batches, and keys that could leave the root refused.
-// Written against BlobStore so that another backend runs the same checks by adding itself to
-// the parameter list.
+// NFS / ReadWriteMany volume use) and on the S3 backend against s3rver (skipped where node or
+// s3rver are missing): put and read back, streamed reads, listing by prefix and by child,
+// removal, the quarantine's move, batches, and keys that could leave the root refused.
 
 #include <gtest/gtest.h>
 
@@ -13,7 +12,9 @@
 #include <vector>
 
 #include "server/store/dir_blobs.hpp"
+#include "server/store/s3_blobs.hpp"
 #include "server/store/types.hpp"
+#include "tests/server/s3_server.hpp"
 #include "tests/server/temp_dir.hpp"
 
 namespace fusion::store {
@@ -30,7 +31,14 @@ class BlobStoreTest : public ::testing::TestWithParam<std::string> {
  protected:
   void SetUp() override {
     dir = test::fresh_temp_path("blobs");
-    blobs = std::make_unique<DirBlobStore>(dir);
+    if (GetParam() == "s3") {
+      std::string why;
+      test::S3Server* server = test::S3Server::shared(&why);
+      if (!server) GTEST_SKIP() << "no S3 server for this test: " << why;
+      blobs = std::make_unique<S3BlobStore>(server->config("t" + random_hex(8) + "/"));
+    } else {
+      blobs = std::make_unique<DirBlobStore>(dir);
+    }
   }
   void TearDown() override {
     blobs.reset();
@@ -76,7 +84,11 @@ TEST_P(BlobStoreTest, ABatchIsWholeAfterOneFlushAndMovesNeverDelete) {
   blobs->set_step_hook([&](std::string_view s) { steps.emplace_back(s); });
   const std::string a = frame_key(id, "1.depth.raw"), b = frame_key(id, "1.color.png");
   blobs->put_batch({{a, "one"}, {b, "two"}});
-  EXPECT_EQ(steps, (std::vector<std::string>{"write", "fsync", "fsync-dir"}));
+  // A directory writes every file, then flushes once; S3 acknowledges each PUT when durable.
+  const std::vector<std::string> expected =
+      GetParam() == "s3" ? std::vector<std::string>{"write", "write"}
+                         : std::vector<std::string>{"write", "fsync", "fsync-dir"};
+  EXPECT_EQ(steps, expected);
   blobs->set_step_hook({});
   EXPECT_EQ(blobs->read(a), "one");
   EXPECT_EQ(blobs->read(b), "two");
@@ -99,7 +111,7 @@ TEST_P(BlobStoreTest, KeysThatCouldLeaveTheRootAreRefused) {
   EXPECT_THROW(record_prefix(Kind::Scan, "../../etc"), std::invalid_argument);
 }
 
-INSTANTIATE_TEST_SUITE_P(Backends, BlobStoreTest, ::testing::Values("directory"),
+INSTANTIATE_TEST_SUITE_P(Backends, BlobStoreTest, ::testing::Values("directory", "s3"),
                          [](const auto& info) { return info.param; });
 
 }  // namespace
