@@ -38,8 +38,16 @@ const char* kUsage =
     "  --store URL            the records: 'sqlite' (default: DATA/fusiond.db) or a PostgreSQL\n"
     "                         URL, postgresql://USER[:PASSWORD]@HOST[:PORT]/DB[?...], shared\n"
     "                         by every node; fusiond creates and migrates the schema\n"
-    "  --blobs DIR            frames and outputs (default DATA); a directory every node mounts\n"
-    "                         (NFS, a ReadWriteMany volume) when the records are shared\n"
+    "  --blobs DIR|s3://BUCKET/PREFIX  frames and outputs (default DATA); a directory every\n"
+    "                         node mounts (NFS, a ReadWriteMany volume) when the records are\n"
+    "                         shared, or a bucket on S3, MinIO or Ceph RGW (path-style)\n"
+    "  --s3-endpoint URL      the S3 server, http(s)://HOST[:PORT] (default AWS_ENDPOINT_URL,\n"
+    "                         else https://s3.REGION.amazonaws.com)\n"
+    "  --s3-region R          default AWS_REGION, else us-east-1\n"
+    "  --s3-access-key K, --s3-secret-key S  default AWS_ACCESS_KEY_ID, AWS_SECRET_ACCESS_KEY\n"
+    "                         (and AWS_SESSION_TOKEN)\n"
+    "  --s3-retry-s S         how long a failing S3 request is retried before the API answers\n"
+    "                         503 (default 4)\n"
     "  --role all|api|worker  all (default): serve the API and run jobs; api: serve the API and\n"
     "                         run no jobs; worker: run jobs, serve only /healthz, /readyz and\n"
     "                         /metrics\n"
@@ -104,6 +112,7 @@ struct Config {
   std::string data = "fusiond-data";
   std::string store;
   std::string blobs;
+  store::s3::Config s3;  // --s3-*; what is left empty comes from AWS_*
   std::string role = "all";
   double lease_s = 30;
   int workers = 1;
@@ -149,6 +158,16 @@ void apply(Config& c, const std::string& name, const std::string& value) {
     c.store = value;
   else if (name == "blobs")
     c.blobs = value;
+  else if (name == "s3-endpoint")
+    c.s3.endpoint = value;
+  else if (name == "s3-region")
+    c.s3.region = value;
+  else if (name == "s3-access-key")
+    c.s3.credentials.access_key = value;
+  else if (name == "s3-secret-key")
+    c.s3.credentials.secret_key = value;
+  else if (name == "s3-retry-s")
+    c.s3.retry_s = to_int(name, value, 0, 3600);
   else if (name == "role") {
     if (value != "all" && value != "api" && value != "worker")
       throw std::invalid_argument("--role: '" + value + "' is not all, api or worker");
@@ -315,6 +334,7 @@ int run(int argc, char** argv) {
   sto.max_attempts = c.max_attempts;
   sto.quarantine_any = c.quarantine_unknown;
   sto.lease_s = c.lease_s;
+  sto.s3 = c.s3;
   std::unique_ptr<store::Store> opened = store::open_store(c.data, c.store, c.blobs, sto);
   store::Store& store = *opened;
   store::Recovery rec = store.recover();

@@ -96,6 +96,15 @@ target_compile_definitions(multinode_tests PRIVATE FUSIOND_BINARY="$<TARGET_FILE
 add_dependencies(multinode_tests fusiond)
 gtest_discover_tests(multinode_tests DISCOVERY_MODE PRE_TEST PROPERTIES TIMEOUT 400)
 
+# fusiond with --blobs s3:// on s3rver: a scan end to end, and an S3 outage answered with 503.
+add_executable(s3_node_tests server/s3_node_test.cpp)
+target_link_libraries(s3_node_tests PRIVATE fusion_synthetic fusion_pipeline fusion_store
+                                            PkgConfig::HTTPLIB GTest::gtest_main)
+target_compile_definitions(s3_node_tests PRIVATE FUSIOND_BINARY="$<TARGET_FILE:fusiond>"
+                                                 FUSION_S3RVER="${FUSION_S3RVER}")
+add_dependencies(s3_node_tests fusiond)
+gtest_discover_tests(s3_node_tests DISCOVERY_MODE PRE_TEST PROPERTIES TIMEOUT 400)
+
 add_executable(http_tests server/http_test.cpp server/hardening_test.cpp)
 target_link_libraries(http_tests PRIVATE fusion_http fusion_test_support fusion_synthetic
                                          GTest::gtest_main)

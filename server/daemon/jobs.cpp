@@ -213,6 +213,8 @@ void Workers::run_scan(const store::Record& record) {
       try {
         (void)all.frame(i);
         good.push_back(frames[i]);
+      } catch (const store::Unavailable&) {
+        throw;  // the blob store is down, the frame is not corrupt: this attempt fails
       } catch (const std::runtime_error& e) {  // ImageError, DatasetError, unreadable file
         corrupt.push_back(corrupt_frame_note(id, frames[i], e.what()));
         std::cerr << "fusiond: scan " << id << ": frame " << frames[i].index

@@ -331,6 +331,10 @@ bool LiveFusion::turn(Session& s) {
       const auto td = Clock::now();
       try {
         f = source.frame(i);
+      } catch (const store::Unavailable&) {
+        // The blob store cannot be reached now (S3 down past its retries): not a bad frame.
+        // This frame and the rest wait for the next turn.
+        break;
       } catch (const std::runtime_error& e) {
         std::lock_guard lock(mutex_);
         s.corrupt.push_back(corrupt_frame_note(s.id, r, e.what()));

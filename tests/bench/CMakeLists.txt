@@ -52,3 +52,9 @@ set_target_properties(bench_ingest PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT
 add_executable(bench_queue queue.cpp)
 target_link_libraries(bench_queue PRIVATE fusion_store PkgConfig::LIBPQ Threads::Threads)
 set_target_properties(bench_queue PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)
+
+add_executable(bench_blobs blobs.cpp)
+target_link_libraries(bench_blobs PRIVATE fusion_store nlohmann_json::nlohmann_json Threads::Threads)
+target_compile_definitions(bench_blobs PRIVATE
+  FUSION_S3RVER="${PROJECT_SOURCE_DIR}/tests/s3/node_modules/s3rver/bin/s3rver.js")
+set_target_properties(bench_blobs PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/bench)

@@ -20,6 +20,7 @@
 #include <thread>
 
 #include "mesh/io.hpp"
+#include "tests/server/fusiond_node.hpp"
 #include "tests/server/pg_cluster.hpp"
 #include "tests/server/scan_support.hpp"
 #include "tests/server/temp_dir.hpp"
@@ -30,75 +31,6 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
-
-// One fusiond process; its stderr goes to `log`.
-class Node {
- public:
-  Node(const fs::path& dir, std::vector<std::string> args) : dir_(dir), args_(std::move(args)) {}
-  ~Node() {
-    if (pid_ > 0) kill(SIGKILL);
-  }
-  void start() {
-    fs::create_directories(dir_);
-    const fs::path port_file = dir_ / "port";
-    fs::remove(port_file);
-    std::vector<std::string> argv = {FUSIOND_BINARY, "--listen", "127.0.0.1:0", "--data",
-                                     (dir_ / "data").string(), "--port-file", port_file.string(),
-                                     "--web", "none"};
-    argv.insert(argv.end(), args_.begin(), args_.end());
-    pid_ = ::fork();
-    if (pid_ == 0) {
-      const int fd = ::open(log().c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-      if (fd >= 0) ::dup2(fd, 2);
-      std::vector<char*> c;
-      for (auto& a : argv) c.push_back(a.data());
-      c.push_back(nullptr);
-      ::execv(FUSIOND_BINARY, c.data());
-      ::_exit(127);
-    }
-    const auto t0 = Clock::now();
-    while (!fs::exists(port_file) && Clock::now() - t0 < std::chrono::seconds(30))
-      std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    ASSERT_TRUE(fs::exists(port_file)) << "fusiond did not start: " << read_log();
-    std::ifstream(port_file) >> port_;
-  }
-  void kill(int sig) {
-    ::kill(pid_, sig);
-    int status = 0;
-    ::waitpid(pid_, &status, 0);
-    pid_ = -1;
-  }
-  int port() const { return port_; }
-  fs::path log() const { return dir_ / "log"; }
-  std::string read_log() const {
-    std::ifstream in(log());
-    std::stringstream s;
-    s << in.rdbuf();
-    return s.str();
-  }
-  // A gauge or counter's value from /metrics (-1 when absent).
-  double metric(const std::string& name) const {
-    httplib::Client c("127.0.0.1", port_);
-    auto r = c.Get("/metrics");
-    if (!r) return -1;
-    std::istringstream in(r->body);
-    for (std::string line; std::getline(in, line);)
-      if (line.rfind(name + " ", 0) == 0) return std::stod(line.substr(name.size() + 1));
-    return -1;
-  }
-
- private:
-  fs::path dir_;
-  std::vector<std::string> args_;
-  pid_t pid_ = -1;
-  int port_ = 0;
-};
-
-std::size_t count(const std::string& text, const std::string& what) {
-  std::size_t n = 0;
-  for (auto at = text.find(what); at != std::string::npos; at = text.find(what, at + 1)) ++n;
-  return n;
-}
 
 TEST(MultiNode, AKilledWorkersJobIsTakenOverAndEveryScanEndsDoneExactlyOnce) {
   std::string why;
