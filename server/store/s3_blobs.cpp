@@ -291,9 +291,15 @@ int S3BlobStore::sweep_unfinished(const std::string& prefix) {
 }
 
 std::uint64_t S3BlobStore::bytes_stored() const {
+  constexpr auto kFresh = std::chrono::seconds(30);
+  std::lock_guard lock(bytes_mutex_);
+  const auto now = std::chrono::steady_clock::now();
+  if (bytes_at_ != std::chrono::steady_clock::time_point{} && now - bytes_at_ < kFresh)
+    return bytes_;
   std::uint64_t total = 0;
-  const Listing l = list_all("");
-  for (const auto& [key, size] : l.objects) total += size;
+  for (const auto& [key, size] : list_all("").objects) total += size;
+  bytes_ = total;
+  bytes_at_ = now;
   return total;
 }
 

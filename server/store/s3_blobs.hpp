@@ -6,7 +6,9 @@
 // made as the stream is consumed. Every request is retried on 5xx, 429 and connection errors
 // for config.retry_s, then fails with store::Unavailable naming the key and S3's error.
 
+#include <chrono>
 #include <memory>
+#include <mutex>
 
 #include "server/store/blob_store.hpp"
 #include "server/store/s3_client.hpp"
@@ -43,6 +45,11 @@ class S3BlobStore : public BlobStore {
   void copy(const std::string& from, const std::string& to);
 
   std::shared_ptr<s3::Client> client_;  // shared with open streams
+  // bytes_stored() lists the whole prefix: its answer is kept for a while, not re-listed on
+  // every /metrics scrape.
+  mutable std::mutex bytes_mutex_;
+  mutable std::uint64_t bytes_ = 0;
+  mutable std::chrono::steady_clock::time_point bytes_at_{};
 };
 
 }  // namespace fusion::store
