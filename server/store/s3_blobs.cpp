@@ -192,7 +192,9 @@ S3BlobStore::Listing S3BlobStore::list_all(const std::string& prefix) const {
   std::string token;
   do {
     Request r;
-    r.query = {{"list-type", "2"}, {"prefix", root + prefix}};
+    r.query = {{"list-type", "2"},
+               {"prefix", root + prefix},
+               {"max-keys", std::to_string(client_->config().list_page)}};
     if (!token.empty()) r.query.emplace_back("continuation-token", token);
     const std::string body = client_->expect(r, "list " + prefix).body;
     for (const std::string& item : s3::xml_values(body, "Contents")) {

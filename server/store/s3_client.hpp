@@ -26,6 +26,7 @@ struct Config {
   double timeout_s = 30;      // one attempt's limit (connecting: a fifth of it)
   std::size_t part_bytes = 8u << 20;  // blobs larger than this go up in parts (>= 5 MiB)
   std::size_t read_bytes = 4u << 20;  // a streamed read's ranged GETs
+  int list_page = 1000;               // keys per ListObjectsV2 page (max-keys)
 };
 
 /// "s3://BUCKET/PREFIX" into config.bucket and config.prefix; false when it is no s3:// URL.

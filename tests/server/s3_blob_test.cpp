@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <ctime>
 #include <string>
 #include <thread>
@@ -94,6 +95,26 @@ TEST_F(S3BlobTest, ALargeBlobGoesUpInPartsAndIsReadAsItIsConsumed) {
   EXPECT_EQ(blobs.client().attempts() - before, 1u + 5u);  // 20 MiB in 4 MiB ranges
   EXPECT_EQ(blobs.bytes_stored(), big.size());
   EXPECT_EQ(blobs.sweep_unfinished("scans/"), 0);
+}
+
+TEST_F(S3BlobTest, ListingsFollowContinuationTokensAcrossPages) {
+  s3::Config c = server->config(prefix);
+  c.list_page = 2;
+  S3BlobStore blobs(c);
+  const std::string id = random_hex(16);
+  std::vector<std::string> keys;
+  for (int i = 0; i < 5; ++i) {
+    keys.push_back(frame_key(id, std::to_string(i) + ".depth.png"));
+    blobs.put(keys.back(), std::string(i + 1, 'd'));
+  }
+  blobs.put(frame_key(random_hex(16), "0.depth.png"), "other");
+  std::vector<std::string> listed = blobs.list(record_prefix(Kind::Scan, id));
+  std::sort(listed.begin(), listed.end());
+  EXPECT_EQ(listed, keys);  // three pages of two
+  EXPECT_EQ(blobs.children("scans/").size(), 2u);
+  EXPECT_EQ(blobs.bytes_stored(), 1u + 2 + 3 + 4 + 5 + 5);
+  blobs.remove_prefix(record_prefix(Kind::Scan, id));
+  EXPECT_TRUE(blobs.list(record_prefix(Kind::Scan, id)).empty());
 }
 
 TEST_F(S3BlobTest, APutOutlivesAShortOutageAndFailsClearlyAfterALongOne) {

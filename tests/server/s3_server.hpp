@@ -70,8 +70,11 @@ class S3Server {
     if (pid_ == 0) {
       const int null = ::open("/dev/null", O_WRONLY);
       if (null >= 0) ::dup2(null, 1);
-      std::vector<std::string> args = {"node", script, "-d", dir, "-a", "127.0.0.1", "-p",
-                                       port, "-s", "--configure-bucket", kBucket};
+      // s3rver's ListObjectsV2 continuation tokens are DES-encrypted: OpenSSL 3 (Node 17+) has
+      // DES only in its legacy provider.
+      std::vector<std::string> args = {"node", "--openssl-legacy-provider", script, "-d", dir,
+                                       "-a", "127.0.0.1", "-p", port, "-s",
+                                       "--configure-bucket", kBucket};
       std::vector<char*> argv;
       for (auto& a : args) argv.push_back(a.data());
       argv.push_back(nullptr);
