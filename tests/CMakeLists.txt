@@ -82,10 +82,14 @@ target_link_libraries(server_tests PRIVATE fusion_service fusion_synthetic GTest
 gtest_discover_tests(server_tests DISCOVERY_MODE PRE_TEST)
 
 # The record stores' contract on SQLite and on PostgreSQL (a throwaway cluster per process),
-# and the blob store's on a directory.
-add_executable(store_tests server/record_store_test.cpp server/blob_store_test.cpp)
+# and the blob store's on a directory and on S3 (s3rver), with the S3 backend's own checks.
+add_executable(store_tests server/record_store_test.cpp server/blob_store_test.cpp
+                           server/s3_blob_test.cpp)
 target_link_libraries(store_tests PRIVATE fusion_store PkgConfig::LIBPQ Threads::Threads
                                           GTest::gtest_main)
+# s3rver, the S3-protocol server of the S3 blob store's tests (npm ci --prefix tests/s3).
+set(FUSION_S3RVER "${CMAKE_CURRENT_SOURCE_DIR}/s3/node_modules/s3rver/bin/s3rver.js")
+target_compile_definitions(store_tests PRIVATE FUSION_S3RVER="${FUSION_S3RVER}")
 gtest_discover_tests(store_tests DISCOVERY_MODE PRE_TEST)
 
 # One api and two worker fusiond processes on one PostgreSQL and one blob directory.
@@ -95,6 +99,15 @@ target_link_libraries(multinode_tests PRIVATE fusion_synthetic fusion_pipeline P
 target_compile_definitions(multinode_tests PRIVATE FUSIOND_BINARY="$<TARGET_FILE:fusiond>")
 add_dependencies(multinode_tests fusiond)
 gtest_discover_tests(multinode_tests DISCOVERY_MODE PRE_TEST PROPERTIES TIMEOUT 400)
+
+# fusiond with --blobs s3:// on s3rver: a scan end to end, and an S3 outage answered with 503.
+add_executable(s3_node_tests server/s3_node_test.cpp)
+target_link_libraries(s3_node_tests PRIVATE fusion_synthetic fusion_pipeline fusion_store
+                                            PkgConfig::HTTPLIB GTest::gtest_main)
+target_compile_definitions(s3_node_tests PRIVATE FUSIOND_BINARY="$<TARGET_FILE:fusiond>"
+                                                 FUSION_S3RVER="${FUSION_S3RVER}")
+add_dependencies(s3_node_tests fusiond)
+gtest_discover_tests(s3_node_tests DISCOVERY_MODE PRE_TEST PROPERTIES TIMEOUT 400)
 
 add_executable(http_tests server/http_test.cpp server/hardening_test.cpp)
 target_link_libraries(http_tests PRIVATE fusion_http fusion_test_support fusion_synthetic
