@@ -128,7 +128,7 @@ std::uint64_t LiveFusion::reserved_bytes() const {
 void LiveFusion::drop_locked(const std::string& id) {
   auto it = sessions_.find(id);
   if (it == sessions_.end()) return;
-  if (it->second->admitted) reserved_ -= it->second->reserve;
+  release_locked(*it->second);
   sessions_.erase(it);
   ended_.insert(id);
 }
@@ -174,7 +174,7 @@ void LiveFusion::poll() {
                                            rec->second.state == store::kQueued ||
                                            rec->second.state == store::kRunning);
     if (!keep && !s.busy) {
-      if (s.admitted) reserved_ -= s.reserve;
+      release_locked(s);
       it = sessions_.erase(it);
       continue;
     }
@@ -245,10 +245,7 @@ std::shared_ptr<LiveFusion::Session> LiveFusion::next_session() {
   std::shared_ptr<Session> best;
   for (const auto& [id, s] : sessions_) {
     if (s->busy || !s->admitted || !s->error.empty()) continue;
-    const double interval =
-        std::max(options_.preview_min_interval_s,
-                 s->render_s * (1.0 / options_.preview_time_fraction - 1.0));
-    const bool preview_due = s->stale && seconds(t - s->last_render) >= interval;
+    const bool preview_due = s->stale && seconds(t - s->last_render) >= preview_interval(*s);
     if (!s->pending() && !preview_due) continue;
     if (!best || s->last_turn < best->last_turn) best = s;
   }
@@ -284,7 +281,7 @@ void LiveFusion::loop() {
     }
     bool ok = true;
     try {
-      ok = turn(*s);
+      turn(*s);
     } catch (const std::exception& e) {
       // A GPU or budget failure: this scan is no longer fused live; its job redoes it at finish
       // and reports the error there.
@@ -297,8 +294,7 @@ void LiveFusion::loop() {
       s->busy = false;
       if (!ok) {
         s->fusion.reset();  // frees its GPU memory now
-        if (s->admitted) reserved_ -= s->reserve;
-        s->admitted = false;
+        release_locked(*s);
         std::cerr << "fusiond: scan " << s->id << ": " << s->error << "\n";
       }
     }
@@ -306,7 +302,18 @@ void LiveFusion::loop() {
   }
 }
 
-bool LiveFusion::turn(Session& s) {
+double LiveFusion::preview_interval(const Session& s) const {
+  // At least the minimum, and the last preview's cost at most the given fraction of the time.
+  return std::max(options_.preview_min_interval_s,
+                  s.render_s * (1.0 / options_.preview_time_fraction - 1.0));
+}
+
+void LiveFusion::release_locked(Session& s) {
+  if (s.admitted) reserved_ -= s.reserve;
+  s.admitted = false;
+}
+
+void LiveFusion::turn(Session& s) {
   const auto t0 = Clock::now();
   std::size_t from, count;
   {
@@ -381,12 +388,9 @@ bool LiveFusion::turn(Session& s) {
     s.fuse_s += seconds(Clock::now() - t0);
   }
   metrics_.stage("live_fusion", seconds(Clock::now() - t0));
-  const double interval = std::max(options_.preview_min_interval_s,
-                                   s.render_s * (1.0 / options_.preview_time_fraction - 1.0));
   if (s.fusion && s.fusion->has_model() && s.stale &&
-      seconds(Clock::now() - s.last_render) >= interval)
+      seconds(Clock::now() - s.last_render) >= preview_interval(s))
     render_preview(s);
-  return true;
 }
 
 void LiveFusion::render_preview(Session& s) {

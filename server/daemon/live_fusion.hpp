@@ -107,7 +107,9 @@ class LiveFusion {
   struct Session;
   void loop();
   void poll();
-  bool turn(Session& s);
+  void turn(Session& s);
+  double preview_interval(const Session& s) const;  // between two previews of a session
+  void release_locked(Session& s);                  // its GPU reservation, with mutex_ held
   void render_preview(Session& s);
   std::shared_ptr<Session> next_session();
   void drop_locked(const std::string& id);

@@ -78,7 +78,7 @@ Response Api::route(const Request& r) {
         json j = record_json(store_.get(kind, id));
         if (kind == store::Kind::Scan) {
           j["streaming"] = is_streaming;
-          daemon::LiveFusion* live = workers_ ? workers_->live() : nullptr;
+          daemon::LiveFusion* live = live_fusion();
           j["live"] = live ? live->status(id) : nullptr;
         }
         return json_response(200, j);
@@ -192,7 +192,7 @@ Response Api::metrics() {
     << "fusiond_leases_lost_total " << store_.leases_lost() << "\n";
   o << "# HELP fusiond_workers_busy Jobs running now.\n# TYPE fusiond_workers_busy gauge\n"
     << "fusiond_workers_busy " << (workers_ ? workers_->busy() : 0) << "\n";
-  if (daemon::LiveFusion* live = workers_ ? workers_->live() : nullptr)
+  if (daemon::LiveFusion* live = live_fusion())
     o << "# HELP fusiond_live_sessions Open scans being fused as they upload.\n"
          "# TYPE fusiond_live_sessions gauge\n"
       << "fusiond_live_sessions " << live->sessions() << "\n"

@@ -100,6 +100,8 @@ class Api {
 
  private:
   Response route(const Request& request);
+  /// The workers' live fusion of open scans; null without workers, a GPU or live fusion.
+  daemon::LiveFusion* live_fusion() const { return workers_ ? workers_->live() : nullptr; }
   Response create_scan(const Request& r);
   Response list(store::Kind kind, const Request& r);
   Response add_frame(const std::string& id, const Request& r);

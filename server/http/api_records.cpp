@@ -111,14 +111,15 @@ Response Api::retry(store::Kind kind, const std::string& id) {
 
 Response Api::cancel(store::Kind kind, const std::string& id) {
   Response resp = json_response(200, record_json(store_.cancel(kind, id)));
-  if (kind == store::Kind::Scan && workers_ && workers_->live())
-    workers_->live()->forget(id);  // its GPU memory now, not at the next poll
+  if (daemon::LiveFusion* live = live_fusion(); live && kind == store::Kind::Scan)
+    live->forget(id);  // its GPU memory now, not at the next poll
   return resp;
 }
 
 Response Api::remove(store::Kind kind, const std::string& id) {
   store_.remove(kind, id);
-  if (kind == store::Kind::Scan && workers_ && workers_->live()) workers_->live()->forget(id);
+  if (daemon::LiveFusion* live = live_fusion(); live && kind == store::Kind::Scan)
+    live->forget(id);
   Response r;
   r.status = 204;
   r.content_type.clear();
@@ -183,7 +184,7 @@ Response Api::get_mesh(store::Kind kind, const std::string& id, const Request& r
 Response Api::get_trajectory(const std::string& id) {
   store::Record rec = store_.get(store::Kind::Scan, id);
   if (rec.state != store::kDone)
-    if (daemon::LiveFusion* live = workers_ ? workers_->live() : nullptr)
+    if (daemon::LiveFusion* live = live_fusion())
       if (auto text = live->trajectory(id)) {
         Response resp;
         resp.content_type = "text/plain; charset=utf-8";
@@ -206,7 +207,7 @@ Response Api::get_preview(const std::string& id, const Request& r) {
   // While the scan is open (or its job runs), the live preview; once done, the job's.
   std::optional<daemon::LivePreview> image;
   if (rec.state != store::kDone)
-    if (daemon::LiveFusion* live = workers_ ? workers_->live() : nullptr)
+    if (daemon::LiveFusion* live = live_fusion())
       image = live->preview(id, color);
   if (!image) {
     if (rec.state == store::kReceiving || rec.state == store::kQueued ||
