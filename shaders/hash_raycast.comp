@@ -88,9 +88,9 @@ void main() {
         vec3 hit = origin + th * dir;
         vec3 gh = world_to_grid(v, hit);
         vec3 n;
-        if (sample_normal_h(v, pool, gh, cache, n)) {
+        if (q.with_normals == 0u || sample_normal_h(v, pool, gh, cache, n)) {
           vertices[i] = vec4(hit, 1.0);
-          normals[i] = vec4(n, 1.0);
+          if (q.with_normals != 0u) normals[i] = vec4(n, 1.0);
           depth_m[i] = th;
           vec3 rgb;
           if (q.with_colors != 0u && sample_rgb_h(v, pool, gh, cache, rgb)) {

@@ -61,10 +61,15 @@ struct VertexMapParams {
 };
 FUSION_PUSH_BLOCK(VertexMapParams)
 
-// normal_map.comp: normals from central differences of the vertex map, facing the camera.
+// normal_map.comp: normals from central differences of the vertex map, facing the camera; it
+// back-projects the neighbours' depths itself with the level's intrinsics.
 struct NormalMapParams {
   uint width;
   uint height;
+  float fx;
+  float fy;
+  float cx;
+  float cy;
 };
 FUSION_PUSH_BLOCK(NormalMapParams)
 
@@ -134,7 +139,8 @@ struct RaycastParams {
   // Inside the truncation band a step is max(fine_step, tsdf * band_step): the TSDF is a
   // distance estimate in truncations, so a ray need not crawl from the band's edge to the surface.
   float band_step;
-  uint with_colors;  // 0: leave the colour map 0 (tracking needs only vertices and normals)
+  uint with_colors;   // 0: leave the colour map 0
+  uint with_normals;  // 0: leave the normal map 0 (tracking derives normals from the depths)
 };
 
 // ---- Hashed TSDF volume (gpu/fusion/hashed_volume.cpp) ----
@@ -230,6 +236,7 @@ struct HashRaycastParams {
   float band_step;
   uint with_colors;
   uint range_tiles_x;  // tiles per row of the depth ranges
+  uint with_normals;
 };
 
 // hash_ranges.comp: per FUSION_RANGE_TILE^2-pixel tile of a camera, the camera depths between
@@ -290,19 +297,23 @@ struct MarchingParams {
 
 
 // icp.comp: one Gauss-Newton step of projective point-to-plane ICP at one pyramid level. The
-// current frame's vertices and normals (camera frame) meet the model maps raycast at the previous
-// pose (world frame). The 6x6 system is built in the current camera frame: unknown x = (w, v)
-// with T_new = T * exp(x). Read from a storage buffer.
+// current frame's depths and normals (camera frame) meet the model maps raycast at the previous
+// pose (depths, and normals from them in the model camera's frame, as for the current frame). Points are back-projected from depths in the
+// kernel: on SIMD drivers (lavapipe) every vec4 read costs four gathers, so one float per point
+// instead of a vec4 halves the kernel's reads. The 6x6 system is built in the current camera
+// frame: unknown x = (w, v) with T_new = T * exp(x). Read from a storage buffer.
 struct IcpParams {
-  // Current estimate T_world_camera, row-major 3x4.
-  float r00, r01, r02, t0;
-  float r10, r11, r12, t1;
-  float r20, r21, r22, t2;
-  // The model's camera: T_camera_world of the previous pose, row-major 3x4.
+  // The model camera from the current one: T_world_model^-1 * T (T the current estimate of
+  // T_world_camera), row-major 3x4.
   float m00, m01, m02, mt0;
   float m10, m11, m12, mt1;
   float m20, m21, m22, mt2;
-  float fx, fy, cx, cy;  // of the model maps
+  // Its inverse, the current camera from the model's, row-major 3x4.
+  float c00, c01, c02, ct0;
+  float c10, c11, c12, ct1;
+  float c20, c21, c22, ct2;
+  float fx, fy, cx, cy;          // of the model maps
+  float cur_fx, cur_fy, cur_cx, cur_cy;  // of the current level
   uint width;            // of the current level's maps
   uint height;
   uint model_width;      // of the model maps (the finest level uses the half-size model)

@@ -40,11 +40,13 @@ const HashedVolumeConfig& validated(const std::shared_ptr<Context>& ctx,
     bad("initial_table_entries must be a power of two in 16..2^26");
   if (c.initial_pool_blocks < 1) bad("initial_pool_blocks must be at least 1");
   if (!ctx->features().buffer_device_address)
-    throw Error("the hashed TSDF volume needs buffer device addresses (Vulkan 1.2 or "
-                "VK_KHR_buffer_device_address); use --volume dense on this device");
+    throw Error(
+        "the hashed TSDF volume needs buffer device addresses (Vulkan 1.2 or "
+        "VK_KHR_buffer_device_address); use --volume dense on this device");
   if (!ctx->features().shader_buffer_int64_atomics)
-    throw Error("the hashed TSDF volume needs 64-bit buffer atomics (shaderBufferInt64Atomics); "
-                "use --volume dense on this device");
+    throw Error(
+        "the hashed TSDF volume needs 64-bit buffer atomics (shaderBufferInt64Atomics); "
+        "use --volume dense on this device");
   return c;
 }
 
@@ -74,20 +76,20 @@ HashedVolume::HashedVolume(std::shared_ptr<Context> ctx, const HashedVolumeConfi
       vertices_(ctx, "hash_mc_vertices"),
       params_(ctx, 256, Memory::HostVisible, "hashed volume parameters"),
       counters_(ctx, 16, Memory::HostVisible, "block allocation counters"),
-      mc_table_(Buffer::from<std::uint32_t>(ctx, marching_cubes::gpu_table(),
-                                            "marching cubes table")),
+      mc_table_(
+          Buffer::from<std::uint32_t>(ctx, marching_cubes::gpu_table(), "marching cubes table")),
       seq_(ctx) {
   if (config_.color_band_m <= 0) config_.color_band_m = config_.truncation_m * 0.5f;
   const auto& limits = ctx_->limits();
-  const std::uint64_t budget = config_.max_device_bytes ? config_.max_device_bytes
-                                                        : limits.device_local_heap_bytes / 2;
+  const std::uint64_t budget =
+      config_.max_device_bytes ? config_.max_device_bytes : limits.device_local_heap_bytes / 2;
   device_budget_ = budget;
   // The table holds every block, resident or swapped, at up to 4 entries (64 bytes) a block (it
   // doubles at half load), so the budget keeps room for the table of every block the pool and
   // the host budget can hold.
   const std::uint64_t host_blocks = config_.max_host_bytes / kBlockBytes;
-  const std::uint64_t reserved =
-      std::max<std::uint64_t>(16ull * config_.initial_table_entries, kTableBytesPerBlock * host_blocks);
+  const std::uint64_t reserved = std::max<std::uint64_t>(16ull * config_.initial_table_entries,
+                                                         kTableBytesPerBlock * host_blocks);
   const std::uint64_t pool = budget > reserved ? budget - reserved : 0;
   max_pool_blocks_ = std::min<std::uint64_t>(pool / (kBlockBytes + kTableBytesPerBlock),
                                              limits.max_memory_allocation_size / kBlockBytes);
@@ -138,8 +140,8 @@ shader::HashVolumeParams HashedVolume::volume_params() const {
     if (config_.bounds_min_m) {
       // Voxel i is centred at (i + 0.5) * voxel_size: inside where min <= centre < max.
       auto first = [&](float m) {
-        return static_cast<int>(std::clamp<double>(std::ceil(m / config_.voxel_size_m - 0.5),
-                                                   -kFar, kFar));
+        return static_cast<int>(
+            std::clamp<double>(std::ceil(m / config_.voxel_size_m - 0.5), -kFar, kFar));
       };
       lo[a] = first((*config_.bounds_min_m)[a]);
       hi[a] = first((*config_.bounds_max_m)[a]);
@@ -220,8 +222,8 @@ void HashedVolume::write_table(const std::vector<std::array<std::uint32_t, 2>>& 
   if (writes.empty()) return;
   Buffer list = Buffer::from<std::array<std::uint32_t, 2>>(ctx_, writes, "table writes");
   shader::HashTableWriteParams push{static_cast<std::uint32_t>(writes.size())};
-  seq_.dispatch(table_write_, {&list, &*table_}, push,
-                groups_for(table_write_, push.count), "hash_table_write");
+  seq_.dispatch(table_write_, {&list, &*table_}, push, groups_for(table_write_, push.count),
+                "hash_table_write");
   seq_.submit();
   keep_timings(timings_);
 }
@@ -230,9 +232,8 @@ void HashedVolume::make_room(std::size_t needed, const std::array<double, 3>& ey
                              const std::function<bool(std::uint32_t)>& keep, const char* what) {
   if (free_slots_.size() >= needed) return;
   const std::uint64_t want = resident_ + needed;
-  const std::uint64_t target =
-      std::min<std::uint64_t>(max_pool_blocks_, std::max<std::uint64_t>(pool_blocks_ * 3ull / 2,
-                                                                          want + want / 4));
+  const std::uint64_t target = std::min<std::uint64_t>(
+      max_pool_blocks_, std::max<std::uint64_t>(pool_blocks_ * 3ull / 2, want + want / 4));
   if (target > pool_blocks_) grow_pool(static_cast<std::uint32_t>(target));
   if (free_slots_.size() >= needed) return;
   const std::size_t shortfall = needed - free_slots_.size();
@@ -248,13 +249,12 @@ void HashedVolume::make_room(std::size_t needed, const std::array<double, 3>& ey
     candidates.push_back({-d2, id});
   }
   if (candidates.size() < shortfall)
-    throw VolumeBudgetError(
-        std::string("hashed volume: ") + what + " needs " + std::to_string(needed + resident_ -
-                                                                            candidates.size()) +
-        " blocks on the GPU at once, but the GPU memory budget (" +
-        mib(device_budget_) +
-        ", --max-gpu-memory-mb) holds " + std::to_string(max_pool_blocks_) + " blocks of " +
-        std::to_string(kBlockBytes) + " bytes; raise it");
+    throw VolumeBudgetError(std::string("hashed volume: ") + what + " needs " +
+                            std::to_string(needed + resident_ - candidates.size()) +
+                            " blocks on the GPU at once, but the GPU memory budget (" +
+                            mib(device_budget_) + ", --max-gpu-memory-mb) holds " +
+                            std::to_string(max_pool_blocks_) + " blocks of " +
+                            std::to_string(kBlockBytes) + " bytes; raise it");
   std::partial_sort(candidates.begin(), candidates.begin() + shortfall, candidates.end());
   std::vector<std::uint32_t> out(shortfall);
   for (std::size_t i = 0; i < shortfall; ++i) out[i] = candidates[i].second;
@@ -265,12 +265,12 @@ void HashedVolume::swap_out(const std::vector<std::uint32_t>& ids) {
   if (ids.empty()) return;
   const std::uint64_t bytes = ids.size() * kBlockBytes;
   if ((swapped_ + ids.size()) * kBlockBytes > config_.max_host_bytes)
-    throw VolumeBudgetError(
-        "hashed volume: the GPU memory budget holds " + std::to_string(max_pool_blocks_) +
-        " blocks and host memory for swapped blocks (" + mib(config_.max_host_bytes) +
-        ", --max-host-memory-mb) holds " + std::to_string(swapped_) + " already; " +
-        std::to_string(ids.size()) + " more blocks (" + mib(bytes) +
-        ") need room; raise either budget");
+    throw VolumeBudgetError("hashed volume: the GPU memory budget holds " +
+                            std::to_string(max_pool_blocks_) +
+                            " blocks and host memory for swapped blocks (" +
+                            mib(config_.max_host_bytes) + ", --max-host-memory-mb) holds " +
+                            std::to_string(swapped_) + " already; " + std::to_string(ids.size()) +
+                            " more blocks (" + mib(bytes) + ") need room; raise either budget");
   Buffer staging(ctx_, bytes, Memory::HostVisible, "swap-out staging", Buffer::Use::Addressed);
   std::vector<std::uint32_t> slots(ids.size());
   std::vector<std::array<std::uint32_t, 2>> writes(ids.size());
@@ -452,8 +452,9 @@ void HashedVolume::integrate(const Buffer& depth_m, std::span<const std::uint8_t
     if (blocks_[id].slot >= FUSION_SLOT_FIRST_SPECIAL) needed.push_back(id);
   }
   const std::array<double, 3> eye{T_world_camera[3], T_world_camera[7], T_world_camera[11]};
-  make_room(needed.size(), eye, [&](std::uint32_t id) { return blocks_[id].touched == stamp_; },
-            "this frame");
+  make_room(
+      needed.size(), eye, [&](std::uint32_t id) { return blocks_[id].touched == stamp_; },
+      "this frame");
   make_resident(needed);
   note_peaks();
 
@@ -480,14 +481,14 @@ void HashedVolume::integrate(const Buffer& depth_m, std::span<const std::uint8_t
   ip.far_m = config_.max_depth_m + config_.truncation_m;
   ip.block_count = n_touched;
   write_params(params_, ip);
-  seq_.dispatch(integrate_, {&params_, &depth_m, &*color_, &block_list},
-                Groups{n_touched, 1, 1}, "integrate");
+  seq_.dispatch(integrate_, {&params_, &depth_m, &*color_, &block_list}, Groups{n_touched, 1, 1},
+                "integrate");
   seq_.submit();
   keep_timings(timings_);
 }
 
 void HashedVolume::raycast(const proto::Pose& T_world_camera, ModelMaps& maps, float near_m,
-                           float far_m, bool with_colors) {
+                           float far_m, RaycastOutputs outputs) {
   check_pose(T_world_camera, "raycast: pose");
   const proto::Intrinsics& k = maps.intrinsics;
   shader::HashRaycastParams p{};
@@ -498,12 +499,12 @@ void HashedVolume::raycast(const proto::Pose& T_world_camera, ModelMaps& maps, f
   p.near_m = near_m, p.far_m = far_m;
   const RaySteps steps = ray_steps(config_.voxel_size_m, config_.truncation_m, near_m, far_m);
   p.fine_step = steps.fine, p.coarse_step = steps.coarse, p.band_step = steps.band;
-  p.with_colors = with_colors ? 1u : 0u;
+  p.with_colors = outputs.colors ? 1u : 0u;
+  p.with_normals = outputs.normals ? 1u : 0u;
   // Depth ranges per tile from the resident blocks' projections.
   if (slot_coords_dirty_ || !slot_coords_buffer_ ||
       slot_coords_buffer_->size() != slot_coords_.size() * 16) {
-    slot_coords_buffer_.emplace(ctx_, slot_coords_.size() * 16, Memory::DeviceLocal,
-                                "slot blocks");
+    slot_coords_buffer_.emplace(ctx_, slot_coords_.size() * 16, Memory::DeviceLocal, "slot blocks");
     slot_coords_buffer_->upload(slot_coords_);
     slot_coords_dirty_ = false;
   }
@@ -602,7 +603,8 @@ void HashedVolume::upload_blocks(std::span<const BlockVoxels> blocks) {
   }
   swapped_ = blocks.size();
   rebuild_table(table_entries_);
-  make_room(ids.size(), {0, 0, 0}, [](std::uint32_t) { return true; }, "upload");
+  make_room(
+      ids.size(), {0, 0, 0}, [](std::uint32_t) { return true; }, "upload");
   make_resident(ids);
   note_peaks();
 }

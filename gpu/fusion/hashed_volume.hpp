@@ -33,8 +33,8 @@ struct HashedVolumeConfig {
   float voxel_size_m = 0.01f;
   float truncation_m = 0.04f;
   std::uint32_t max_weight = 128;
-  float color_band_m = 0;     // colour fused where |sdf| < this; 0: truncation / 2
-  float max_depth_m = 5.0f;   // deepest camera depth integrated
+  float color_band_m = 0;    // colour fused where |sdf| < this; 0: truncation / 2
+  float max_depth_m = 5.0f;  // deepest camera depth integrated
   /// Optional bounds (world, metres): voxels whose centre lies outside [min, max) are not fused.
   std::optional<std::array<float, 3>> bounds_min_m, bounds_max_m;
   /// Device memory for the block pool and the hash table; 0: half the device-local heap.
@@ -42,7 +42,7 @@ struct HashedVolumeConfig {
   /// Host memory for swapped-out blocks; 0: none may be swapped.
   std::uint64_t max_host_bytes = 4ull << 30;
   std::uint32_t initial_table_entries = 4096;  // a power of two (tests force collisions)
-  std::uint32_t initial_pool_blocks = 256;  // 1 MiB; grows with the surface
+  std::uint32_t initial_pool_blocks = 256;     // 1 MiB; grows with the surface
 };
 
 /// The memory budget cannot hold what a frame or the mesh needs.
@@ -66,7 +66,7 @@ class HashedVolume : public Volume {
   void integrate(const Buffer& depth_m, std::span<const std::uint8_t> rgb,
                  const proto::Intrinsics& intrinsics, const proto::Pose& T_world_camera) override;
   void raycast(const proto::Pose& T_world_camera, ModelMaps& maps, float near_m, float far_m,
-               bool with_colors = true) override;
+               RaycastOutputs outputs = {}) override;
   proto::MeshArrays extract_mesh() override;
   void reset() override;
   VolumeStats stats() const override;
@@ -127,7 +127,7 @@ class HashedVolume : public Volume {
   std::optional<Buffer> table_, pool_;
   std::optional<Buffer> inserted_, touched_, color_;
   std::optional<Buffer> slot_coords_buffer_, ranges_buffer_;  // for raycasts' depth ranges
-  std::vector<std::array<std::int32_t, 4>> slot_coords_;  // per slot: block, 1 if resident
+  std::vector<std::array<std::int32_t, 4>> slot_coords_;      // per slot: block, 1 if resident
   bool slot_coords_dirty_ = true;
   std::uint32_t table_entries_ = 0, pool_blocks_ = 0;
   std::uint32_t inserted_capacity_ = 0, touched_capacity_ = 0;
@@ -138,7 +138,7 @@ class HashedVolume : public Volume {
   std::vector<std::uint32_t> entry_block_;  // table entry -> block id (FUSION_SLOT_NONE: none)
   std::vector<std::uint32_t> slot_block_;   // pool slot -> block id (FUSION_SLOT_NONE: free)
   std::vector<std::uint32_t> free_slots_;
-  std::vector<std::uint32_t> host_pages_;   // swapped blocks, 1024 words a page
+  std::vector<std::uint32_t> host_pages_;  // swapped blocks, 1024 words a page
   std::vector<std::uint32_t> free_pages_;
   std::uint32_t stamp_ = 0;
   std::vector<std::uint32_t> frame_blocks_;  // block ids the last frame touched

@@ -32,7 +32,8 @@ void HashedVolume::march_blocks(const std::vector<std::uint32_t>& owners, MeshPa
 
   // Pass 1: active cubes, the list grown (and the pass rerun) when the count overflowed it.
   const std::uint64_t max_cap = ctx_->limits().max_storage_buffer_range / 8;
-  std::uint64_t cap = std::min<std::uint64_t>(max_cap, std::max<std::uint64_t>(65536, owners.size() * 128));
+  std::uint64_t cap =
+      std::min<std::uint64_t>(max_cap, std::max<std::uint64_t>(65536, owners.size() * 128));
   Buffer counter(ctx_, 4, Memory::HostVisible, "active cube count");
   std::vector<std::array<std::uint32_t, 2>> cubes;
   for (;;) {
@@ -74,10 +75,10 @@ void HashedVolume::march_blocks(const std::vector<std::uint32_t>& owners, MeshPa
   Buffer slot_blocks = Buffer::from<std::uint32_t>(ctx_, slot_block_, "slot blocks");
   p.count = static_cast<std::uint32_t>(cubes.size());
   write_params(params_, p);
-  seq_.dispatch(triangles_,
-                {&params_, &block_list, &sorted, &offsets, &mc_table_, &corners, &*table_,
-                 &slot_blocks},
-                groups_for(triangles_, p.count), "mc_triangles");
+  seq_.dispatch(
+      triangles_,
+      {&params_, &block_list, &sorted, &offsets, &mc_table_, &corners, &*table_, &slot_blocks},
+      groups_for(triangles_, p.count), "mc_triangles");
   seq_.submit();
   keep_timings(extract_timings_);
   std::vector<std::uint32_t> ids = corners.download<std::uint32_t>();
@@ -102,8 +103,7 @@ void HashedVolume::march_blocks(const std::vector<std::uint32_t>& owners, MeshPa
   Buffer colors(ctx_, ids.size() * 4, Memory::DeviceLocal, "mesh colours");
   p.count = static_cast<std::uint32_t>(ids.size());
   write_params(params_, p);
-  seq_.dispatch(vertices_,
-                {&params_, &edges, &positions, &normals, &colors, &*table_, &block_info},
+  seq_.dispatch(vertices_, {&params_, &edges, &positions, &normals, &colors, &*table_, &block_info},
                 groups_for(vertices_, p.count), "mc_vertices");
   seq_.submit();
   keep_timings(extract_timings_);
@@ -131,8 +131,8 @@ proto::MeshArrays HashedVolume::extract_mesh() {
     march_blocks(order, part);
   } else {
     // Turns of owners whose blocks and 26 neighbours fit the pool together.
-    grow_pool(static_cast<std::uint32_t>(
-        std::min<std::uint64_t>(max_pool_blocks_, std::max<std::size_t>(pool_blocks_, blocks_.size()))));
+    grow_pool(static_cast<std::uint32_t>(std::min<std::uint64_t>(
+        max_pool_blocks_, std::max<std::size_t>(pool_blocks_, blocks_.size()))));
     std::unordered_map<std::uint64_t, std::uint32_t> by_key;
     for (std::uint32_t i = 0; i < blocks_.size(); ++i) by_key[block_key(blocks_[i].coord)] = i;
     const std::size_t room = pool_blocks_;
@@ -146,8 +146,9 @@ proto::MeshArrays HashedVolume::extract_mesh() {
       const auto& c = blocks_[owners.front()].coord;
       std::array<double, 3> eye{};
       for (int a = 0; a < 3; ++a) eye[a] = (c[a] + 0.5) * FUSION_BLOCK * config_.voxel_size_m;
-      make_room(missing.size(), eye, [&](std::uint32_t id) { return required.count(id) != 0; },
-                "marching cubes");
+      make_room(
+          missing.size(), eye, [&](std::uint32_t id) { return required.count(id) != 0; },
+          "marching cubes");
       make_resident(missing);
       march_blocks(owners, part);
       owners.clear();

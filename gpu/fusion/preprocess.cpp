@@ -9,6 +9,9 @@
 namespace fusion::gpu {
 namespace {
 
+// Pixels per workgroup of bilateral.comp (its TILE_W x TILE_H).
+constexpr std::uint32_t kBilateralTileW = 64, kBilateralTileH = 16;
+
 constexpr const char* kStages[] = {"upload",  "depth_to_meters", "bilateral",
                                    "pyramid", "vertex_map",      "normal_map"};
 
@@ -53,7 +56,8 @@ DepthPreprocessor::DepthPreprocessor(std::shared_ptr<Context> ctx,
       intrinsics_(intrinsics),
       options_((validate(intrinsics, options), options)),
       to_meters_(ctx, "depth_to_meters", sizeof(shader::DepthToMetersParams)),
-      bilateral_(ctx, "bilateral", sizeof(shader::BilateralParams)),
+      bilateral_(ctx, "bilateral", sizeof(shader::BilateralParams),
+                 {SpecConstant::i32(0, options_.bilateral_radius)}),
       pyramid_(ctx, "pyramid_down", sizeof(shader::PyramidParams)),
       vertex_map_(ctx, "vertex_map", sizeof(shader::VertexMapParams)),
       normal_map_(ctx, "normal_map", sizeof(shader::NormalMapParams)),
@@ -94,7 +98,9 @@ void DepthPreprocessor::run(std::span<const std::uint16_t> raw, float depth_scal
     const float ss = options_.sigma_space_px, sd = options_.sigma_depth_m;
     shader::BilateralParams b{w, h, options_.bilateral_radius, 1.0f / (2 * ss * ss),
                               1.0f / (2 * sd * sd)};
-    seq_.dispatch(bilateral_, {&depth_raw_m_, &levels_[0].depth_m}, b, groups_for(bilateral_, w, h),
+    seq_.dispatch(bilateral_, {&depth_raw_m_, &levels_[0].depth_m}, b,
+                  Groups{(w + kBilateralTileW - 1) / kBilateralTileW,
+                         (h + kBilateralTileH - 1) / kBilateralTileH, 1},
                   "bilateral");
   } else {
     seq_.copy(depth_raw_m_, levels_[0].depth_m, depth_raw_m_.size());
@@ -113,8 +119,8 @@ void DepthPreprocessor::run(std::span<const std::uint16_t> raw, float depth_scal
     shader::VertexMapParams v{k.width, k.height, k.fx, k.fy, k.cx, k.cy};
     seq_.dispatch(vertex_map_, {&lv.depth_m, &lv.vertices}, v,
                   groups_for(vertex_map_, k.width, k.height), "vertex_map");
-    shader::NormalMapParams n{k.width, k.height};
-    seq_.dispatch(normal_map_, {&lv.vertices, &lv.normals}, n,
+    shader::NormalMapParams n{k.width, k.height, k.fx, k.fy, k.cx, k.cy};
+    seq_.dispatch(normal_map_, {&lv.depth_m, &lv.normals}, n,
                   groups_for(normal_map_, k.width, k.height), "normal_map");
   }
   seq_.submit();

@@ -101,7 +101,10 @@ Tracker::Tracker(std::shared_ptr<Context> ctx, const proto::Intrinsics& intrinsi
       options_(options),
       icp_(ctx, "icp", 0, {SpecConstant::u32(0, kIcpBlock)}),
       params_(ctx, sizeof(shader::IcpParams), Memory::HostVisible, "icp parameters"),
+      model_normal_map_(ctx, "normal_map", sizeof(shader::NormalMapParams)),
       model_(ctx, level_intrinsics(intrinsics, 1)),
+      model_normals_(ctx, model_.depth_m.size() * 4, Memory::DeviceLocal,
+                     "model normals (model camera)"),
       seq_(ctx) {
   for (int l = 0; l < 3; ++l) {
     proto::Intrinsics k = level_intrinsics(intrinsics, l);
@@ -139,17 +142,32 @@ TrackResult Tracker::track(const DepthPreprocessor& current, Volume& volume,
   // Every level associates against one half-resolution model raycast: raycasting is the costly
   // part of tracking, and point-to-plane residuals use the model's points and tangent planes, not
   // its pixel grid, so a coarser current level only samples it more sparsely.
-  volume.raycast(previous, model_, options_.near_m, options_.far_m, false);
+  volume.raycast(previous, model_, options_.near_m, options_.far_m,
+                 RaycastOutputs{.normals = false, .colors = false});
   raycast_ms_ = ms_of(volume.timings(), "raycast");
+  // The model's normals from its depth map, in the model camera's frame, exactly as the current
+  // frame's (KinectFusion's predicted normal map).
+  {
+    const proto::Intrinsics& mk = model_.intrinsics;
+    shader::NormalMapParams n{mk.width, mk.height, mk.fx, mk.fy, mk.cx, mk.cy};
+    seq_.dispatch(model_normal_map_, {&model_.depth_m, &model_normals_}, n,
+                  groups_for(model_normal_map_, mk.width, mk.height), "model_normals");
+    seq_.submit();
+    raycast_ms_ += seq_.ms("model_normals");
+  }
   for (int l = 2; l >= 0; --l) {
     if (options_.iterations[l] <= 0) continue;
     const PyramidLevel& level = current.level(l);
     const proto::Intrinsics& mk = model_.intrinsics;
     for (int it = 0; it < options_.iterations[l]; ++it) {
       shader::IcpParams p{};
-      put_3x4(&p.r00, to_eigen(T));
-      put_3x4(&p.m00, model_from_world);
+      const Eigen::Matrix4d world_from_current = to_eigen(T);
+      const Eigen::Matrix4d model_from_current = model_from_world * world_from_current;
+      put_3x4(&p.m00, model_from_current);
+      put_3x4(&p.c00, rigid_inverse(model_from_current));
       p.fx = mk.fx, p.fy = mk.fy, p.cx = mk.cx, p.cy = mk.cy;
+      const proto::Intrinsics& ck = level.intrinsics;
+      p.cur_fx = ck.fx, p.cur_fy = ck.fy, p.cur_cx = ck.cx, p.cur_cy = ck.cy;
       p.model_width = mk.width, p.model_height = mk.height;
       p.width = level.intrinsics.width, p.height = level.intrinsics.height;
       p.stride = l == 0 ? std::max<std::uint32_t>(1, options_.finest_stride) : 1;
@@ -159,7 +177,7 @@ TrackResult Tracker::track(const DepthPreprocessor& current, Volume& volume,
       const Groups groups =
           icp_groups((p.width + p.stride - 1) / p.stride, (p.height + p.stride - 1) / p.stride);
       seq_.dispatch(icp_,
-                    {&params_, &level.vertices, &level.normals, &model_.vertices, &model_.normals,
+                    {&params_, &level.depth_m, &level.normals, &model_.depth_m, &model_normals_,
                      &partials_[l]},
                     groups, "icp");
       seq_.submit();

@@ -58,7 +58,7 @@ class Tracker {
   const TrackerOptions& options() const { return options_; }
   /// GPU milliseconds of the last track()'s ICP steps.
   double icp_ms() const { return icp_ms_; }
-  /// GPU milliseconds of the last track()'s model raycast.
+  /// GPU milliseconds of the last track()'s model raycast and the model's normal map.
   double raycast_ms() const { return raycast_ms_; }
 
  private:
@@ -67,7 +67,9 @@ class Tracker {
   TrackerOptions options_;
   Kernel icp_;
   Buffer params_;
+  Kernel model_normal_map_;       // normal_map.comp over the model's depth map
   ModelMaps model_;               // raycast at half resolution, shared by every level
+  Buffer model_normals_;          // vec4 per model pixel, model camera frame (0 where invalid)
   std::vector<Buffer> partials_;  // per level, host-visible
   Sequence seq_;
   double icp_ms_ = 0, raycast_ms_ = 0;

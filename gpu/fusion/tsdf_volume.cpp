@@ -160,7 +160,7 @@ void TsdfVolume::integrate(const Buffer& depth_m, std::span<const std::uint8_t> 
 }
 
 void TsdfVolume::raycast(const proto::Pose& T_world_camera, ModelMaps& maps, float near_m,
-                         float far_m, bool with_colors) {
+                         float far_m, RaycastOutputs outputs) {
   check_pose(T_world_camera);
   const proto::Intrinsics& k = maps.intrinsics;
   Mat34 m = rigid(T_world_camera);
@@ -173,7 +173,8 @@ void TsdfVolume::raycast(const proto::Pose& T_world_camera, ModelMaps& maps, flo
   p.near_m = near_m, p.far_m = far_m;
   const RaySteps steps = ray_steps(config_.voxel_size_m, config_.truncation_m, near_m, far_m);
   p.fine_step = steps.fine, p.coarse_step = steps.coarse, p.band_step = steps.band;
-  p.with_colors = with_colors ? 1u : 0u;
+  p.with_colors = outputs.colors ? 1u : 0u;
+  p.with_normals = outputs.normals ? 1u : 0u;
   write_params(params_, p);
   seq_.dispatch(raycast_,
                 {&params_, &maps.vertices, &maps.normals, &maps.depth_m, &maps.colors, &bricks_},

@@ -40,7 +40,7 @@ class TsdfVolume : public Volume {
   void integrate(const Buffer& depth_m, std::span<const std::uint8_t> rgb,
                  const proto::Intrinsics& intrinsics, const proto::Pose& T_world_camera) override;
   void raycast(const proto::Pose& T_world_camera, ModelMaps& maps, float near_m, float far_m,
-               bool with_colors = true) override;
+               RaycastOutputs outputs = {}) override;
   proto::MeshArrays extract_mesh() override;
   void reset() override;
   VolumeStats stats() const override;

@@ -96,8 +96,7 @@ void check_pose(const proto::Pose& T, const std::string& what) {
     throw std::invalid_argument(what + "'s last row is not 0 0 0 1");
   const double det = T[0] * (T[5] * T[10] - T[6] * T[9]) - T[1] * (T[4] * T[10] - T[6] * T[8]) +
                      T[2] * (T[4] * T[9] - T[5] * T[8]);
-  if (det < 0)
-    throw std::invalid_argument(what + " is a reflection (det R < 0), not a rotation");
+  if (det < 0) throw std::invalid_argument(what + " is a reflection (det R < 0), not a rotation");
   // Rows of R must be orthonormal (a rigid transform).
   for (int a = 0; a < 3; ++a)
     for (int b = 0; b < 3; ++b) {

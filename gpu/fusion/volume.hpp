@@ -29,6 +29,14 @@ struct ModelMaps {
   Buffer colors;    // RGBA8 (alpha 255 where the surface has colour)
 };
 
+/// What a raycast fills besides vertices and depths. Tracking asks for neither: it takes the
+/// model's normals from the depth map (as KinectFusion does), and TSDF normals, six trilinear
+/// samples per pixel, were 60% of a raycast on lavapipe.
+struct RaycastOutputs {
+  bool normals = true;  // TSDF gradient normals (world frame)
+  bool colors = true;
+};
+
 /// One voxel as the host sees it (tests, debugging).
 struct Voxel {
   float tsdf = 0;            // [-1, 1]
@@ -43,18 +51,18 @@ std::array<std::uint32_t, 2> pack_voxel(const Voxel& v);
 
 /// What a volume holds and has used, for stats.json.
 struct VolumeStats {
-  std::string kind;                 // "dense" or "hashed"
-  std::uint64_t voxels = 0;         // voxels stored (allocated blocks x 512 for hashed)
-  std::uint64_t device_bytes = 0;   // now
+  std::string kind;                // "dense" or "hashed"
+  std::uint64_t voxels = 0;        // voxels stored (allocated blocks x 512 for hashed)
+  std::uint64_t device_bytes = 0;  // now
   std::uint64_t peak_device_bytes = 0;
-  std::uint64_t host_bytes = 0;     // swapped-out blocks now
+  std::uint64_t host_bytes = 0;  // swapped-out blocks now
   std::uint64_t peak_host_bytes = 0;
   std::uint64_t blocks_allocated = 0;  // hashed: every block ever allocated (none is dropped)
   std::uint64_t blocks_resident = 0;   // in the device pool
   std::uint64_t blocks_swapped = 0;    // in host memory now
   std::uint64_t swap_outs = 0, swap_ins = 0;  // block moves so far
-  std::uint64_t table_entries = 0;     // hash table size
-  std::uint64_t table_rebuilds = 0;    // grown or rebuilt after a probe overflow
+  std::uint64_t table_entries = 0;            // hash table size
+  std::uint64_t table_rebuilds = 0;           // grown or rebuilt after a probe overflow
 };
 
 class Volume {
@@ -66,10 +74,10 @@ class Volume {
   virtual void integrate(const Buffer& depth_m, std::span<const std::uint8_t> rgb,
                          const proto::Intrinsics& intrinsics,
                          const proto::Pose& T_world_camera) = 0;
-  /// Model maps seen from T_world_camera with rays between near_m and far_m camera depth.
-  /// Without `with_colors` the colour map is left 0 (tracking needs only vertices and normals).
+  /// Model maps seen from T_world_camera with rays between near_m and far_m camera depth:
+  /// vertices and depths always, normals and colours as `outputs` asks (0 where not asked).
   virtual void raycast(const proto::Pose& T_world_camera, ModelMaps& maps, float near_m,
-                       float far_m, bool with_colors = true) = 0;
+                       float far_m, RaycastOutputs outputs = {}) = 0;
   /// The zero level set as a welded, indexed mesh with normals and colours; empty when nothing
   /// was observed.
   virtual proto::MeshArrays extract_mesh() = 0;

@@ -5,7 +5,9 @@
 //
 //   bench/bench_reconstruct [--dataset DIR] [--intrinsics FX,FY,CX,CY] [--voxel-size M]
 //                           [--volume-size M] [--volume hashed|dense] [--poses-given] [--frames N]
-// (--poses-given: fusiond fuses at the ground-truth poses; Open3D still runs its odometry.)
+//                           [--no-peer]
+// (--poses-given: fusiond fuses at the ground-truth poses; Open3D still runs its odometry.
+//  --no-peer: fusiond only, for profiling its stages; no ratio is printed.)
 // Prints JSON lines.
 
 #include <sys/resource.h>
@@ -32,6 +34,7 @@ int main(int argc, char** argv) {
   pipeline::ReconstructOptions o;
   o.voxel_size_m = 0.02f;
   ingest::DatasetOptions dopt;
+  bool peer_run = true;
   for (int i = 1; i < argc; ++i) {
     std::string a = argv[i];
     auto next = [&] { return i + 1 < argc ? std::string(argv[++i]) : std::string(); };
@@ -49,10 +52,12 @@ int main(int argc, char** argv) {
       o.volume = pipeline::ReconstructOptions::VolumeKind::Dense;
     else if (a == "--poses-given")
       o.poses = pipeline::ReconstructOptions::Poses::Given;
+    else if (a == "--no-peer")
+      peer_run = false;
     else {
       std::cerr << "usage: bench_reconstruct [--dataset DIR] [--intrinsics FX,FY,CX,CY] "
                    "[--voxel-size M] [--volume-size M] [--volume hashed|dense] [--poses-given] "
-                   "[--frames N]\n";
+                   "[--frames N] [--no-peer]\n";
       return 2;
     }
   }
@@ -84,6 +89,7 @@ int main(int argc, char** argv) {
     for (std::size_t i = 0; i < source->size(); ++i) {
       proto::Frame f = source->frame(i);
       if (f.T_world_camera) truth.push_back({f.timestamp, *f.T_world_camera});
+      if (!peer_run) continue;
       auto d = tmp / ("depth-" + std::to_string(i) + ".png");
       auto c = tmp / ("color-" + std::to_string(i) + ".png");
       ingest::write_png16(d, {k.width, k.height, f.depth});
@@ -99,11 +105,13 @@ int main(int argc, char** argv) {
                                {"truncation_m", vc.truncation_m},
                                {"frames", frames}};
     std::ofstream(tmp / "manifest.json") << manifest.dump();
-    nlohmann::json peer = nlohmann::json::parse(
-        bench::run_command("/usr/bin/python3 " + std::string(FUSION_BENCH_DIR) +
-                           "/reconstruct_open3d.py " + (tmp / "manifest.json").string() + " " +
-                           (tmp / "open3d-trajectory.txt").string() + " 2>/dev/null"),
-        nullptr, false);
+    nlohmann::json peer;
+    if (peer_run)
+      peer = nlohmann::json::parse(
+          bench::run_command("/usr/bin/python3 " + std::string(FUSION_BENCH_DIR) +
+                             "/reconstruct_open3d.py " + (tmp / "manifest.json").string() + " " +
+                             (tmp / "open3d-trajectory.txt").string() + " 2>/dev/null"),
+          nullptr, false);
 
     nlohmann::json j = {{"bench", "reconstruct"},
                         {"dataset", source->name()},
@@ -133,7 +141,7 @@ int main(int argc, char** argv) {
                          .rmse_m;
         j["open3d_ate_rmse_m"] = ate;
       }
-    } else {
+    } else if (peer_run) {
       j["open3d"] = peer.is_object() && peer.contains("error")
                         ? peer["error"]
                         : nlohmann::json("Open3D run failed");

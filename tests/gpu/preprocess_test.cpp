@@ -240,36 +240,40 @@ TEST_F(GpuTest, InvalidPixelsStayInvalid) {
 }
 
 TEST_F(GpuTest, EveryLevelMatchesTheCpuReference) {
-  const auto k = qvga();
-  test::Sphere sphere({-0.05, 0.02, 0.9}, 0.35);
-  auto raw = test::render(sphere, k, 5000.0, 0.003, 7);
-  for (std::size_t i = 0; i < raw.size(); i += 97) raw[i] = 0;  // scattered holes
-  PreprocessOptions o;
-  DepthPreprocessor pre(ctx, k, o);
-  pre.run(raw, 5000.0f);
-  auto ref = reference::preprocess(raw, 5000.0f, k, o);
-  ASSERT_EQ(pre.levels(), int(ref.size()));
-  for (int l = 0; l < pre.levels(); ++l) {
-    auto D = pre.level(l).depth_m.download<float>();
-    auto V = pre.level(l).vertices.download<Vec4>();
-    auto N = pre.level(l).normals.download<Vec4>();
-    ASSERT_EQ(D.size(), ref[l].depth_m.size());
-    int mismatched_validity = 0;
-    double worst_d = 0, worst_v = 0, worst_n = 0;
-    for (std::size_t i = 0; i < D.size(); ++i) {
-      worst_d = std::max(worst_d, double(std::abs(D[i] - ref[l].depth_m[i])));
-      if ((V[i][3] > 0) != (ref[l].vertices[i][3] > 0)) ++mismatched_validity;
-      if ((N[i][3] > 0) != (ref[l].normals[i][3] > 0)) ++mismatched_validity;
-      for (int c = 0; c < 3; ++c) {
-        worst_v = std::max(worst_v, double(std::abs(V[i][c] - ref[l].vertices[i][c])));
-        if (N[i][3] > 0 && ref[l].normals[i][3] > 0)
-          worst_n = std::max(worst_n, double(std::abs(N[i][c] - ref[l].normals[i][c])));
+  // QVGA, and a size that fills none of the bilateral's 64x16 tiles or the 16x16 groups exactly.
+  for (const proto::Intrinsics& k :
+       {qvga(), proto::Intrinsics{150, 110, 123.0f, 123.0f, 74.5f, 54.5f}}) {
+    SCOPED_TRACE(std::to_string(k.width) + "x" + std::to_string(k.height));
+    test::Sphere sphere({-0.05, 0.02, 0.9}, 0.35);
+    auto raw = test::render(sphere, k, 5000.0, 0.003, 7);
+    for (std::size_t i = 0; i < raw.size(); i += 97) raw[i] = 0;  // scattered holes
+    PreprocessOptions o;
+    DepthPreprocessor pre(ctx, k, o);
+    pre.run(raw, 5000.0f);
+    auto ref = reference::preprocess(raw, 5000.0f, k, o);
+    ASSERT_EQ(pre.levels(), int(ref.size()));
+    for (int l = 0; l < pre.levels(); ++l) {
+      auto D = pre.level(l).depth_m.download<float>();
+      auto V = pre.level(l).vertices.download<Vec4>();
+      auto N = pre.level(l).normals.download<Vec4>();
+      ASSERT_EQ(D.size(), ref[l].depth_m.size());
+      int mismatched_validity = 0;
+      double worst_d = 0, worst_v = 0, worst_n = 0;
+      for (std::size_t i = 0; i < D.size(); ++i) {
+        worst_d = std::max(worst_d, double(std::abs(D[i] - ref[l].depth_m[i])));
+        if ((V[i][3] > 0) != (ref[l].vertices[i][3] > 0)) ++mismatched_validity;
+        if ((N[i][3] > 0) != (ref[l].normals[i][3] > 0)) ++mismatched_validity;
+        for (int c = 0; c < 3; ++c) {
+          worst_v = std::max(worst_v, double(std::abs(V[i][c] - ref[l].vertices[i][c])));
+          if (N[i][3] > 0 && ref[l].normals[i][3] > 0)
+            worst_n = std::max(worst_n, double(std::abs(N[i][c] - ref[l].normals[i][c])));
+        }
       }
+      EXPECT_EQ(mismatched_validity, 0) << "level " << l;
+      EXPECT_LT(worst_d, 2e-6) << "level " << l;
+      EXPECT_LT(worst_v, 2e-6) << "level " << l;
+      EXPECT_LT(worst_n, 1e-3) << "level " << l;  // noisy normals: tiny differences amplified
     }
-    EXPECT_EQ(mismatched_validity, 0) << "level " << l;
-    EXPECT_LT(worst_d, 2e-6) << "level " << l;
-    EXPECT_LT(worst_v, 2e-6) << "level " << l;
-    EXPECT_LT(worst_n, 1e-3) << "level " << l;  // noisy normals: tiny differences amplified
   }
 }
 
