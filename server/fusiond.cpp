@@ -65,6 +65,10 @@ const char* kUsage =
     "  --max-connections N    connections open at once, each served on its own thread; more\n"
     "                         get 503 (default 512)\n"
     "  --http-threads N       the same as --max-connections (older name)\n"
+    "  --max-connections-per-address N  connections open at once from one client address\n"
+    "                         (loopback too); more get 429 with Retry-After and are closed,\n"
+    "                         so one client cannot hold every connection (default 64; 0: no\n"
+    "                         cap, e.g. behind a proxy that all clients come through)\n"
     "  --max-body-mb N        largest request body in MiB; larger ones get 413, chunked ones\n"
     "                         too, before the token is checked (default 256)\n"
     "  --max-body-memory-mb N  request bodies held in memory at once, over all requests, in\n"
@@ -120,6 +124,7 @@ struct Config {
   int workers = 1;
   daemon::LiveFusionOptions live;
   int max_connections = 512;
+  int max_connections_per_address = 64;
   int max_body_memory_mb = 1024;
   int header_timeout = 10;
   int request_timeout = 600;
@@ -190,6 +195,8 @@ void apply(Config& c, const std::string& name, const std::string& value) {
     c.live.gpu_memory_mb = static_cast<std::uint64_t>(to_int(name, value, 1, 1 << 24));
   else if (name == "max-connections" || name == "http-threads")
     c.max_connections = to_int(name, value, 2, 16384);
+  else if (name == "max-connections-per-address")
+    c.max_connections_per_address = to_int(name, value, 0, 16384);
   else if (name == "max-body-memory-mb")
     c.max_body_memory_mb = to_int(name, value, 1, 1 << 20);
   else if (name == "header-timeout")
@@ -296,6 +303,7 @@ int run(int argc, char** argv) {
                                 std::to_string(c.max_body_mb) + ": keep it at least as large");
   so.max_body_memory_bytes = static_cast<std::size_t>(c.max_body_memory_mb) << 20;
   so.connection.max_connections = c.max_connections;
+  so.connection.max_connections_per_address = c.max_connections_per_address;
   so.connection.header_timeout_s = c.header_timeout;
   so.connection.request_timeout_s = c.request_timeout;
   so.connection.read_timeout_s = c.read_timeout;

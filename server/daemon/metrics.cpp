@@ -33,6 +33,14 @@ std::string Metrics::prometheus() const {
   for (const auto& [key, n] : requests_)
     o << "fusiond_http_requests_total{method=\"" << prometheus_label(key.first) << "\",code=\""
       << key.second << "\"} " << n << "\n";
+  o << "# HELP fusiond_connections_refused_total Connections answered 503 or 429 and closed "
+       "before a request was read, by the cap they were over.\n"
+       "# TYPE fusiond_connections_refused_total counter\n";
+  for (const char* reason : {"per_address", "total"}) {
+    const auto it = refused_.find(reason);
+    o << "fusiond_connections_refused_total{reason=\"" << reason << "\"} "
+      << (it == refused_.end() ? 0 : it->second) << "\n";
+  }
   o << "# HELP fusiond_jobs_finished_total Jobs that ended since start, by final state.\n"
        "# TYPE fusiond_jobs_finished_total counter\n";
   for (const auto& [state, n] : jobs_finished_)

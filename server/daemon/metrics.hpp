@@ -17,6 +17,12 @@ class Metrics {
     std::lock_guard lock(mutex_);
     ++requests_[{method, status}];
   }
+  /// A connection refused before a request was read: `reason` "total" (over --max-connections)
+  /// or "per_address" (over --max-connections-per-address).
+  void connection_refused(const std::string& reason) {
+    std::lock_guard lock(mutex_);
+    ++refused_[reason];
+  }
   /// One acknowledged frame of `bytes` (depth + colour as uploaded).
   void frame(std::uint64_t bytes) {
     frames_ += 1;
@@ -47,6 +53,7 @@ class Metrics {
   std::map<std::pair<std::string, int>, std::uint64_t> requests_;
   std::map<std::string, Stage> stages_;
   std::map<std::string, std::uint64_t> jobs_finished_;
+  std::map<std::string, std::uint64_t> refused_;
   std::atomic<std::uint64_t> frames_{0}, frame_bytes_{0};
 };
 

@@ -1,6 +1,8 @@
 #include "server/http/connection.hpp"
 
+#include <arpa/inet.h>
 #include <netdb.h>
+#include <netinet/in.h>
 #include <poll.h>
 #include <sys/socket.h>
 #include <unistd.h>
@@ -43,6 +45,8 @@ const char* reason(int status) {
   switch (status) {
     case 408:
       return "Request Timeout";
+    case 429:
+      return "Too Many Requests";
     case 431:
       return "Request Header Fields Too Large";
     case 503:
@@ -309,7 +313,47 @@ std::size_t ConnectionThreads::threads() const {
   return live_;
 }
 
-GuardedServer::GuardedServer(const ConnectionLimits& limits, std::function<void(int)> refused)
+int AddressCounts::add(const std::string& address) {
+  std::lock_guard<std::mutex> lock(mu_);
+  return ++open_[address];
+}
+
+void AddressCounts::remove(const std::string& address) {
+  std::lock_guard<std::mutex> lock(mu_);
+  auto it = open_.find(address);
+  if (it != open_.end() && --it->second <= 0) open_.erase(it);
+}
+
+int AddressCounts::count(const std::string& address) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  auto it = open_.find(address);
+  return it == open_.end() ? 0 : it->second;
+}
+
+std::string peer_address(int sock) {
+  sockaddr_storage a{};
+  socklen_t len = sizeof a;
+  if (::getpeername(sock, reinterpret_cast<sockaddr*>(&a), &len) != 0) return "";
+  char text[INET6_ADDRSTRLEN] = {};
+  if (a.ss_family == AF_INET) {
+    const auto* in = reinterpret_cast<const sockaddr_in*>(&a);
+    if (!::inet_ntop(AF_INET, &in->sin_addr, text, sizeof text)) return "";
+  } else if (a.ss_family == AF_INET6) {
+    const auto* in6 = reinterpret_cast<const sockaddr_in6*>(&a);
+    if (IN6_IS_ADDR_V4MAPPED(&in6->sin6_addr)) {
+      // A dual-stack listener sees IPv4 clients as ::ffff:a.b.c.d: count them as a.b.c.d.
+      if (!::inet_ntop(AF_INET, &in6->sin6_addr.s6_addr[12], text, sizeof text)) return "";
+    } else if (!::inet_ntop(AF_INET6, &in6->sin6_addr, text, sizeof text)) {
+      return "";
+    }
+  } else {
+    return "";
+  }
+  return text;
+}
+
+GuardedServer::GuardedServer(const ConnectionLimits& limits,
+                             std::function<void(int, const std::string&)> refused)
     : limits_(limits), refused_(std::move(refused)) {
   // One thread per open connection, plus some to answer 503 to those over the cap.
   const std::size_t threads = static_cast<std::size_t>(limits_.max_connections) + 32;
@@ -322,13 +366,13 @@ void GuardedServer::widen_backlog(int backlog) {
 }
 
 void GuardedServer::answer_raw(GuardedStream& strm, int status, const std::string& code,
-                               const std::string& message) {
-  if (refused_) refused_(status);  // counted before the client can see it
+                               const std::string& message, bool retry_after) {
+  if (refused_) refused_(status, code);  // counted before the client can see it
   const Response e = error_response(status, code, message);
   std::string out =
       "HTTP/1.1 " + std::to_string(status) + " " + reason(status) +
       "\r\nContent-Type: application/json\r\nContent-Length: " + std::to_string(e.body.size()) +
-      "\r\nConnection: close\r\n\r\n" + e.body;
+      (retry_after ? "\r\nRetry-After: 1" : "") + "\r\nConnection: close\r\n\r\n" + e.body;
   std::size_t sent = 0;
   while (sent < out.size()) {
     const ssize_t n = strm.write(out.data() + sent, out.size() - sent);
@@ -338,14 +382,30 @@ void GuardedServer::answer_raw(GuardedStream& strm, int status, const std::strin
 }
 
 bool GuardedServer::process_and_close_socket(int sock) {
-  const int open = ++open_;
+  const int cap = limits_.max_connections_per_address;
+  const std::string peer = cap > 0 ? peer_address(sock) : std::string();
+  const int from_peer = peer.empty() ? 0 : per_address_.add(peer);
+  // Connections refused for their address do not count against max_connections: a client
+  // flooding from one address must not push the others over the total cap.
+  const bool over_address = cap > 0 && from_peer > cap;
+  const int open = over_address ? 0 : ++open_;
   GuardedStream strm(sock, limits_, svr_sock_);
-  bool linger = false;
-  if (open > limits_.max_connections) {
+  // How long to read and drop what the client still sends after our answer (see below). A
+  // refused connection gets a short grace only: a refusal must hold its thread briefly.
+  constexpr double kRefusalLinger = 0.25;
+  double linger_s = 0;
+  if (over_address) {
+    answer_raw(strm, 429, "too_many_connections_from_address",
+               "this server holds at most " + std::to_string(cap) +
+                   " connections from one address (" + peer + "); close one or retry later",
+               true);
+    linger_s = kRefusalLinger;
+  } else if (open > limits_.max_connections) {
     answer_raw(strm, 503, "too_many_connections",
                "this server holds at most " + std::to_string(limits_.max_connections) +
-                   " connections; retry later");
-    linger = true;
+                   " connections; retry later",
+               true);
+    linger_s = kRefusalLinger;
   } else {
     tls_connection = &strm;
     double wait = limits_.header_timeout_s;
@@ -361,21 +421,22 @@ bool GuardedServer::process_and_close_socket(int sock) {
       else if (!ok && strm.in_head() && strm.failure() == ReadFailure::Timeout)
         answer_raw(strm, 408, "request_timeout", strm.failure_message());
       if (!ok || closed || strm.must_close()) {
-        linger = strm.body_left_unread() || strm.failure() == ReadFailure::HeaderTooLarge;
+        if (strm.body_left_unread() || strm.failure() == ReadFailure::HeaderTooLarge) linger_s = 5;
         break;
       }
       wait = limits_.keep_alive_timeout_s;
     }
     tls_connection = nullptr;
   }
-  if (linger) {
+  if (linger_s > 0) {
     // Unread request bytes make close() send a reset, which can destroy the answer before the
     // client reads it (many clients send the whole body first): end our side, then read and
-    // drop what the client still sends, up to 64 MiB or 5 s, never holding it in memory.
+    // drop what the client still sends, up to 64 MiB or linger_s, never holding it in memory.
     ::shutdown(sock, SHUT_WR);
     char drop[16384];
     std::size_t dropped = 0;
-    const auto until = Clock::now() + std::chrono::seconds(5);
+    const auto until = Clock::now() + std::chrono::duration_cast<Clock::duration>(
+                                          std::chrono::duration<double>(linger_s));
     while (dropped < (64u << 20) && Clock::now() < until &&
            wait_for(sock, POLLIN, seconds(until - Clock::now())) > 0) {
       const ssize_t n = ::recv(sock, drop, sizeof drop, 0);
@@ -385,7 +446,8 @@ bool GuardedServer::process_and_close_socket(int sock) {
   }
   ::shutdown(sock, SHUT_RDWR);
   ::close(sock);
-  --open_;
+  if (!peer.empty()) per_address_.remove(peer);
+  if (!over_address) --open_;
   return true;
 }
 

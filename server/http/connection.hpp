@@ -9,7 +9,7 @@
 //     (408), which frame streams replace by their own policy (RateGuard::Policy),
 // and a GuardedServer that runs every connection on its own thread (up to max_connections, so
 // that slow clients cannot starve health probes or active uploads of threads) and answers 503
-// to connections over the cap.
+// to connections over the cap, and 429 to those over the cap per remote address.
 
 #include <atomic>
 #include <chrono>
@@ -17,6 +17,7 @@
 #include <cstddef>
 #include <deque>
 #include <functional>
+#include <map>
 #include <mutex>
 #include <string>
 #include <thread>
@@ -109,12 +110,33 @@ class ConnectionThreads : public httplib::TaskQueue {
   bool stop_ = false;
 };
 
+/// Open connections per remote address, for the per-address cap. Thread-safe.
+class AddressCounts {
+ public:
+  /// One more connection from `address`; its count now (this one included).
+  int add(const std::string& address);
+  /// One connection from `address` ended.
+  void remove(const std::string& address);
+  /// Connections open now from `address`.
+  int count(const std::string& address) const;
+
+ private:
+  mutable std::mutex mu_;
+  std::map<std::string, int> open_;  // only addresses with open connections
+};
+
+/// The address a connection counts against: the peer's numeric IP, an IPv4-mapped IPv6 address
+/// ("::ffff:10.0.0.1") as the IPv4 one; empty when the peer is unknown (not capped).
+std::string peer_address(int sock);
+
 /// cpp-httplib's server with its connection loop replaced by one over GuardedStream.
 class GuardedServer : public httplib::Server {
  public:
-  /// `refused(status)` is told of every answer written outside cpp-httplib's parser (503 over the
-  /// connection cap, 408/431 before a request line was read).
-  GuardedServer(const ConnectionLimits& limits, std::function<void(int)> refused);
+  /// `refused(status, code)` is told of every answer written outside cpp-httplib's parser (503
+  /// too_many_connections over the connection cap, 429 too_many_connections_from_address over
+  /// the per-address cap, 408/431 before a request line was read).
+  GuardedServer(const ConnectionLimits& limits,
+                std::function<void(int, const std::string&)> refused);
   /// After bind: a listen backlog for bursts of connections (cpp-httplib's is 5).
   void widen_backlog(int backlog);
   int open_connections() const { return open_.load(); }
@@ -122,11 +144,12 @@ class GuardedServer : public httplib::Server {
  private:
   bool process_and_close_socket(int sock) override;
   void answer_raw(GuardedStream& strm, int status, const std::string& code,
-                  const std::string& message);
+                  const std::string& message, bool retry_after = false);
 
   ConnectionLimits limits_;
-  std::function<void(int)> refused_;
+  std::function<void(int, const std::string&)> refused_;
   std::atomic<int> open_{0};
+  AddressCounts per_address_;
 };
 
 }  // namespace fusion::http

@@ -41,6 +41,9 @@ class RateGuard {
 
 struct ConnectionLimits {
   int max_connections = 512;                 // open at once; more are answered 503 and closed
+  /// Open at once from one remote address (loopback too); more are answered 429 and closed, so
+  /// that one client holding sockets cannot take the others' share. 0: no per-address cap.
+  int max_connections_per_address = 64;
   std::size_t max_header_bytes = 64u << 10;  // request line + headers
   int max_header_lines = 100;                // header lines (the request line not counted)
   double header_timeout_s = 10;              // for the request line and headers

@@ -310,7 +310,12 @@ HttpServer::HttpServer(Api& api, const ServerOptions& options)
     : api_(api),
       options_(options),
       server_(std::make_unique<GuardedServer>(
-          options.connection, [&api](int status) { api.counters().request("-", status); })) {
+          options.connection, [&api](int status, const std::string& code) {
+            api.counters().request("-", status);
+            if (code == "too_many_connections") api.counters().connection_refused("total");
+            if (code == "too_many_connections_from_address")
+              api.counters().connection_refused("per_address");
+          })) {
   auto& s = *server_;
   const ConnectionLimits& c = options_.connection;
   // The Keep-Alive header's values (GuardedServer applies them).

@@ -7,7 +7,8 @@ help=$("$fusiond" --help)
 for flag in --listen --data --workers --http-threads --max-body-mb --read-timeout \
             --write-timeout --max-attempts --device --port-file --config --token-file \
             --cors-origin --max-streams --max-frame-mb --stream-batch-frames --stream-batch-ms \
-            --web --kinect-replay --quarantine-unknown --store --blobs --role --lease-s; do
+            --web --kinect-replay --quarantine-unknown --store --blobs --role --lease-s \
+            --max-connections-per-address; do
   grep -q -- "$flag" <<<"$help" || { echo "--help does not mention $flag"; exit 1; }
 done
 set +e
@@ -22,6 +23,11 @@ set +e
 out=$("$fusiond" --workers 0 2>&1); rc=$?
 set -e
 [[ $rc == 2 && $out == *"--workers"* ]] || { echo "bad --workers: rc=$rc $out"; exit 1; }
+set +e
+out=$("$fusiond" --max-connections-per-address -1 2>&1); rc=$?
+set -e
+[[ $rc == 2 && $out == *"--max-connections-per-address"* ]] ||
+  { echo "bad --max-connections-per-address: rc=$rc $out"; exit 1; }
 # Bad stores and roles: a clear error naming the flag or the database, never a crash.
 set +e
 out=$("$fusiond" --store mysql://db/x 2>&1); rc=$?

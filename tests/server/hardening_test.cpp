@@ -5,6 +5,7 @@
 // upload succeeds, and a trickling frame stream cut so its slot and claim are free again.
 
 #include <gtest/gtest.h>
+#include <arpa/inet.h>
 #include <httplib.h>
 #include <netinet/in.h>
 #include <poll.h>
@@ -39,10 +40,18 @@ double since(Clock::time_point t0) {
   return std::chrono::duration<double>(Clock::now() - t0).count();
 }
 
-// A plain TCP client of 127.0.0.1:port that sends what it is given and reads the answer.
+// A plain TCP client of 127.0.0.1:port that sends what it is given and reads the answer. `from`
+// is the client's own address: any of 127.0.0.0/8 is loopback on Linux, so one test can be
+// several clients at several addresses.
 class Raw {
  public:
-  explicit Raw(int port) : fd_(::socket(AF_INET, SOCK_STREAM, 0)) {
+  explicit Raw(int port, const char* from = nullptr) : fd_(::socket(AF_INET, SOCK_STREAM, 0)) {
+    if (from) {
+      sockaddr_in self{};
+      self.sin_family = AF_INET;
+      ::inet_pton(AF_INET, from, &self.sin_addr);
+      if (::bind(fd_, reinterpret_cast<sockaddr*>(&self), sizeof self) != 0) return;
+    }
     sockaddr_in a{};
     a.sin_family = AF_INET;
     a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
@@ -418,6 +427,61 @@ TEST_F(HardeningTest, SlowHeadersAndSlowBodiesAre408AndConnectionsOverTheCap503)
   EXPECT_EQ(answered(*client, 503), 1);
 }
 
+TEST_F(HardeningTest, OneAddressOverItsConnectionCapIs429PromptlyAndOthersAreServed) {
+  options.connection.max_connections_per_address = 4;
+  start();
+  auto healthz = [](Raw& r) {
+    return r.send("GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n") ? r.answer(3) : 0;
+  };
+  // Four idle connections from 127.0.0.2 fill its share: the fifth is refused at once.
+  std::vector<std::unique_ptr<Raw>> held;
+  for (int i = 0; i < 4; ++i) {
+    held.push_back(std::make_unique<Raw>(port(), "127.0.0.2"));
+    ASSERT_TRUE(held.back()->connected());
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  std::string body;
+  {
+    Raw over(port(), "127.0.0.2");
+    ASSERT_TRUE(over.connected());
+    const auto t0 = Clock::now();
+    over.send("GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n");
+    EXPECT_EQ(over.answer(3, &body), 429) << body;
+    EXPECT_LT(since(t0), 0.5);
+    EXPECT_EQ(code_of(body), "too_many_connections_from_address");
+    EXPECT_NE(body.find("127.0.0.2"), std::string::npos) << body;
+  }
+  // Another address is served meanwhile, and so is each of the four held connections.
+  Raw other(port(), "127.0.0.3");
+  EXPECT_EQ(healthz(other), 200);
+  EXPECT_EQ(healthz(*held[0]), 200);
+  // One of the four closes: a new connection from 127.0.0.2 is served again.
+  held.pop_back();
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  Raw again(port(), "127.0.0.2");
+  EXPECT_EQ(healthz(again), 200);
+  // Counted, both as an answer and as a refused connection.
+  EXPECT_EQ(answered(*client, 429), 1);
+  auto m = client->Get("/metrics");
+  ASSERT_TRUE(m);
+  EXPECT_NE(m->body.find("fusiond_connections_refused_total{reason=\"per_address\"} 1\n"),
+            std::string::npos)
+      << m->body;
+  EXPECT_NE(m->body.find("fusiond_connections_refused_total{reason=\"total\"} 0\n"),
+            std::string::npos);
+}
+
+TEST_F(HardeningTest, TheConnectionCapPerAddressIsOffAtZero) {
+  options.connection.max_connections_per_address = 0;
+  start();
+  std::vector<std::unique_ptr<Raw>> held;
+  for (int i = 0; i < 80; ++i) held.push_back(std::make_unique<Raw>(port(), "127.0.0.2"));
+  Raw last(port(), "127.0.0.2");
+  ASSERT_TRUE(last.send("GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n"));
+  EXPECT_EQ(last.answer(3), 200);
+  EXPECT_EQ(answered(*client, 429), 0);
+}
+
 TEST_F(HardeningTest, ThreeHundredSlowlorisSocketsLeaveHealthzAndUploadsServed) {
   constexpr int kSlow = 300;
   options.connection.header_timeout_s = 30;  // they stay for the whole test
@@ -426,9 +490,12 @@ TEST_F(HardeningTest, ThreeHundredSlowlorisSocketsLeaveHealthzAndUploadsServed) 
   const auto frame = test::synthetic_scan(1, k)[0];
   const std::string id = create_scan();
   const long rss0 = rss_kib();
+  // From six addresses, 50 each: under the per-address cap (64), as a distributed attack is.
+  const char* from[] = {"127.0.0.2", "127.0.0.3", "127.0.0.4",
+                        "127.0.0.5", "127.0.0.6", "127.0.0.7"};
   std::vector<std::unique_ptr<Raw>> slow;
   for (int i = 0; i < kSlow; ++i) {
-    slow.push_back(std::make_unique<Raw>(port()));
+    slow.push_back(std::make_unique<Raw>(port(), from[i % 6]));
     ASSERT_TRUE(slow.back()->connected());
     slow.back()->send("G");
   }
