@@ -34,6 +34,7 @@ set_target_properties(fusion PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINAR
 
 # server/store, server/daemon, server/http: the fusiond service (store -> jobs -> API -> sockets).
 add_library(fusion_store STATIC store/files.cpp store/store.cpp store/recovery.cpp
+                                store/reimport.cpp
                                 store/dir_blobs.cpp store/sqlite_records.cpp
                                 store/postgres_records.cpp store/s3_sign.cpp
                                 store/s3_client.cpp store/s3_blobs.cpp)

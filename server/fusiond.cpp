@@ -87,6 +87,12 @@ const char* kUsage =
     "  --quarantine-unknown yes  start even when more files than a crash leaves have no row in\n"
     "                         the database (a lost or damaged -wal): they are moved to\n"
     "                         DATA/quarantine/<time>, never deleted (default no: refuse to start)\n"
+    "  --reimport-quarantine  do not serve: put quarantined scans back and exit (run it\n"
+    "                         with fusiond stopped, on the same --data/--store/--blobs). A\n"
+    "                         scan whose row is gone is made again from its scan.json (same\n"
+    "                         id, state receiving: finish it to reconstruct); frames with\n"
+    "                         their metadata go back in upload order; what cannot go back is\n"
+    "                         listed with the reason and stays in the quarantine\n"
     "  --device NAME|INDEX    Vulkan device (as FUSION_VK_DEVICE)\n"
     "  --port-file FILE       write the bound port there once listening (for --listen ...:0)\n"
     "  --token-file FILE      require 'Authorization: Bearer TOKEN' on /v1 and /metrics: lines\n"
@@ -265,14 +271,36 @@ void read_config(Config& c, const std::string& path) {
   }
 }
 
+// fusiond --reimport-quarantine: one line per quarantined record; exit 0 once nothing is left,
+// 3 when something stays in the quarantine.
+int reimport_quarantine(store::Store& store) {
+  int frames = 0, left = 0;
+  for (const store::Reimported& r : store.reimport_quarantine()) {
+    std::cout << r.quarantine << " " << store::kind_name(r.kind) << " " << r.id << ": "
+              << (r.recreated ? "scan re-created (receiving), " : "") << r.frames
+              << " frames back, " << r.left << " files left" << (r.note.empty() ? "" : ": ")
+              << r.note << "\n";
+    frames += r.frames;
+    left += r.left;
+  }
+  std::cout << "fusiond: " << frames << " frames re-imported, " << left
+            << " files left in the quarantine\n";
+  return left == 0 ? 0 : 3;
+}
+
 int run(int argc, char** argv) {
   Config c;
   std::vector<std::pair<std::string, std::string>> flags;
+  bool reimport = false;
   for (int i = 1; i < argc; ++i) {
     std::string a = argv[i];
     if (a == "-h" || a == "--help") {
       std::cout << kUsage;
       return 0;
+    }
+    if (a == "--reimport-quarantine") {
+      reimport = true;
+      continue;
     }
     if (a.rfind("--", 0) != 0) throw std::invalid_argument("unexpected argument '" + a + "'");
     std::string name = a.substr(2), value;
@@ -355,6 +383,7 @@ int run(int argc, char** argv) {
     std::cerr << "fusiond: WARNING: " << rec.quarantined_dirs << " record directories and "
               << rec.quarantined_files << " frame files had no row in the database; moved to "
               << store.blobs().describe() << "/" << rec.quarantine << " (nothing deleted)\n";
+  if (reimport) return reimport_quarantine(store);
 
   std::shared_ptr<gpu::Context> ctx;
   std::string ctx_error;

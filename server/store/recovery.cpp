@@ -1,10 +1,13 @@
 // Store::recover(): what start-up does with the store a crash (or a damaged WAL) left. Nothing
 // acknowledged is ever deleted: blobs and record directories no row refers to go to a
 // quarantine, and more of them than a crash can leave stops the daemon before anything moves.
+// Store::reimport_quarantine(): the way back, for what the blobs describe well enough.
 
 #include <algorithm>
+#include <map>
 #include <set>
 
+#include "server/store/blob_meta.hpp"
 #include "server/store/store.hpp"
 
 namespace fusion::store {
@@ -47,20 +50,29 @@ Recovery Store::recover() {
       }
       out.removed_temporaries += blobs_->sweep_unfinished(prefix);
       const std::string frames = prefix + "frames/";
-      const auto& names = referenced[id];
+      // A frame's files (depth, colour, metadata) share its token: any of them is known when
+      // a row names the frame.
+      std::set<std::string> tokens;
+      for (const std::string& name : referenced[id]) tokens.insert(frame_token(name));
       for (const std::string& key : blobs_->list(prefix))
         if (key.rfind(frames, 0) == 0 && key.find('/', frames.size()) == std::string::npos &&
-            !names.count(key.substr(frames.size())))
+            !tokens.count(frame_token(key.substr(frames.size()))))
           unknown_files.push_back(key);
     }
   }
+  // The margin counts frames, not files: a frame is up to three (depth, colour, metadata).
+  std::set<std::string> unknown_frames;
+  for (const std::string& key : unknown_files)
+    unknown_frames.insert(key.substr(0, key.rfind('/') + 1) +
+                          frame_token(key.substr(key.rfind('/') + 1)));
   const bool over = static_cast<int>(unknown_dirs.size()) > options_.max_unknown_dirs ||
-                    static_cast<int>(unknown_files.size()) > options_.max_unknown_files;
+                    static_cast<int>(unknown_frames.size()) > options_.max_unknown_files;
   if (over && !options_.quarantine_any)
     throw StoreMismatch(
         blobs_->describe() + ": the files and the database disagree: " +
         std::to_string(unknown_dirs.size()) + " record directories and " +
-        std::to_string(unknown_files.size()) + " frame files have no row (a crash leaves at most " +
+        std::to_string(unknown_frames.size()) + " frames (" +
+        std::to_string(unknown_files.size()) + " files) have no row (a crash leaves at most " +
         std::to_string(options_.max_unknown_dirs) + " and " +
         std::to_string(options_.max_unknown_files) +
         "), as when fusiond.db is restored or copied without fusiond.db-wal. Nothing was moved or "

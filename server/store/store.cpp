@@ -2,9 +2,12 @@
 
 #include <unistd.h>
 
+#include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <random>
 
+#include "server/store/blob_meta.hpp"
 #include "server/store/dir_blobs.hpp"
 #include "server/store/s3_blobs.hpp"
 #include "server/store/postgres_records.hpp"
@@ -40,6 +43,19 @@ SqliteRecordStore::Options sqlite_options(const StoreOptions& o) {
 
 JobLease lease_of(const Record& job) {
   return {job.id, job.lease};
+}
+
+// Increasing over this process's frames: microseconds since the epoch, one more than the last
+// when two frames would share one (the upload order a frame's metadata keeps).
+std::int64_t next_frame_order() {
+  static std::atomic<std::int64_t> last{0};
+  const auto now = static_cast<std::int64_t>(now_s() * 1e6);
+  std::int64_t prev = last.load();
+  std::int64_t next = 0;
+  do {
+    next = std::max(now, prev + 1);
+  } while (!last.compare_exchange_weak(prev, next));
+  return next;
 }
 
 }  // namespace
@@ -161,7 +177,15 @@ Record Store::create_scan(const std::string& name, const nlohmann::json& spec) {
   r.state = kReceiving;
   r.spec = spec;
   r.created = r.updated = now_s();
-  records_->insert(r);
+  // The scan's description first, so that its frames can be re-imported should its row be lost.
+  const std::string meta_key = record_prefix(Kind::Scan, r.id) + kScanMetaName;
+  blobs_->put(meta_key, scan_meta(r).dump());
+  try {
+    records_->insert(r);
+  } catch (...) {
+    blobs_->remove(meta_key);
+    throw;
+  }
   return r;
 }
 
@@ -203,40 +227,14 @@ std::vector<Record> Store::list(Kind kind, std::optional<State> state, int limit
 std::int64_t Store::add_frame(const std::string& id, std::string_view depth_png,
                               std::string_view color, const std::string& color_extension,
                               double timestamp, const std::optional<proto::Pose>& pose) {
-  // Cheap early refusal; the record store checks again in the transaction that numbers it.
-  const Record rec = get(Kind::Scan, id);
-  if (rec.state != kReceiving)
-    throw Conflict("scan " + id + " is " + state_name(rec.state) + ", not receiving frames");
-  const StepHook h = hook();
-  // Blobs first, under a fresh name: the row that makes them part of the scan comes last.
-  const std::string token = random_hex(8);
-  FrameRow row;
-  row.timestamp = timestamp;
-  row.pose = pose;
-  row.depth_name = token + ".depth.png";
-  std::vector<std::string> written;
-  try {
-    written.push_back(frame_key(id, row.depth_name));
-    blobs_->put(written.back(), depth_png);
-    if (!color.empty()) {
-      row.color_name = token + ".color." + color_extension;
-      written.push_back(frame_key(id, row.color_name));
-      blobs_->put(written.back(), color);
-    }
-    if (h) h("commit");
-    const std::int64_t n = records_->add_frames(id, {row});
-    if (h) h("committed");
-    return n;
-  } catch (...) {
-    // Not acknowledged: the blobs go (a crash instead leaves them to recover()).
-    for (const auto& key : written) {
-      try {
-        blobs_->remove(key);
-      } catch (...) {
-      }
-    }
-    throw;
-  }
+  // One batch: the images and the metadata durable with one flush, then the row.
+  FrameInput f;
+  f.depth = std::string(depth_png);
+  f.color = std::string(color);
+  f.color_extension = color_extension;
+  f.timestamp = timestamp;
+  f.pose = pose;
+  return add_frames(id, {f});
 }
 
 std::int64_t Store::add_frames(const std::string& id, const std::vector<FrameInput>& frames) {
@@ -261,6 +259,14 @@ std::int64_t Store::add_frames(const std::string& id, const std::vector<FrameInp
       blobs.emplace_back(frame_key(id, row.color_name), f.color);
     }
     rows.push_back(std::move(row));
+  }
+  // Each frame's metadata beside its images (kept alive here: put_batch takes views).
+  std::vector<std::string> metas;
+  metas.reserve(rows.size());
+  for (const FrameRow& row : rows) {
+    metas.push_back(frame_meta(row, next_frame_order()).dump());
+    blobs.emplace_back(frame_key(id, frame_token(row.depth_name) + kFrameMetaSuffix),
+                       metas.back());
   }
   blobs_->put_batch(blobs);
   try {
@@ -311,6 +317,10 @@ Record Store::cancel(Kind kind, const std::string& id) {
 
 void Store::remove(Kind kind, const std::string& id) {
   check_id(id);
+  // The scan's description goes first: blobs that a crash leaves after the row is gone must not
+  // be re-imported as the scan (reimport_quarantine() needs it to make the row again).
+  if (kind == Kind::Scan && get(kind, id).kind == Kind::Scan)
+    blobs_->remove(record_prefix(kind, id) + kScanMetaName);
   records_->remove(kind, id);
   // Rows first, blobs after: a crash in between leaves blobs recover() sweeps.
   blobs_->remove_prefix(record_prefix(kind, id));

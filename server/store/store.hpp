@@ -9,7 +9,9 @@
 //     runs; a job whose lease was lost can no longer be completed, failed or requeued by it.
 // Store(dir) is the single-node default: SQLite (fusiond.db, WAL) and the files in `dir`:
 //   fusiond.db (+ -wal, -shm)          the database
+//   scans/<id>/scan.json               the scan's name and spec, as created (for re-import)
 //   scans/<id>/frames/<token>.depth.png, <token>.color.png|jpg   uploaded frames, as uploaded
+//   scans/<id>/frames/<token>.meta.json   the frame's timestamp, pose and upload order
 //   scans/<id>/out/...                 a finished scan's outputs
 //   meshes/<id>/input.<fmt>, out/...   a mesh job's input and outputs
 //   quarantine/<stamp>/scans|meshes/...  blobs recover() found without a row, moved, never deleted
@@ -43,8 +45,8 @@ struct StoreOptions {
   // A PASSIVE WAL checkpoint after every this many commits (0: SQLite's default of 1000
   // pages), so that fusiond.db alone is never far behind the acknowledged frames.
   int checkpoint_every_commits = 32;
-  // recover() refuses to start (throws StoreMismatch) when more record directories or frame
-  // files than these have no row: more than a crash can leave, a sign of a lost or damaged WAL.
+  // recover() refuses to start (throws StoreMismatch) when more record directories or frames
+  // than these have no row: more than a crash can leave, a sign of a lost or damaged WAL.
   int max_unknown_dirs = 4;
   int max_unknown_files = 64;
   // Quarantine whatever recover() finds, however much (the operator's --quarantine-unknown).
@@ -67,6 +69,17 @@ struct Recovery {
   int quarantined_dirs = 0;      // record directories without a row, moved to `quarantine`
   int quarantined_files = 0;     // frame files without a row, moved to `quarantine`
   std::string quarantine;        // the quarantine's key prefix; empty when nothing was moved
+};
+
+/// What reimport_quarantine() did with one quarantined record directory.
+struct Reimported {
+  std::string quarantine;  // "quarantine/<stamp>"
+  Kind kind = Kind::Scan;
+  std::string id;
+  bool recreated = false;  // the scan's row was made again from its scan.json (state receiving)
+  int frames = 0;          // frames added back to the scan (their rows committed)
+  int left = 0;            // blobs left in the quarantine
+  std::string note;        // why blobs were left; empty when none were
 };
 
 class Store {
@@ -95,6 +108,14 @@ class Store {
   /// blobs are left alone (other nodes' uploads in progress).
   Recovery recover();
   Recovery last_recovery() const;
+  /// Puts quarantined scans back (single node, the daemon not serving): a scan whose row is
+  /// gone is made again from its scan.json, with the same id, name and spec, in state receiving;
+  /// frames whose images and metadata are all there are added to their scan (receiving) in
+  /// their upload order, with their timestamps and poses, and leave the quarantine. Frames
+  /// without metadata, scans without a row or scan.json, scans no longer receiving and mesh
+  /// jobs stay where they are and are reported, with what to do. A crash midway loses nothing
+  /// (blobs are copied back before their rows, and removed from the quarantine after).
+  std::vector<Reimported> reimport_quarantine();
   /// A PASSIVE checkpoint of SQLite's WAL now; the count of checkpoints so far.
   void checkpoint();
   std::uint64_t checkpoints() const;

@@ -8,7 +8,7 @@ for flag in --listen --data --workers --http-threads --max-body-mb --read-timeou
             --write-timeout --max-attempts --device --port-file --config --token-file \
             --cors-origin --max-streams --max-frame-mb --stream-batch-frames --stream-batch-ms \
             --web --kinect-replay --quarantine-unknown --store --blobs --role --lease-s \
-            --max-connections-per-address; do
+            --max-connections-per-address --reimport-quarantine; do
   grep -q -- "$flag" <<<"$help" || { echo "--help does not mention $flag"; exit 1; }
 done
 set +e
@@ -67,6 +67,12 @@ set +e
 out=$("$fusiond" --max-streams 8 --http-threads 8 2>&1); rc=$?
 set -e
 [[ $rc == 2 && $out == *"--max-streams"* ]] || { echo "stream cap: rc=$rc $out"; exit 1; }
+# --reimport-quarantine is an action: it reports and exits, serving nothing (no GPU needed).
+set +e
+out=$(FUSION_VK_DEVICE=none-such "$fusiond" --data "$dir/reimport" --reimport-quarantine 2>&1); rc=$?
+set -e
+[[ $rc == 0 && $out == *"0 frames re-imported, 0 files left"* && $out != *"listening"* ]] ||
+  { echo "--reimport-quarantine: rc=$rc $out"; exit 1; }
 # Bound beyond loopback without tokens: a loud warning; with tokens: none, and 401 without one.
 serve() {  # serve NAME ARGS...: start fusiond, wait for its port
   local name=$1; shift

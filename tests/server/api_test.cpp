@@ -207,7 +207,7 @@ TEST_F(ApiTest, BadFramesGetFourHundredsAndTheScanStaysUsable) {
                             {"pose", "", "", test::pose_text(f.pose)}});
   EXPECT_EQ(ok.status, 202) << ok.body;
   EXPECT_EQ(json::parse(ok.body)["frames"], 1);
-  EXPECT_EQ(files_under(frames_dir), 2u);
+  EXPECT_EQ(files_under(frames_dir), 3u);  // depth, colour, the frame's metadata
   auto stored = store->frames(id);
   ASSERT_EQ(stored.size(), 1u);
   EXPECT_DOUBLE_EQ(stored[0].timestamp, 12.5);

@@ -1,7 +1,8 @@
 // fusiond over real loopback HTTP (cpp-httplib client against the daemon's server, jobs on the
 // GPU test context): the whole scan flow to enhanced mesh downloads, a mesh job, 8 concurrent
 // uploaders, oversized bodies and traversal in URLs, DELETE freeing files, and kill -9 of the
-// real fusiond binary during a job followed by a restart that completes it.
+// real fusiond binary during a job followed by a restart that completes it; a lost database
+// whose quarantined scan is re-imported and reconstructed.
 
 #include <gtest/gtest.h>
 #include <httplib.h>
@@ -226,6 +227,43 @@ TEST_F(HttpTest, EightConcurrentUploadersNumberEveryFrameOnceWithoutA5xx) {
   std::sort(counts.begin(), counts.end());
   for (int i = 0; i < int(counts.size()); ++i) EXPECT_EQ(counts[i], i + 1);
   EXPECT_EQ(store->frames(id).size(), std::size_t(kClients * kEach));
+}
+
+TEST_F(HttpTest, ALostDatabaseIsQuarantinedAndItsReimportedScanReconstructs) {
+  constexpr int kFrames = 10;
+  const auto frames = test::synthetic_scan(kFrames, k);
+  const std::string id = create_scan();
+  for (const auto& f : frames) ASSERT_EQ(post_frame(*client, id, f)->status, 202);
+  // The daemon stops and its database is lost (every row, the scan's included).
+  shut_down();
+  for (const char* f : {"fusiond.db", "fusiond.db-wal", "fusiond.db-shm"}) fs::remove(dir / f);
+  {
+    // What starting fusiond (quarantine) and then fusiond --reimport-quarantine do.
+    store::Store s(dir);
+    const store::Recovery r = s.recover();
+    EXPECT_EQ(r.quarantined_dirs, 1);
+    EXPECT_THROW(s.get(store::Kind::Scan, id), store::NotFound);
+    const auto back = s.reimport_quarantine();
+    ASSERT_EQ(back.size(), 1u);
+    EXPECT_TRUE(back[0].recreated);
+    EXPECT_EQ(back[0].frames, kFrames);
+    EXPECT_EQ(back[0].left, 0) << back[0].note;
+  }
+  ServerOptions o;
+  o.max_body_bytes = 4u << 20;
+  restart(o);
+  json scan = json::parse(client->Get(("/v1/scans/" + id).c_str())->body);
+  EXPECT_EQ(scan["state"], "receiving");
+  EXPECT_EQ(scan["frames"], kFrames);
+  EXPECT_EQ(scan["name"], "room");
+  ASSERT_EQ(client->Post(("/v1/scans/" + id + "/finish").c_str())->status, 202);
+  json done = wait_for(*client, "/v1/scans/" + id, {"done", "failed"}, 120);
+  ASSERT_EQ(done["state"], "done") << done.dump();
+  EXPECT_EQ(done["stats"]["frames"]["total"], kFrames);
+  EXPECT_EQ(done["stats"]["frames"]["lost"], 0);
+  auto mesh = client->Get(("/v1/scans/" + id + "/mesh?variant=raw").c_str());
+  ASSERT_EQ(mesh->status, 200);
+  EXPECT_GT(mesh::read_mesh(mesh->body, mesh::Format::Ply, "mesh").mesh.faces.size(), 500u);
 }
 
 TEST_F(HttpTest, OversizedBodiesAndTraversalGetJsonErrorsAndChangeNothing) {

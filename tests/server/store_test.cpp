@@ -78,9 +78,9 @@ TEST_F(StoreTest, AFrameIsCommittedOnlyAfterItsFilesAreDurable) {
   std::vector<std::string> steps;
   s.set_step_hook([&](std::string_view step) { steps.emplace_back(step); });
   s.add_frame(r.id, "depth", "color", "png", 1.0, std::nullopt);
-  const std::vector<std::string> expected = {"write",  "fsync",    "rename", "fsync-dir",  // depth
-                                             "write",  "fsync",    "rename", "fsync-dir",  // colour
-                                             "commit", "committed"};
+  // Depth, colour and the frame's metadata written and flushed as one batch, then the row.
+  const std::vector<std::string> expected = {"write", "fsync", "fsync-dir", "commit",
+                                             "committed"};
   EXPECT_EQ(steps, expected);
 }
 
@@ -101,8 +101,7 @@ TEST_F(StoreTest, CrashBetweenAnyTwoStepsLosesNothingAcknowledgedAndLeavesNoStra
   // directory and scan; "threadsafe" would re-run SetUp in the child and wipe them.
   GTEST_FLAG_SET(death_test_style, "fast");
   const std::vector<std::pair<std::string, int>> points = {
-      {"write", 1}, {"fsync", 1},  {"rename", 1},    {"fsync-dir", 1}, {"write", 2},
-      {"fsync", 2}, {"rename", 2}, {"fsync-dir", 2}, {"commit", 1},    {"committed", 1}};
+      {"write", 1}, {"fsync", 1}, {"fsync-dir", 1}, {"commit", 1}, {"committed", 1}};
   std::string id;
   {
     Store s(dir);
@@ -124,7 +123,7 @@ TEST_F(StoreTest, CrashBetweenAnyTwoStepsLosesNothingAcknowledgedAndLeavesNoStra
     std::size_t referenced = 0;
     for (const auto& f : frames) {
       ASSERT_TRUE(fs::exists(dir / f.depth_key));
-      referenced += 1 + !f.color_key.empty();
+      referenced += 2 + !f.color_key.empty();  // depth, metadata, colour
     }
     EXPECT_EQ(frame_files(s, id), referenced);
     EXPECT_EQ(s.read_blob(frames.front().depth_key), "first");
@@ -177,7 +176,7 @@ TEST_F(StoreTest, StatesMoveOnlyForwardAndDeleteFreesTheFiles) {
   s.add_frame(r.id, std::string(10000, 'd'), std::string(5000, 'c'), "png", 0, std::nullopt);
   s.finish(r.id);
   EXPECT_THROW(s.add_frame(r.id, "late", "", "", 0, std::nullopt), Conflict);
-  EXPECT_EQ(frame_files(s, r.id), 2u);  // the refused frame left no file
+  EXPECT_EQ(frame_files(s, r.id), 3u);  // depth, colour, metadata: the refused frame left none
   EXPECT_THROW(s.finish(r.id), Conflict);
   s.cancel(Kind::Scan, r.id);
   EXPECT_THROW(s.cancel(Kind::Scan, r.id), Conflict);
@@ -185,8 +184,8 @@ TEST_F(StoreTest, StatesMoveOnlyForwardAndDeleteFreesTheFiles) {
   const fs::path rdir = dir / "scans" / r.id;
   std::uintmax_t bytes = 0;
   for (const auto& e : fs::recursive_directory_iterator(rdir))
-    if (e.is_regular_file()) bytes += e.file_size();
-  EXPECT_EQ(bytes, 15000u);
+    if (e.is_regular_file() && e.path().extension() == ".png") bytes += e.file_size();
+  EXPECT_EQ(bytes, 15000u);  // the images as given
   s.remove(Kind::Scan, r.id);
   EXPECT_FALSE(fs::exists(rdir));
   EXPECT_THROW(s.get(Kind::Scan, r.id), NotFound);
@@ -253,7 +252,8 @@ TEST_F(StoreTest, GroupCommitIsAllOrNothingAcrossCrashesAndRefusedOnceFinished) 
     s.recover();
     auto frames = s.frames(id);
     ASSERT_EQ(std::int64_t(frames.size()), expected);
-    EXPECT_EQ(frame_files(s, id), expected == 1 ? 1u : 6u);  // 1 + (3 depth + 2 colour)
+    // The first frame's depth and metadata + (3 depth + 2 colour + 3 metadata).
+    EXPECT_EQ(frame_files(s, id), expected == 1 ? 2u : 10u);
     if (expected == 4) {
       for (int i = 0; i < 3; ++i) {
         EXPECT_EQ(frames[1 + i].index, 1 + i);
@@ -269,7 +269,7 @@ TEST_F(StoreTest, GroupCommitIsAllOrNothingAcrossCrashesAndRefusedOnceFinished) 
   std::vector<Store::FrameInput> late(2);
   for (auto& f : late) f.depth = "late";
   EXPECT_THROW(s.add_frames(id, late), Conflict);
-  EXPECT_EQ(frame_files(s, id), 6u);
+  EXPECT_EQ(frame_files(s, id), 10u);
   EXPECT_EQ(s.get(Kind::Scan, id).frames, 4);
 }
 

@@ -244,11 +244,11 @@ TEST_F(StreamTest, CutMidFrameKeepsOnlyWholeFramesAndGetSaysHowMany) {
   std::this_thread::sleep_for(std::chrono::milliseconds(200));
   EXPECT_EQ(frame_count(id), 3);
   EXPECT_EQ(store->frames(id).size(), 3u);
-  // No file of the dropped frame is left behind.
+  // No file of the dropped frame is left behind: 3 x (depth, colour, metadata).
   std::size_t files = 0;
   for (const auto& e : fs::directory_iterator(dir / "scans" / id / "frames"))
     files += e.is_regular_file();
-  EXPECT_EQ(files, 6u);
+  EXPECT_EQ(files, 9u);
 
   // A body that simply ends without the end marker (connection intact): 400, counts in it.
   auto t = client->Post(("/v1/scans/" + id + "/stream").c_str(), body, kType);
