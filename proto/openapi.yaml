@@ -11,10 +11,15 @@ info:
     Any route may also answer, before its body is read: 401/403 (tokens), 413 payload_too_large
     (a Content-Length, or a chunked body as it grows, over --max-body-mb), 415
     unsupported_media_type (a form-encoded body: the message names the types that work), 503 busy
-    (request bodies in memory at their cap) or too_many_connections; and 408 request_timeout
-    (headers not within --header-timeout, a body slower than --min-rate-kib), 431
-    headers_too_large (request line and headers over 64 KiB or 100 lines). Invalid UTF-8 in a
-    path, parameter or body is a 4xx; echoed in a message it is replaced by U+FFFD.
+    (request bodies in memory at their cap) or too_many_connections (over --max-connections),
+    429 too_many_connections_from_address (over --max-connections-per-address from one client
+    address; Retry-After: 1, the connection is closed); and 408 request_timeout (headers not
+    within --header-timeout, a body slower than --min-rate-kib), 431 headers_too_large (request
+    line and headers over 64 KiB or 100 lines), 405 method_not_allowed (with Allow), 400
+    invalid_id or unknown_parameter, 500 internal and 503 store_unavailable. x-common-responses
+    lists these statuses; each route documents its own. Invalid UTF-8 in a path, parameter or
+    body is a 4xx; echoed in a message it is replaced by U+FFFD.
+x-common-responses: [400, 401, 403, 405, 408, 413, 415, 429, 431, 500, 503]
 servers:
   - url: http://127.0.0.1:8080
 # With --token-file, /v1/* and /metrics need a bearer token: a read token for GET, a write token
@@ -36,6 +41,7 @@ paths:
         '201': {description: Created, content: {application/json: {schema: {$ref: '#/components/schemas/Scan'}}}}
         '400': {$ref: '#/components/responses/Error'}
         '415': {$ref: '#/components/responses/Error'}
+        '507': {description: 'The server''s disk is full (code insufficient_storage); no scan was created', content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
     get:
       summary: List scans in creation order
       parameters:
@@ -53,6 +59,7 @@ paths:
                   scans: {type: array, items: {$ref: '#/components/schemas/Scan'}}
                   next: {type: string, nullable: true}
         '400': {$ref: '#/components/responses/Error'}
+        '404': {description: 'No record with the id given as after', content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
   /v1/scans/{id}:
     parameters: [{$ref: '#/components/parameters/Id'}]
     get:
@@ -145,6 +152,7 @@ paths:
       summary: Cancel a receiving, queued or running scan
       responses:
         '200': {description: Cancelled, content: {application/json: {schema: {$ref: '#/components/schemas/Scan'}}}}
+        '404': {$ref: '#/components/responses/Error'}
         '409': {$ref: '#/components/responses/Error'}
   /v1/scans/{id}/mesh:
     parameters:
@@ -163,6 +171,7 @@ paths:
       summary: The poses frames were fused at, TUM format (t tx ty tz qx qy qz qw); while the scan is open and fused live, the poses so far
       responses:
         '200': {description: Trajectory, content: {text/plain: {}}}
+        '404': {$ref: '#/components/responses/Error'}
         '409': {$ref: '#/components/responses/Error'}
   /v1/scans/{id}/preview.png:
     parameters:
@@ -179,6 +188,7 @@ paths:
             Cache-Control: {description: no-cache (revalidate with If-None-Match), schema: {type: string}}
           content: {image/png: {}}
         '304': {description: Unchanged since the ETag in If-None-Match}
+        '404': {$ref: '#/components/responses/Error'}
         '409': {description: 'Not done, and no live preview yet (code not_done)', content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
   /v1/meshes:
     post:
@@ -204,6 +214,7 @@ paths:
       summary: List mesh jobs (same parameters as GET /v1/scans); the array is `meshes`
       responses:
         '200': {description: A page}
+        '404': {description: 'No record with the id given as after', content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
   /v1/meshes/{id}:
     parameters: [{$ref: '#/components/parameters/Id'}]
     get:
@@ -222,13 +233,23 @@ paths:
       summary: The enhanced mesh of a done job
       responses:
         '200': {description: The mesh}
+        '404': {$ref: '#/components/responses/Error'}
         '409': {$ref: '#/components/responses/Error'}
+  /v1/meshes/{id}/retry:
+    parameters: [{$ref: '#/components/parameters/Id'}]
+    post:
+      summary: Queue a failed mesh job again (attempts, error and stats cleared)
+      responses:
+        '202': {description: Queued, content: {application/json: {schema: {$ref: '#/components/schemas/MeshJob'}}}}
+        '404': {$ref: '#/components/responses/Error'}
+        '409': {description: The job is not failed, content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
   /v1/meshes/{id}/cancel:
     parameters: [{$ref: '#/components/parameters/Id'}]
     post:
       summary: Cancel a queued or running mesh job
       responses:
         '200': {description: Cancelled}
+        '404': {$ref: '#/components/responses/Error'}
         '409': {$ref: '#/components/responses/Error'}
   /v1/devices:
     get:
@@ -280,7 +301,9 @@ paths:
   /:
     get:
       summary: The web dashboard (server/web; three.js under /vendor/)
-      responses: {'200': {description: index.html, content: {text/html: {}}}}
+      responses:
+        '200': {description: index.html, content: {text/html: {}}}
+        '404': {description: 'No dashboard (--web none)', content: {application/json: {schema: {$ref: '#/components/schemas/Error'}}}}
   /healthz:
     get:
       security: []

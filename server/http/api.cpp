@@ -46,75 +46,152 @@ Response Api::handle(const Request& request) {
   return r;
 }
 
+// One entry of the routing table: the template's segments ("{id}" matches any one, checked
+// as an id), the handler given the request and the {id} segment (empty when none), and the
+// statuses the handler answers besides common_statuses().
+struct Api::Route {
+  const char* method;
+  const char* path;
+  std::vector<int> statuses;
+  Response (*handle)(Api& api, const Request& r, const std::string& id);
+};
+
+const std::vector<Api::Route>& Api::table() {
+  using store::Kind;
+  using R = const Request&;
+  using Id = const std::string&;
+  // Statuses from the store's errors (errors.cpp): 404 NotFound, 409 Conflict, 507 StorageFull.
+  static const std::vector<Route> t = {
+      {"GET", "/healthz", {200},
+       [](Api& a, R r, Id) {
+         only_params(r, {});
+         return a.healthz();
+       }},
+      {"GET", "/readyz", {200},
+       [](Api& a, R r, Id) {
+         only_params(r, {});
+         return a.readyz();
+       }},
+      {"GET", "/metrics", {200},
+       [](Api& a, R r, Id) {
+         only_params(r, {});
+         return a.metrics();
+       }},
+      {"GET", "/", {200, 404}, [](Api& a, R r, Id) { return a.get_static(r); }},
+      {"GET", "/v1/scans", {200, 404}, [](Api& a, R r, Id) { return a.list(Kind::Scan, r); }},
+      {"POST", "/v1/scans", {201, 507}, [](Api& a, R r, Id) { return a.create_scan(r); }},
+      {"GET", "/v1/scans/{id}", {200, 404},
+       [](Api& a, R r, Id id) { return a.get_record(Kind::Scan, id, r); }},
+      {"DELETE", "/v1/scans/{id}", {204, 404},
+       [](Api& a, R, Id id) { return a.remove(Kind::Scan, id); }},
+      {"POST", "/v1/scans/{id}/frames", {202, 404, 409, 507},
+       [](Api& a, R r, Id id) { return a.add_frame(id, r); }},
+      // Bodies are read by stream.hpp; an empty one reaches the API (400 bad_stream).
+      {"POST", "/v1/scans/{id}/stream", {200, 404, 409, 507},
+       [](Api&, R, Id) -> Response {
+         bad_request("bad_stream", "the frame stream is empty (see proto/frame-stream.md)");
+       }},
+      {"POST", "/v1/scans/{id}/finish", {202, 404, 409},
+       [](Api& a, R, Id id) { return a.finish(id); }},
+      {"POST", "/v1/scans/{id}/retry", {202, 404, 409},
+       [](Api& a, R, Id id) { return a.retry(Kind::Scan, id); }},
+      {"POST", "/v1/scans/{id}/cancel", {200, 404, 409},
+       [](Api& a, R, Id id) { return a.cancel(Kind::Scan, id); }},
+      {"GET", "/v1/scans/{id}/mesh", {200, 404, 409},
+       [](Api& a, R r, Id id) { return a.get_mesh(Kind::Scan, id, r); }},
+      {"GET", "/v1/scans/{id}/trajectory", {200, 404, 409},
+       [](Api& a, R, Id id) { return a.get_trajectory(id); }},
+      {"GET", "/v1/scans/{id}/preview.png", {200, 304, 404, 409},
+       [](Api& a, R r, Id id) { return a.get_preview(id, r); }},
+      {"GET", "/v1/meshes", {200, 404}, [](Api& a, R r, Id) { return a.list(Kind::Mesh, r); }},
+      {"POST", "/v1/meshes", {201, 507}, [](Api& a, R r, Id) { return a.create_mesh_job(r); }},
+      {"GET", "/v1/meshes/{id}", {200, 404},
+       [](Api& a, R r, Id id) { return a.get_record(Kind::Mesh, id, r); }},
+      {"DELETE", "/v1/meshes/{id}", {204, 404},
+       [](Api& a, R, Id id) { return a.remove(Kind::Mesh, id); }},
+      {"GET", "/v1/meshes/{id}/mesh", {200, 404, 409},
+       [](Api& a, R r, Id id) { return a.get_mesh(Kind::Mesh, id, r); }},
+      {"POST", "/v1/meshes/{id}/retry", {202, 404, 409},
+       [](Api& a, R, Id id) { return a.retry(Kind::Mesh, id); }},
+      {"POST", "/v1/meshes/{id}/cancel", {200, 404, 409},
+       [](Api& a, R, Id id) { return a.cancel(Kind::Mesh, id); }},
+      {"GET", "/v1/devices", {200}, [](Api& a, R r, Id) { return a.devices(r); }},
+      {"POST", "/v1/devices/kinect/scans", {201, 404, 409},
+       [](Api& a, R r, Id) { return a.devices(r); }},
+  };
+  return t;
+}
+
+std::vector<RouteInfo> Api::routes() {
+  std::vector<RouteInfo> out;
+  for (const Route& r : table()) out.push_back({r.method, r.path, r.statuses});
+  return out;
+}
+
+std::vector<int> Api::common_statuses() {
+  return {400, 401, 403, 405, 408, 413, 415, 429, 431, 500, 503};
+}
+
 Response Api::route(const Request& r) {
   const auto p = split_path(r.path);
   const std::string& m = r.method;
-  auto allow = [&](const std::string& methods) -> Response {
+  std::string allowed;  // methods of the templates the path matches
+  for (const Route& route : table()) {
+    const auto t = split_path(route.path);
+    std::string id;
+    bool match = true;
+    for (std::size_t i = 0; i < t.size() && i < p.size() && match; ++i) {
+      if (t[i] != "{id}") {
+        match = t[i] == p[i];
+        continue;
+      }
+      // Whatever follows, a path that reaches an id position holds an id there (400 otherwise:
+      // "/v1/scans/../../etc/passwd" is a bad id, not an unknown route).
+      check_id(p[i]);
+      id = p[i];
+    }
+    if (!match || t.size() != p.size()) continue;
+    // HEAD of the dashboard's files too (a GET without the body, as cpp-httplib sends it).
+    if (route.method == m || (m == "HEAD" && t.empty())) return route.handle(*this, r, id);
+    if (allowed.find(route.method) == std::string::npos)
+      allowed += (allowed.empty() ? "" : ", ") + std::string(route.method);
+  }
+  if (!allowed.empty()) {
     Response e = error_response(405, "method_not_allowed",
-                                m + " is not allowed on " + r.path + " (allowed: " + methods + ")");
-    e.headers.emplace_back("Allow", methods);
+                                m + " is not allowed on " + r.path + " (allowed: " + allowed + ")");
+    e.headers.emplace_back("Allow", allowed);
     return e;
-  };
-  if (p.size() == 1 && (p[0] == "healthz" || p[0] == "readyz" || p[0] == "metrics")) {
-    if (m != "GET") return allow("GET");
-    only_params(r, {});
-    return p[0] == "healthz" ? healthz() : p[0] == "readyz" ? readyz() : metrics();
   }
-  if (p.size() >= 2 && p[0] == "v1" && (p[1] == "scans" || p[1] == "meshes")) {
-    const store::Kind kind = p[1] == "scans" ? store::Kind::Scan : store::Kind::Mesh;
-    if (p.size() == 2) {
-      if (m == "GET") return list(kind, r);
-      if (m == "POST") return kind == store::Kind::Scan ? create_scan(r) : create_mesh_job(r);
-      return allow("GET, POST");
-    }
-    const std::string& id = p[2];
-    check_id(id);
-    if (p.size() == 3) {
-      if (m == "GET") {
-        only_params(r, {});
-        // The claim before the record: a claim seen released was released after its stream's
-        // last commit, so the count read next is final.
-        const bool is_streaming = kind == store::Kind::Scan && streaming(id);
-        json j = record_json(store_.get(kind, id));
-        if (kind == store::Kind::Scan) {
-          j["streaming"] = is_streaming;
-          daemon::LiveFusion* live = live_fusion();
-          j["live"] = live ? live->status(id) : nullptr;
-        }
-        return json_response(200, j);
-      }
-      if (m == "DELETE") return remove(kind, id);
-      return allow("GET, DELETE");
-    }
-    if (p.size() == 4) {
-      const std::string& leaf = p[3];
-      if (leaf == "mesh") return m == "GET" ? get_mesh(kind, id, r) : allow("GET");
-      if (kind == store::Kind::Scan) {
-        if (leaf == "frames") return m == "POST" ? add_frame(id, r) : allow("POST");
-        if (leaf == "finish") return m == "POST" ? finish(id) : allow("POST");
-        if (leaf == "stream" && m == "POST")  // a non-empty body goes to stream.hpp instead
-          bad_request("bad_stream", "the frame stream is empty (see proto/frame-stream.md)");
-        if (leaf == "trajectory") return m == "GET" ? get_trajectory(id) : allow("GET");
-        if (leaf == "preview.png") return m == "GET" ? get_preview(id, r) : allow("GET");
-      }
-      if (leaf == "cancel") return m == "POST" ? cancel(kind, id) : allow("POST");
-      if (leaf == "retry") return m == "POST" ? retry(kind, id) : allow("POST");
-    }
-  }
-  if (p.size() >= 2 && p[0] == "v1" && p[1] == "devices") return devices(r);
-  if ((m == "GET" || m == "HEAD") && !web_root_.empty() && (p.empty() || p[0] != "v1"))
+  if ((m == "GET" || m == "HEAD") && (p.empty() || p[0] != "v1")) return get_static(r);
+  throw ApiError(404, "not_found", "no route " + r.path);
+}
+
+Response Api::get_static(const Request& r) {
+  if (!web_root_.empty())
     if (auto file = serve_static(web_root_, r.path)) return *file;
   throw ApiError(404, "not_found", "no route " + r.path);
 }
+
+Response Api::get_record(store::Kind kind, const std::string& id, const Request& r) {
+  only_params(r, {});
+  // The claim before the record: a claim seen released was released after its stream's last
+  // commit, so the count read next is final.
+  const bool is_streaming = kind == store::Kind::Scan && streaming(id);
+  json j = record_json(store_.get(kind, id));
+  if (kind == store::Kind::Scan) {
+    j["streaming"] = is_streaming;
+    daemon::LiveFusion* live = live_fusion();
+    j["live"] = live ? live->status(id) : nullptr;
+  }
+  return json_response(200, j);
+}
+
 Response Api::devices(const Request& r) {
   const auto p = split_path(r.path);
   only_params(r, {});
-  if (p.size() == 2) {
-    if (r.method != "GET") throw ApiError(405, "method_not_allowed", "GET only on " + r.path);
+  if (p.size() == 2)
     return json_response(200, live_ ? live_->devices() : json{{"devices", json::array()}});
-  }
   if (p.size() == 4 && p[2] == "kinect" && p[3] == "scans") {
-    if (r.method != "POST") throw ApiError(405, "method_not_allowed", "POST only on " + r.path);
     if (!live_) throw ApiError(404, "no_device", "no Kinect found: live scans are not enabled");
     json body = json::object();
     if (!r.body.empty()) {

@@ -68,8 +68,22 @@ Response error_response(int status, const std::string& code, const std::string& 
 /// separated), a rigid transform; ApiError 400 naming what is wrong otherwise.
 proto::Pose parse_pose(const std::string& text);
 
+/// One route the API serves: the method and the path template as proto/openapi.yaml writes
+/// them ("/v1/scans/{id}/mesh"), and the statuses its handler answers besides the ones any
+/// route may answer (Api::common_statuses()).
+struct RouteInfo {
+  std::string method, path;
+  std::vector<int> statuses;
+};
+
 class Api {
  public:
+  /// The routes handle() dispatches to: the table it matches requests against.
+  static std::vector<RouteInfo> routes();
+  /// What any route may answer (the HTTP layer's refusals, bad ids and parameters, faults):
+  /// 400, 401, 403, 405, 408, 413, 415, 429, 431, 500, 503.
+  static std::vector<int> common_statuses();
+
   /// `workers` (may be null in tests) is woken when a job is queued; `context` is null when no
   /// Vulkan device could be opened, `context_error` then says why (for /readyz).
   Api(store::Store& store, daemon::Workers* workers, daemon::Metrics& metrics,
@@ -99,7 +113,12 @@ class Api {
   bool streaming(const std::string& id) const;
 
  private:
+  struct Route;
+  static const std::vector<Route>& table();
   Response route(const Request& request);
+  Response get_record(store::Kind kind, const std::string& id, const Request& r);
+  /// The dashboard's files (404 without a web root or such a file).
+  Response get_static(const Request& r);
   /// The workers' live fusion of open scans; null without workers, a GPU or live fusion.
   daemon::LiveFusion* live_fusion() const { return workers_ ? workers_->live() : nullptr; }
   Response create_scan(const Request& r);
