@@ -78,7 +78,7 @@ add_test(NAME cli.kinect COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/kinect_cli.sh $
 # fusiond: the store (no GPU), the API as plain functions, and the service over loopback HTTP.
 add_executable(server_tests server/store_test.cpp server/recovery_test.cpp server/api_test.cpp
                             server/errors_test.cpp server/full_disk_test.cpp
-                            server/openapi_test.cpp)
+                            server/openapi_test.cpp server/option_names_test.cpp)
 target_link_libraries(server_tests PRIVATE fusion_service fusion_synthetic GTest::gtest_main)
 target_compile_definitions(server_tests PRIVATE FUSION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 gtest_discover_tests(server_tests DISCOVERY_MODE PRE_TEST)

@@ -246,7 +246,8 @@ void Workers::run_scan(const store::Record& record) {
     }
   };
   auto t = Clock::now();
-  pipeline::validate(spec.reconstruct);
+  // A job's error is read by API clients: the options are named as their request named them.
+  pipeline::validate(spec.reconstruct, pipeline::Naming::Fields);
   std::unique_ptr<pipeline::Fusion> fusion =
       live ? std::move(live->fusion)
            : std::make_unique<pipeline::Fusion>(context_, spec.intrinsics, spec.reconstruct);

@@ -151,13 +151,14 @@ ScanSpec parse_scan_spec(const json& body) {
       r.volume_size_m = static_cast<float>(number(o, "options", pipeline::ranges::kVolumeSize));
     if (o.contains("volume_origin_m")) {
       const json& v = o["volume_origin_m"];
-      if (!v.is_array() || v.size() != 3)
-        invalid("options.volume_origin_m", "must be an array of three numbers (metres)");
+      const std::string f =
+          pipeline::name_of(pipeline::ranges::kVolumeOrigin, pipeline::Naming::Fields);
+      if (!v.is_array() || v.size() != 3) invalid(f, "must be an array of three numbers (metres)");
       std::array<float, 3> origin{};
       for (int a = 0; a < 3; ++a) {
-        if (!v[a].is_number() || !std::isfinite(v[a].get<double>()) ||
-            std::abs(v[a].get<double>()) > 1e4)
-          invalid("options.volume_origin_m", "must be three finite numbers within 10 km");
+        if (!v[a].is_number() || !pipeline::in_range(pipeline::ranges::kVolumeOrigin,
+                                                     v[a].get<double>()))
+          invalid(f, "must be three finite numbers within 10 km");
         origin[a] = v[a].get<float>();
       }
       r.volume_origin_m = origin;
@@ -194,23 +195,21 @@ ScanSpec parse_scan_spec(const json& body) {
     }
     if (o.contains("enhance")) s.enhance = parse_enhance(o["enhance"], "options.enhance");
   }
-  const bool dense = r.volume == pipeline::ReconstructOptions::VolumeKind::Dense;
+  // The checks across options are the pipeline's own (one implementation), naming the fields.
+  try {
+    pipeline::validate(r, pipeline::Naming::Fields);
+  } catch (const std::invalid_argument& e) {
+    throw SpecError("invalid_field", e.what());
+  }
+  // The service's own cap on dense volumes (the pipeline allows 1024 voxels per axis).
   const float side = r.volume_size_m.value_or(3.0f);
-  if ((r.volume_size_m || dense) && side < 4 * r.voxel_size_m)
-    invalid("options.volume_size_m", "must span at least four voxels");
-  if (dense && side / r.voxel_size_m > kMaxVoxelsPerAxis)
-    invalid("options.volume_size_m", "volume_size_m / voxel_size_m exceeds " +
-                                         json(kMaxVoxelsPerAxis).dump() +
-                                         " voxels per axis (the dense volume's limit)");
-  if (r.truncation_m > 0 && r.truncation_m < 2 * r.voxel_size_m)
-    invalid("options.truncation_m", "must be 0 (four voxels) or at least two voxels");
-  if (!(r.max_depth_m > r.min_depth_m)) invalid("options.max_depth_m", "must be above min_depth_m");
-  if (!pipeline::budget_problem(r.max_gpu_memory_mb, r.max_host_memory_mb).empty())
-    invalid("options.max_gpu_memory_mb",
-            "too small for the hash table of max_host_memory_mb (" +
-                std::to_string(r.max_host_memory_mb) +
-                " MiB) of swapped blocks: give at least 1/64 of it plus 1 MiB, or lower "
-                "max_host_memory_mb");
+  if (r.volume == pipeline::ReconstructOptions::VolumeKind::Dense &&
+      side / r.voxel_size_m > kMaxVoxelsPerAxis) {
+    invalid(pipeline::name_of(pipeline::ranges::kVolumeSize, pipeline::Naming::Fields),
+            "more than " + json(kMaxVoxelsPerAxis).dump() + " voxels of " +
+                pipeline::name_of(pipeline::ranges::kVoxelSize, pipeline::Naming::Fields) +
+                " per axis (the dense volume's limit here)");
+  }
   try {
     pipeline::validate(s.enhance);
   } catch (const std::invalid_argument& e) {

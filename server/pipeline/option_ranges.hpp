@@ -5,6 +5,8 @@
 // against that print-out (tests/cli/openapi_ranges.py).
 
 #include <array>
+#include <cstdint>
+#include <string>
 
 namespace fusion::pipeline {
 
@@ -35,6 +37,8 @@ inline constexpr OptionRange kMaxGpuMemory{"max_gpu_memory_mb", "--max-gpu-memor
                                            1 << 20, false, true};
 inline constexpr OptionRange kMaxHostMemory{"max_host_memory_mb", "--max-host-memory-mb", 0,
                                             1 << 22, false, true};
+// Each of the three coordinates (not a single number: not in kAll, nor in `fusion options`).
+inline constexpr OptionRange kVolumeOrigin{"volume_origin_m", "--volume-origin", -1e4, 1e4};
 // Enhancement (the service's caps; the CLI allows more subdivision of local files).
 inline constexpr OptionRange kSubdivide{"subdivide", "--subdivide", 0, 3, false, true};
 inline constexpr OptionRange kOmega{"omega", "--omega", 0, 0.125};
@@ -46,6 +50,26 @@ inline constexpr std::array kAll = {kWidth,      kHeight,    kFx,           kFy,
                                     kMaxGpuMemory, kMaxHostMemory, kSubdivide, kOmega,
                                     kIterations};
 }  // namespace ranges
+
+/// Who a message about a reconstruction option is for: the CLI's user (its flags) or an API
+/// client (the request's JSON fields, under "options").
+enum class Naming { Flags, Fields };
+
+/// The option's name for that reader: "--truncation" or "options.truncation_m".
+inline std::string name_of(const OptionRange& r, Naming naming) {
+  return naming == Naming::Fields ? std::string("options.") + r.field : std::string(r.flag);
+}
+
+struct ReconstructOptions;
+/// The single-option and cross-option checks of a reconstruction (voxel size against volume
+/// size and truncation, min against max depth, the GPU budget against the host budget):
+/// std::invalid_argument whose message starts with the name of the option at fault and names
+/// the others it is checked against, as `naming` spells them. validate(options) in
+/// reconstruct.hpp is validate(options, Naming::Flags).
+void validate(const ReconstructOptions& options, Naming naming);
+/// budget_problem() of reconstruct.hpp, naming the options as `naming` spells them.
+std::string budget_problem(std::uint64_t max_gpu_memory_mb, std::uint64_t max_host_memory_mb,
+                           Naming naming);
 
 /// Whether `v` lies in the range.
 inline bool in_range(const OptionRange& r, double v) {

@@ -3,6 +3,7 @@
 // their fuzz targets (tests/fuzz) link without the GPU.
 
 #include <cmath>
+#include <cstdio>
 #include <stdexcept>
 #include <string>
 
@@ -69,43 +70,72 @@ void validate(const EnhanceOptions& o) {
   }
 }
 
+namespace {
+
+std::string metres(double v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%g m", v);
+  return b;
+}
+
+}  // namespace
+
 void validate(const ReconstructOptions& o) {
+  validate(o, Naming::Flags);
+}
+
+void validate(const ReconstructOptions& o, Naming naming) {
+  using namespace ranges;
+  auto name = [naming](const OptionRange& r) { return name_of(r, naming); };
   auto bad = [](const std::string& m) { throw std::invalid_argument(m); };
-  if (!in_range(ranges::kVoxelSize, o.voxel_size_m))
-    bad("--voxel-size must be between 0.0005 and 0.5 m");
+  if (!in_range(kVoxelSize, o.voxel_size_m))
+    bad(name(kVoxelSize) + ": must be between 0.0005 and 0.5 m, not " + metres(o.voxel_size_m));
   const bool dense = o.volume == ReconstructOptions::VolumeKind::Dense;
   const float side = o.volume_size_m.value_or(3.0f);
   if (o.volume_size_m || dense) {
     if (!(side > o.voxel_size_m * 4) || !std::isfinite(side))
-      bad("--volume-size must span at least four voxels");
+      bad(name(kVolumeSize) + ": " + metres(side) + " does not span four voxels of " +
+          name(kVoxelSize) + " (" + metres(o.voxel_size_m) + ")");
     if (dense && side / o.voxel_size_m > 1024)
-      bad("--volume-size / --voxel-size gives more than 1024 voxels per axis (the dense volume's "
-          "limit; the hashed volume has none)");
+      bad(name(kVolumeSize) + ": " + metres(side) + " / " + name(kVoxelSize) + " " +
+          metres(o.voxel_size_m) +
+          " gives more than 1024 voxels per axis (the dense volume's limit; the hashed volume "
+          "has none)");
   }
   if (o.volume_origin_m)
     for (float v : *o.volume_origin_m)
-      if (!std::isfinite(v)) bad("--volume-origin must be finite");
+      if (!std::isfinite(v)) bad(name(kVolumeOrigin) + ": must be finite");
   if (o.truncation_m < 0 || (o.truncation_m > 0 && o.truncation_m < 2 * o.voxel_size_m))
-    bad("--truncation must be at least two voxels");
+    bad(name(kTruncation) + ": " + metres(o.truncation_m) +
+        " must be 0 (four voxels) or at least two voxels of " + name(kVoxelSize) + " (" +
+        metres(2.0 * o.voxel_size_m) + ")");
   if (!(o.min_depth_m >= 0) || !(o.max_depth_m > o.min_depth_m))
-    bad("need 0 <= min depth < max depth");
-  if (!in_range(ranges::kMaxGpuMemory, double(o.max_gpu_memory_mb)))
-    bad("--max-gpu-memory-mb must be 1..1048576 (0: half the device's memory)");
-  if (!in_range(ranges::kMaxHostMemory, double(o.max_host_memory_mb)))
-    bad("--max-host-memory-mb must be at most 4194304");
-  if (std::string why = budget_problem(o.max_gpu_memory_mb, o.max_host_memory_mb); !why.empty())
+    bad(name(kMaxDepth) + ": " + metres(o.max_depth_m) + " must be above " + name(kMinDepth) +
+        " (" + metres(o.min_depth_m) + "), which must be at least 0");
+  if (!in_range(kMaxGpuMemory, double(o.max_gpu_memory_mb)))
+    bad(name(kMaxGpuMemory) + ": must be 1..1048576 (0: half the device's memory)");
+  if (!in_range(kMaxHostMemory, double(o.max_host_memory_mb)))
+    bad(name(kMaxHostMemory) + ": must be at most 4194304");
+  if (std::string why = budget_problem(o.max_gpu_memory_mb, o.max_host_memory_mb, naming);
+      !why.empty())
     bad(why);
 }
 
 std::string budget_problem(std::uint64_t gpu_mb, std::uint64_t host_mb) {
+  return budget_problem(gpu_mb, host_mb, Naming::Flags);
+}
+
+std::string budget_problem(std::uint64_t gpu_mb, std::uint64_t host_mb, Naming naming) {
   if (gpu_mb == 0) return {};  // half the device's memory: checked when the volume is made
   // 64 blocks of 4 KiB plus 64 bytes of table each, and 64 bytes of table per host block.
   const std::uint64_t need = 64 * (4096 + 64) + (host_mb << 20) / 64;
   if ((gpu_mb << 20) >= need) return {};
-  return "--max-gpu-memory-mb " + std::to_string(gpu_mb) + " cannot hold the hash table for " +
-         std::to_string(host_mb) + " MiB of swapped blocks (needs at least " +
-         std::to_string((need + (1 << 20) - 1) >> 20) +
-         " MiB); raise it or lower --max-host-memory-mb";
+  const std::string gpu = name_of(ranges::kMaxGpuMemory, naming);
+  const std::string host = name_of(ranges::kMaxHostMemory, naming);
+  return gpu + ": " + std::to_string(gpu_mb) + " MiB cannot hold the hash table for " + host +
+         " (" + std::to_string(host_mb) + " MiB of swapped blocks; it needs at least " +
+         std::to_string((need + (1 << 20) - 1) >> 20) + " MiB): raise " + gpu + " or lower " +
+         host;
 }
 
 }  // namespace fusion::pipeline
