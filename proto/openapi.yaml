@@ -322,7 +322,8 @@ paths:
       description: |
         fusiond_jobs{kind,state}, fusiond_frames_ingested_total, fusiond_frame_bytes_ingested_total,
         fusiond_bytes_stored, fusiond_stage_seconds{stage} (summary), fusiond_jobs_finished_total{state},
-        fusiond_http_requests_total{method,code}, fusiond_workers_busy, fusiond_device_info{name,type,driver}.
+        fusiond_http_requests_total{method,code}, fusiond_connections_refused_total{reason: per_address, total},
+        fusiond_workers_busy, fusiond_device_info{name,type,driver}.
       responses: {'200': {description: Metrics, content: {text/plain: {}}}}
 components:
   securitySchemes:

@@ -330,26 +330,31 @@ int AddressCounts::count(const std::string& address) const {
   return it == open_.end() ? 0 : it->second;
 }
 
-std::string peer_address(int sock) {
-  sockaddr_storage a{};
-  socklen_t len = sizeof a;
-  if (::getpeername(sock, reinterpret_cast<sockaddr*>(&a), &len) != 0) return "";
+std::string address_key(const sockaddr_storage& a) {
   char text[INET6_ADDRSTRLEN] = {};
   if (a.ss_family == AF_INET) {
     const auto* in = reinterpret_cast<const sockaddr_in*>(&a);
     if (!::inet_ntop(AF_INET, &in->sin_addr, text, sizeof text)) return "";
-  } else if (a.ss_family == AF_INET6) {
-    const auto* in6 = reinterpret_cast<const sockaddr_in6*>(&a);
-    if (IN6_IS_ADDR_V4MAPPED(&in6->sin6_addr)) {
-      // A dual-stack listener sees IPv4 clients as ::ffff:a.b.c.d: count them as a.b.c.d.
-      if (!::inet_ntop(AF_INET, &in6->sin6_addr.s6_addr[12], text, sizeof text)) return "";
-    } else if (!::inet_ntop(AF_INET6, &in6->sin6_addr, text, sizeof text)) {
-      return "";
-    }
-  } else {
-    return "";
+    return text;
   }
-  return text;
+  if (a.ss_family != AF_INET6) return "";
+  const auto* in6 = reinterpret_cast<const sockaddr_in6*>(&a);
+  if (IN6_IS_ADDR_V4MAPPED(&in6->sin6_addr)) {
+    // A dual-stack listener sees IPv4 clients as ::ffff:a.b.c.d: count them as a.b.c.d.
+    if (!::inet_ntop(AF_INET, &in6->sin6_addr.s6_addr[12], text, sizeof text)) return "";
+    return text;
+  }
+  in6_addr prefix = in6->sin6_addr;
+  for (int i = 8; i < 16; ++i) prefix.s6_addr[i] = 0;
+  if (!::inet_ntop(AF_INET6, &prefix, text, sizeof text)) return "";
+  return std::string(text) + "/64";
+}
+
+std::string peer_address(int sock) {
+  sockaddr_storage a{};
+  socklen_t len = sizeof a;
+  if (::getpeername(sock, reinterpret_cast<sockaddr*>(&a), &len) != 0) return "";
+  return address_key(a);
 }
 
 GuardedServer::GuardedServer(const ConnectionLimits& limits,

@@ -24,6 +24,7 @@
 #include <vector>
 
 #include <httplib.h>
+#include <sys/socket.h>
 
 #include "server/http/limits.hpp"
 
@@ -125,8 +126,12 @@ class AddressCounts {
   std::map<std::string, int> open_;  // only addresses with open connections
 };
 
-/// The address a connection counts against: the peer's numeric IP, an IPv4-mapped IPv6 address
-/// ("::ffff:10.0.0.1") as the IPv4 one; empty when the peer is unknown (not capped).
+/// The address a connection counts against: an IPv4 peer's address, an IPv4-mapped IPv6 one
+/// ("::ffff:10.0.0.1") as IPv4, and an IPv6 peer's /64 ("2001:db8:1:2::/64": one host usually
+/// holds a whole /64, so counting single IPv6 addresses would cap nothing); empty for any
+/// other family (not capped).
+std::string address_key(const sockaddr_storage& peer);
+/// address_key() of a connected socket's peer; empty when it has none.
 std::string peer_address(int sock);
 
 /// cpp-httplib's server with its connection loop replaced by one over GuardedStream.

@@ -427,6 +427,33 @@ TEST_F(HardeningTest, SlowHeadersAndSlowBodiesAre408AndConnectionsOverTheCap503)
   EXPECT_EQ(answered(*client, 503), 1);
 }
 
+TEST(AddressKey, IPv4AsItIsMappedIPv4AsIPv4AndIPv6ByItsSlash64) {
+  auto v4 = [](const char* text) {
+    sockaddr_storage a{};
+    auto* in = reinterpret_cast<sockaddr_in*>(&a);
+    in->sin_family = AF_INET;
+    ::inet_pton(AF_INET, text, &in->sin_addr);
+    return address_key(a);
+  };
+  auto v6 = [](const char* text) {
+    sockaddr_storage a{};
+    auto* in6 = reinterpret_cast<sockaddr_in6*>(&a);
+    in6->sin6_family = AF_INET6;
+    ::inet_pton(AF_INET6, text, &in6->sin6_addr);
+    return address_key(a);
+  };
+  EXPECT_EQ(v4("127.0.0.2"), "127.0.0.2");
+  EXPECT_EQ(v6("::ffff:10.1.2.3"), "10.1.2.3");
+  // Every address of one /64 (what one host or home network is given) counts as one client.
+  EXPECT_EQ(v6("2001:db8:1:2:aaaa:bbbb:cccc:dddd"), "2001:db8:1:2::/64");
+  EXPECT_EQ(v6("2001:db8:1:2::1"), "2001:db8:1:2::/64");
+  EXPECT_NE(v6("2001:db8:1:3::1"), v6("2001:db8:1:2::1"));
+  EXPECT_EQ(v6("::1"), "::/64");
+  sockaddr_storage unix_peer{};
+  unix_peer.ss_family = AF_UNIX;
+  EXPECT_EQ(address_key(unix_peer), "");
+}
+
 TEST_F(HardeningTest, OneAddressOverItsConnectionCapIs429PromptlyAndOthersAreServed) {
   options.connection.max_connections_per_address = 4;
   start();
