@@ -65,6 +65,11 @@ const char* kUsage =
     "  --max-connections N    connections open at once, each served on its own thread; more\n"
     "                         get 503 (default 512)\n"
     "  --http-threads N       the same as --max-connections (older name)\n"
+    "  --max-connections-per-address N  connections open at once from one client address\n"
+    "                         (an IPv6 client's /64; loopback too); more get 429 with\n"
+    "                         Retry-After and are closed, so one client cannot hold every\n"
+    "                         connection (default 64; 0: no cap, e.g. behind a proxy that\n"
+    "                         all clients come through)\n"
     "  --max-body-mb N        largest request body in MiB; larger ones get 413, chunked ones\n"
     "                         too, before the token is checked (default 256)\n"
     "  --max-body-memory-mb N  request bodies held in memory at once, over all requests, in\n"
@@ -83,6 +88,12 @@ const char* kUsage =
     "  --quarantine-unknown yes  start even when more files than a crash leaves have no row in\n"
     "                         the database (a lost or damaged -wal): they are moved to\n"
     "                         DATA/quarantine/<time>, never deleted (default no: refuse to start)\n"
+    "  --reimport-quarantine  do not serve: put quarantined scans back and exit (run it\n"
+    "                         with fusiond stopped, on the same --data/--store/--blobs). A\n"
+    "                         scan whose row is gone is made again from its scan.json (same\n"
+    "                         id, state receiving: finish it to reconstruct); frames with\n"
+    "                         their metadata go back in upload order; what cannot go back is\n"
+    "                         listed with the reason and stays in the quarantine\n"
     "  --device NAME|INDEX    Vulkan device (as FUSION_VK_DEVICE)\n"
     "  --port-file FILE       write the bound port there once listening (for --listen ...:0)\n"
     "  --token-file FILE      require 'Authorization: Bearer TOKEN' on /v1 and /metrics: lines\n"
@@ -120,6 +131,7 @@ struct Config {
   int workers = 1;
   daemon::LiveFusionOptions live;
   int max_connections = 512;
+  int max_connections_per_address = 64;
   int max_body_memory_mb = 1024;
   int header_timeout = 10;
   int request_timeout = 600;
@@ -190,6 +202,8 @@ void apply(Config& c, const std::string& name, const std::string& value) {
     c.live.gpu_memory_mb = static_cast<std::uint64_t>(to_int(name, value, 1, 1 << 24));
   else if (name == "max-connections" || name == "http-threads")
     c.max_connections = to_int(name, value, 2, 16384);
+  else if (name == "max-connections-per-address")
+    c.max_connections_per_address = to_int(name, value, 0, 16384);
   else if (name == "max-body-memory-mb")
     c.max_body_memory_mb = to_int(name, value, 1, 1 << 20);
   else if (name == "header-timeout")
@@ -258,14 +272,36 @@ void read_config(Config& c, const std::string& path) {
   }
 }
 
+// fusiond --reimport-quarantine: one line per quarantined record; exit 0 once nothing is left,
+// 3 when something stays in the quarantine.
+int reimport_quarantine(store::Store& store) {
+  int frames = 0, left = 0;
+  for (const store::Reimported& r : store.reimport_quarantine()) {
+    std::cout << r.quarantine << " " << store::kind_name(r.kind) << " " << r.id << ": "
+              << (r.recreated ? "scan re-created (receiving), " : "") << r.frames
+              << " frames back, " << r.left << " files left" << (r.note.empty() ? "" : ": ")
+              << r.note << "\n";
+    frames += r.frames;
+    left += r.left;
+  }
+  std::cout << "fusiond: " << frames << " frames re-imported, " << left
+            << " files left in the quarantine\n";
+  return left == 0 ? 0 : 3;
+}
+
 int run(int argc, char** argv) {
   Config c;
   std::vector<std::pair<std::string, std::string>> flags;
+  bool reimport = false;
   for (int i = 1; i < argc; ++i) {
     std::string a = argv[i];
     if (a == "-h" || a == "--help") {
       std::cout << kUsage;
       return 0;
+    }
+    if (a == "--reimport-quarantine") {
+      reimport = true;
+      continue;
     }
     if (a.rfind("--", 0) != 0) throw std::invalid_argument("unexpected argument '" + a + "'");
     std::string name = a.substr(2), value;
@@ -296,6 +332,7 @@ int run(int argc, char** argv) {
                                 std::to_string(c.max_body_mb) + ": keep it at least as large");
   so.max_body_memory_bytes = static_cast<std::size_t>(c.max_body_memory_mb) << 20;
   so.connection.max_connections = c.max_connections;
+  so.connection.max_connections_per_address = c.max_connections_per_address;
   so.connection.header_timeout_s = c.header_timeout;
   so.connection.request_timeout_s = c.request_timeout;
   so.connection.read_timeout_s = c.read_timeout;
@@ -347,6 +384,7 @@ int run(int argc, char** argv) {
     std::cerr << "fusiond: WARNING: " << rec.quarantined_dirs << " record directories and "
               << rec.quarantined_files << " frame files had no row in the database; moved to "
               << store.blobs().describe() << "/" << rec.quarantine << " (nothing deleted)\n";
+  if (reimport) return reimport_quarantine(store);
 
   std::shared_ptr<gpu::Context> ctx;
   std::string ctx_error;

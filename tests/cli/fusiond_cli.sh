@@ -7,7 +7,8 @@ help=$("$fusiond" --help)
 for flag in --listen --data --workers --http-threads --max-body-mb --read-timeout \
             --write-timeout --max-attempts --device --port-file --config --token-file \
             --cors-origin --max-streams --max-frame-mb --stream-batch-frames --stream-batch-ms \
-            --web --kinect-replay --quarantine-unknown --store --blobs --role --lease-s; do
+            --web --kinect-replay --quarantine-unknown --store --blobs --role --lease-s \
+            --max-connections-per-address --reimport-quarantine; do
   grep -q -- "$flag" <<<"$help" || { echo "--help does not mention $flag"; exit 1; }
 done
 set +e
@@ -22,6 +23,11 @@ set +e
 out=$("$fusiond" --workers 0 2>&1); rc=$?
 set -e
 [[ $rc == 2 && $out == *"--workers"* ]] || { echo "bad --workers: rc=$rc $out"; exit 1; }
+set +e
+out=$("$fusiond" --max-connections-per-address -1 2>&1); rc=$?
+set -e
+[[ $rc == 2 && $out == *"--max-connections-per-address"* ]] ||
+  { echo "bad --max-connections-per-address: rc=$rc $out"; exit 1; }
 # Bad stores and roles: a clear error naming the flag or the database, never a crash.
 set +e
 out=$("$fusiond" --store mysql://db/x 2>&1); rc=$?
@@ -61,6 +67,12 @@ set +e
 out=$("$fusiond" --max-streams 8 --http-threads 8 2>&1); rc=$?
 set -e
 [[ $rc == 2 && $out == *"--max-streams"* ]] || { echo "stream cap: rc=$rc $out"; exit 1; }
+# --reimport-quarantine is an action: it reports and exits, serving nothing (no GPU needed).
+set +e
+out=$(FUSION_VK_DEVICE=none-such "$fusiond" --data "$dir/reimport" --reimport-quarantine 2>&1); rc=$?
+set -e
+[[ $rc == 0 && $out == *"0 frames re-imported, 0 files left"* && $out != *"listening"* ]] ||
+  { echo "--reimport-quarantine: rc=$rc $out"; exit 1; }
 # Bound beyond loopback without tokens: a loud warning; with tokens: none, and 401 without one.
 serve() {  # serve NAME ARGS...: start fusiond, wait for its port
   local name=$1; shift
