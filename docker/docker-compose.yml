@@ -2,7 +2,8 @@
 # docker compose -f docker/docker-compose.yml --profile nvidia up -d fusiond-nvidia
 #                                                           the same on an NVIDIA GPU
 # docker compose -f docker/docker-compose.yml --profile multinode up -d
-#                                                           PostgreSQL, one api node, two workers
+#                                                           PostgreSQL, MinIO, one api node,
+#                                                           two workers
 # The dashboard is then at http://127.0.0.1:8080/ (published on loopback only).
 services:
   fusiond:
@@ -40,7 +41,9 @@ services:
     restart: unless-stopped
     stop_grace_period: 30s
 
-  # --- multinode: records in PostgreSQL, blobs on one shared volume, roles split ---------------
+  # --- multinode: records in PostgreSQL, blobs in MinIO (S3), roles split --------------------
+  # For a shared directory instead of S3 (NFS, a ReadWriteMany volume): --blobs /blobs with one
+  # volume mounted at /blobs on every fusiond service, and no minio services.
   postgres:
     profiles: [multinode]
     image: postgres:15
@@ -56,34 +59,63 @@ services:
       retries: 30
     restart: unless-stopped
 
+  minio:
+    profiles: [multinode]
+    image: minio/minio
+    command: ["server", "/data", "--console-address", ":9001"]
+    environment: &minio-keys
+      MINIO_ROOT_USER: fusiond          # change both; or point --s3-endpoint at AWS S3 / Ceph RGW
+      MINIO_ROOT_PASSWORD: fusiond-secret
+    volumes:
+      - fusiond-minio:/data
+    healthcheck:
+      test: ["CMD", "mc", "ready", "local"]
+      interval: 2s
+      retries: 30
+    restart: unless-stopped
+
+  # fusiond refuses to start on a missing bucket (a HEAD at start-up): make it once.
+  minio-bucket:
+    profiles: [multinode]
+    image: minio/mc
+    environment: *minio-keys
+    entrypoint: ["sh", "-c", "mc alias set local http://minio:9000 \"$$MINIO_ROOT_USER\" \"$$MINIO_ROOT_PASSWORD\" && mc mb --ignore-existing local/fusiond"]
+    depends_on:
+      minio: {condition: service_healthy}
+
   fusiond-api:
     profiles: [multinode]
     image: fusiond
     command: ["--store", "postgresql://fusiond:fusiond@postgres:5432/fusiond",
-              "--blobs", "/blobs", "--role", "api"]
+              "--blobs", "s3://fusiond/blobs", "--s3-endpoint", "http://minio:9000",
+              "--role", "api"]
+    environment: &s3-keys   # what --s3-access-key/--s3-secret-key default to
+      AWS_ACCESS_KEY_ID: fusiond
+      AWS_SECRET_ACCESS_KEY: fusiond-secret
+      AWS_REGION: us-east-1
     ports:
       - "127.0.0.1:8080:8080"
-    volumes:
-      - fusiond-blobs:/blobs
     depends_on:
       postgres: {condition: service_healthy}
+      minio-bucket: {condition: service_completed_successfully}
     restart: unless-stopped
 
   fusiond-worker:
     profiles: [multinode]
     image: fusiond
     command: ["--store", "postgresql://fusiond:fusiond@postgres:5432/fusiond",
-              "--blobs", "/blobs", "--role", "worker", "--lease-s", "30"]
+              "--blobs", "s3://fusiond/blobs", "--s3-endpoint", "http://minio:9000",
+              "--role", "worker", "--lease-s", "30"]
+    environment: *s3-keys
     deploy:
       replicas: 2
-    volumes:
-      - fusiond-blobs:/blobs
     depends_on:
       postgres: {condition: service_healthy}
+      minio-bucket: {condition: service_completed_successfully}
     restart: unless-stopped
     stop_grace_period: 30s   # SIGTERM puts the running job back in the queue
 
 volumes:
   fusiond-data:
   fusiond-pg:
-  fusiond-blobs:
+  fusiond-minio:
