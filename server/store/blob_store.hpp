@@ -24,6 +24,12 @@ namespace fusion::store {
 /// refuses anything that could leave a backend's root.
 void check_key(const std::string& key);
 
+/// A blob opened for reading.
+struct BlobReader {
+  std::unique_ptr<std::istream> stream;
+  std::uint64_t size = 0;
+};
+
 class BlobStore {
  public:
   virtual ~BlobStore() = default;
@@ -33,11 +39,18 @@ class BlobStore {
   /// Stores `bytes` under `key`, replacing what was there; durable when it returns. Throws
   /// std::runtime_error naming the key on failure (nothing half-written stays visible).
   virtual void put(const std::string& key, std::string_view bytes) = 0;
+  /// Stores each blob as put() does (replacing, each durable on its own) and returns once all
+  /// are; a backend with a round trip per blob sends them at once. On failure the ones written
+  /// are removed again. By default one put() after the other.
+  virtual void put_all(const std::vector<std::pair<std::string, std::string_view>>& blobs);
   /// Stores several new blobs, all durable when it returns (one flush for the batch where the
   /// backend can). On failure the ones written are removed again.
   virtual void put_batch(const std::vector<std::pair<std::string, std::string_view>>& blobs) = 0;
-  /// The blob as a stream, read as it is consumed. NotFound when there is none.
-  virtual std::unique_ptr<std::istream> open(const std::string& key) const = 0;
+  /// The blob as a stream, read as it is consumed, and its size (a download's Content-Length).
+  /// The stream seeks (a download's Range). NotFound when there is none.
+  virtual BlobReader open_sized(const std::string& key) const = 0;
+  /// open_sized(key)'s stream.
+  std::unique_ptr<std::istream> open(const std::string& key) const;
   /// The whole blob (for small ones: frames, previews). NotFound when there is none.
   std::string read(const std::string& key) const;
   virtual bool exists(const std::string& key) const = 0;

@@ -58,11 +58,30 @@ void check_key(const std::string& key) {
   if (!ok) throw std::invalid_argument("'" + key + "' is not a blob key");
 }
 
+std::unique_ptr<std::istream> BlobStore::open(const std::string& key) const {
+  return open_sized(key).stream;
+}
+
 std::string BlobStore::read(const std::string& key) const {
   auto in = open(key);
   std::string data((std::istreambuf_iterator<char>(*in)), std::istreambuf_iterator<char>());
   if (in->bad()) throw std::runtime_error(key + ": read failed");
   return data;
+}
+
+void BlobStore::put_all(const std::vector<std::pair<std::string, std::string_view>>& blobs) {
+  std::size_t done = 0;
+  try {
+    for (; done < blobs.size(); ++done) put(blobs[done].first, blobs[done].second);
+  } catch (...) {
+    for (std::size_t i = 0; i < done; ++i) {
+      try {
+        remove(blobs[i].first);
+      } catch (const std::exception&) {
+      }
+    }
+    throw;
+  }
 }
 
 void BlobStore::set_step_hook(StepHook hook) {
@@ -152,10 +171,15 @@ void DirBlobStore::put_batch(const std::vector<std::pair<std::string, std::strin
   }
 }
 
-std::unique_ptr<std::istream> DirBlobStore::open(const std::string& key) const {
+BlobReader DirBlobStore::open_sized(const std::string& key) const {
   auto in = std::make_unique<std::ifstream>(path(key), std::ios::binary);
   if (!*in) throw NotFound("no blob " + key);
-  return in;
+  // The open file's size: a put that replaces the blob meanwhile renames a new file over it.
+  in->seekg(0, std::ios::end);
+  const std::streamoff size = in->tellg();
+  in->seekg(0);
+  if (size < 0 || !*in) throw std::runtime_error(key + ": cannot read its size");
+  return {std::move(in), static_cast<std::uint64_t>(size)};
 }
 
 bool DirBlobStore::exists(const std::string& key) const {

@@ -23,7 +23,7 @@ class DirBlobStore : public BlobStore {
   std::string describe() const override { return root_.string(); }
   void put(const std::string& key, std::string_view bytes) override;
   void put_batch(const std::vector<std::pair<std::string, std::string_view>>& blobs) override;
-  std::unique_ptr<std::istream> open(const std::string& key) const override;
+  BlobReader open_sized(const std::string& key) const override;
   bool exists(const std::string& key) const override;
   std::vector<std::string> list(const std::string& prefix) const override;
   std::vector<std::string> children(const std::string& prefix) const override;

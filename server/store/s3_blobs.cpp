@@ -1,8 +1,13 @@
 #include "server/store/s3_blobs.hpp"
 
 #include <algorithm>
+#include <atomic>
+#include <exception>
+#include <functional>
 #include <set>
 #include <stdexcept>
+#include <system_error>
+#include <thread>
 
 #include "server/store/types.hpp"
 
@@ -35,6 +40,28 @@ class RangeBuf : public std::streambuf {
     return traits_type::to_int_type(*gptr());
   }
 
+  // Seeking within the range held moves in it; elsewhere the next read GETs from there.
+  pos_type seekoff(off_type off, std::ios_base::seekdir dir, std::ios_base::openmode which) override {
+    const off_type here = off_type(pos_) - (egptr() - gptr());
+    const off_type base = dir == std::ios_base::beg ? 0 : dir == std::ios_base::cur ? here
+                                                                                     : off_type(size_);
+    return seekpos(pos_type(base + off), which);
+  }
+  pos_type seekpos(pos_type to, std::ios_base::openmode which) override {
+    const off_type p = off_type(to);
+    if (!(which & std::ios_base::in) || p < 0 || std::uint64_t(p) > size_)
+      return pos_type(off_type(-1));
+    const off_type held_from = off_type(pos_) - (egptr() - eback());
+    if (eback() && p >= held_from && p <= off_type(pos_)) {
+      setg(eback(), eback() + (p - held_from), egptr());
+    } else {
+      pos_ = std::uint64_t(p);
+      buf_.clear();
+      setg(nullptr, nullptr, nullptr);
+    }
+    return to;
+  }
+
  private:
   std::shared_ptr<s3::Client> client_;
   std::string key_;
@@ -55,6 +82,42 @@ class RangeStream : public std::istream {
 };
 
 bool ok_status(long s) { return s >= 200 && s < 300; }
+
+// Runs task(i) for every i < n on up to `width` threads, the caller's among them, and returns
+// once all have finished; after a failure the tasks not yet begun are skipped. done[i] says
+// whether task i returned. The first failure is rethrown once no task runs any more.
+void run_parallel(std::size_t n, int width, const std::function<void(std::size_t)>& task,
+                  std::vector<char>& done) {
+  done.assign(n, 0);
+  std::atomic<std::size_t> next{0};
+  std::atomic<bool> failed{false};
+  std::mutex mutex;
+  std::exception_ptr first;
+  const auto work = [&] {
+    for (std::size_t i = 0; !failed && (i = next++) < n;) {
+      try {
+        task(i);
+        done[i] = 1;
+      } catch (...) {
+        std::lock_guard lock(mutex);
+        if (!first) first = std::current_exception();
+        failed = true;
+      }
+    }
+  };
+  std::vector<std::thread> helpers;
+  const std::size_t extra = std::min<std::size_t>(n, std::size_t(std::max(width, 1))) - 1;
+  for (std::size_t t = 0; t < extra; ++t) {
+    try {
+      helpers.emplace_back(work);
+    } catch (const std::system_error&) {
+      break;  // no thread to spare: the ones there (the caller at least) do the rest
+    }
+  }
+  work();
+  for (auto& t : helpers) t.join();
+  if (first) std::rethrow_exception(first);
+}
 
 // CopyObject and CompleteMultipartUpload may answer 200 with an <Error> body.
 void check_body(const s3::Response& resp, const std::string& what) {
@@ -84,12 +147,59 @@ std::string S3BlobStore::describe() const { return client_->describe(); }
 void S3BlobStore::put(const std::string& key, std::string_view bytes) {
   check_key(key);
   if (const StepHook h = hook()) h("write");
-  if (bytes.size() > client_->config().part_bytes) return put_multipart(key, bytes);
+  put_one(key, bytes, false);
+}
+
+void S3BlobStore::put_one(const std::string& key, std::string_view bytes, bool if_absent) {
+  if (bytes.size() > client_->config().part_bytes) {
+    // A conditional CompleteMultipartUpload is newer than a conditional PUT: ask with a HEAD.
+    if (if_absent && exists(key)) throw std::runtime_error("s3: " + key + " exists already");
+    return put_multipart(key, bytes);
+  }
   Request r;
   r.method = "PUT";
   r.key = key;
   r.body = bytes;
-  client_->expect(r, key);
+  if (if_absent) r.headers = {{"If-None-Match", "*"}};
+  const s3::Response resp = client_->expect(r, key, if_absent ? std::vector<long>{200, 412}
+                                                              : std::vector<long>{});
+  if (resp.status == 412) {
+    // Retried: an earlier try may have landed and only its answer been lost.
+    if (resp.attempts > 1 && holds(key, bytes)) return;
+    throw std::runtime_error("s3: " + key + " exists already");
+  }
+}
+
+bool S3BlobStore::holds(const std::string& key, std::string_view bytes) const {
+  Request r;
+  r.method = "HEAD";
+  r.key = key;
+  const s3::Response resp = client_->expect(r, key, {200, 404});
+  if (resp.status != 200) return false;
+  const auto len = resp.headers.find("content-length");
+  const auto etag = resp.headers.find("etag");
+  return len != resp.headers.end() && len->second == std::to_string(bytes.size()) &&
+         etag != resp.headers.end() && etag->second == "\"" + s3::md5_hex(bytes) + "\"";
+}
+
+bool S3BlobStore::conditional_writes() const {
+  std::lock_guard lock(probe_mutex_);
+  if (conditional_) return *conditional_;
+  Request r;
+  r.method = "PUT";
+  r.key = ".conditional-probe-" + random_hex(8);
+  r.body = "probe";
+  r.headers = {{"If-None-Match", "*"}};
+  // A server that refuses the header (4xx, 501) has no conditional writes either.
+  bool honoured = false;
+  if (ok_status(client_->send(r, r.key).status))
+    honoured = client_->send(r, r.key).status == 412;
+  Request del;
+  del.method = "DELETE";
+  del.key = r.key;
+  client_->expect(del, r.key, {200, 204, 404});
+  conditional_ = honoured;
+  return honoured;
 }
 
 void S3BlobStore::put_multipart(const std::string& key, std::string_view bytes) {
@@ -138,22 +248,30 @@ void S3BlobStore::put_multipart(const std::string& key, std::string_view bytes) 
   }
 }
 
-void S3BlobStore::put_batch(const std::vector<std::pair<std::string, std::string_view>>& blobs) {
-  if (blobs.empty()) return;
+void S3BlobStore::put_parallel(const std::vector<std::pair<std::string, std::string_view>>& blobs,
+                               bool if_absent) {
   for (const auto& b : blobs) {
     check_key(b.first);
-    if (exists(b.first)) throw std::runtime_error("s3: " + b.first + " exists already");
+    if (const StepHook h = hook()) h("write");
   }
-  std::vector<std::string> written;
+  // A HEAD where the server ignores If-None-Match; asked before any PUT goes out.
+  const bool conditional = if_absent && conditional_writes();
+  std::vector<char> done;
   try {
-    for (const auto& [key, bytes] : blobs) {
-      put(key, bytes);
-      written.push_back(key);
-    }
+    run_parallel(
+        blobs.size(), client_->config().put_parallel,
+        [&](std::size_t i) {
+          const auto& [key, bytes] = blobs[i];
+          if (if_absent && !conditional && exists(key))
+            throw std::runtime_error("s3: " + key + " exists already");
+          put_one(key, bytes, conditional);
+        },
+        done);
   } catch (...) {
-    for (const std::string& key : written) {
+    for (std::size_t i = 0; i < blobs.size(); ++i) {
+      if (!done[i]) continue;
       try {
-        remove(key);
+        remove(blobs[i].first);
       } catch (const std::exception&) {
       }
     }
@@ -161,7 +279,15 @@ void S3BlobStore::put_batch(const std::vector<std::pair<std::string, std::string
   }
 }
 
-std::unique_ptr<std::istream> S3BlobStore::open(const std::string& key) const {
+void S3BlobStore::put_all(const std::vector<std::pair<std::string, std::string_view>>& blobs) {
+  put_parallel(blobs, false);
+}
+
+void S3BlobStore::put_batch(const std::vector<std::pair<std::string, std::string_view>>& blobs) {
+  put_parallel(blobs, true);
+}
+
+BlobReader S3BlobStore::open_sized(const std::string& key) const {
   check_key(key);
   Request r;
   r.method = "HEAD";
@@ -173,9 +299,15 @@ std::unique_ptr<std::istream> S3BlobStore::open(const std::string& key) const {
                       std::to_string(resp.status));
   const auto len = resp.headers.find("content-length");
   const auto etag = resp.headers.find("etag");
-  return std::make_unique<RangeStream>(
-      client_, key, len == resp.headers.end() ? 0 : std::stoull(len->second),
-      etag == resp.headers.end() ? "" : etag->second);
+  std::uint64_t size = 0;
+  try {
+    if (len != resp.headers.end()) size = std::stoull(len->second);
+  } catch (const std::exception&) {
+    throw Unavailable("s3 HEAD " + key + ": Content-Length '" + len->second + "' is no size");
+  }
+  return {std::make_unique<RangeStream>(client_, key, size,
+                                        etag == resp.headers.end() ? "" : etag->second),
+          size};
 }
 
 bool S3BlobStore::exists(const std::string& key) const {

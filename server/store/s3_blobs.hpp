@@ -9,6 +9,7 @@
 #include <chrono>
 #include <memory>
 #include <mutex>
+#include <optional>
 
 #include "server/store/blob_store.hpp"
 #include "server/store/s3_client.hpp"
@@ -21,8 +22,12 @@ class S3BlobStore : public BlobStore {
 
   std::string describe() const override;
   void put(const std::string& key, std::string_view bytes) override;
+  /// The blobs' PUTs at once, on up to config.put_parallel threads.
+  void put_all(const std::vector<std::pair<std::string, std::string_view>>& blobs) override;
+  /// As put_all(), each PUT conditional (If-None-Match: *) where the server honours that, else
+  /// after a HEAD that finds no object there.
   void put_batch(const std::vector<std::pair<std::string, std::string_view>>& blobs) override;
-  std::unique_ptr<std::istream> open(const std::string& key) const override;
+  BlobReader open_sized(const std::string& key) const override;
   bool exists(const std::string& key) const override;
   std::vector<std::string> list(const std::string& prefix) const override;
   std::vector<std::string> children(const std::string& prefix) const override;
@@ -34,6 +39,10 @@ class S3BlobStore : public BlobStore {
   std::optional<std::string> check_writable() override;
 
   const s3::Client& client() const { return *client_; }
+  /// Whether the server refuses a PUT with If-None-Match: * over an existing object (AWS S3
+  /// since 2024, MinIO) rather than ignoring the header (s3rver): asked once, with a probe
+  /// object, on first use. Throws Unavailable when the server cannot be reached.
+  bool conditional_writes() const;
 
  private:
   struct Listing {
@@ -41,10 +50,20 @@ class S3BlobStore : public BlobStore {
   };
   // ListObjectsV2 of everything under `prefix`, following continuation tokens.
   Listing list_all(const std::string& prefix) const;
+  // One object, a PUT or a multipart upload; with `if_absent`, refused (runtime_error) when
+  // the key exists already. No step hook.
+  void put_one(const std::string& key, std::string_view bytes, bool if_absent);
   void put_multipart(const std::string& key, std::string_view bytes);
+  // put_one() of every blob on up to put_parallel threads; what was written removed on failure.
+  void put_parallel(const std::vector<std::pair<std::string, std::string_view>>& blobs,
+                    bool if_absent);
+  // Whether `key` holds exactly `bytes` (its size and, for a plain PUT's ETag, its MD5).
+  bool holds(const std::string& key, std::string_view bytes) const;
   void copy(const std::string& from, const std::string& to);
 
   std::shared_ptr<s3::Client> client_;  // shared with open streams
+  mutable std::mutex probe_mutex_;
+  mutable std::optional<bool> conditional_;  // conditional_writes(), once asked
   // bytes_stored() lists the whole prefix: its answer is kept for a while, not re-listed on
   // every /metrics scrape.
   mutable std::mutex bytes_mutex_;

@@ -217,7 +217,10 @@ Response Client::send(const Request& r, const std::string& what) const {
   for (int attempt = 1;; ++attempt) {
     std::string transport;
     Response resp = once(r, transport);
-    if (transport.empty() && !retryable(resp.status)) return resp;
+    if (transport.empty() && !retryable(resp.status)) {
+      resp.attempts = attempt;
+      return resp;
+    }
     if (clock::now() + backoff > deadline) {
       const std::string why = transport.empty()
                                   ? resp.error_code() + ": " + resp.error_message()

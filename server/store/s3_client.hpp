@@ -26,6 +26,7 @@ struct Config {
   double timeout_s = 30;      // one attempt's limit (connecting: a fifth of it)
   std::size_t part_bytes = 8u << 20;  // blobs larger than this go up in parts (>= 5 MiB)
   std::size_t read_bytes = 4u << 20;  // a streamed read's ranged GETs
+  int put_parallel = 4;               // a batch's objects sent at once, at most (>= 1)
   int list_page = 1000;               // keys per ListObjectsV2 page (max-keys)
 };
 
@@ -41,6 +42,7 @@ struct Response {
   long status = 0;
   std::string body;
   std::map<std::string, std::string> headers;  // names in lower case
+  int attempts = 1;  // requests send() made for it (more than one: earlier tries failed)
   std::string error_code() const;              // <Code> of an S3 error body, or "HTTP <status>"
   std::string error_message() const;           // <Message>, or the body's start
 };

@@ -49,6 +49,14 @@ std::string sha256_hex(std::string_view bytes) {
   return hex(md, sizeof md);
 }
 
+std::string md5_hex(std::string_view bytes) {
+  unsigned char md[EVP_MAX_MD_SIZE];
+  unsigned int n = 0;
+  if (!EVP_Digest(bytes.data(), bytes.size(), md, &n, EVP_md5(), nullptr))
+    throw std::runtime_error("s3: MD5 is not available in libcrypto");
+  return hex(md, n);
+}
+
 std::string uri_encode(std::string_view s, bool keep_slash) {
   std::string out;
   out.reserve(s.size());

@@ -21,6 +21,8 @@ using Params = std::vector<std::pair<std::string, std::string>>;
 
 /// Hex SHA-256 of `bytes` (the x-amz-content-sha256 header).
 std::string sha256_hex(std::string_view bytes);
+/// Hex MD5 of `bytes`: the ETag S3 gives an object stored by one plain PUT.
+std::string md5_hex(std::string_view bytes);
 /// RFC 3986 percent-encoding as SigV4 wants it; '/' kept when `keep_slash` (object paths).
 std::string uri_encode(std::string_view s, bool keep_slash);
 /// "k1=v1&k2=v2", keys and values encoded and sorted by key: the URL's and the canonical query.

@@ -214,22 +214,23 @@ std::int64_t Store::add_frame(const std::string& id, std::string_view depth_png,
   row.timestamp = timestamp;
   row.pose = pose;
   row.depth_name = token + ".depth.png";
-  std::vector<std::string> written;
+  std::vector<std::pair<std::string, std::string_view>> blobs = {
+      {frame_key(id, row.depth_name), depth_png}};
+  if (!color.empty()) {
+    row.color_name = token + ".color." + color_extension;
+    blobs.emplace_back(frame_key(id, row.color_name), color);
+  }
+  // Depth and colour at once where the backend can (S3: two PUTs in flight, not one after the
+  // other); put_all removes what it wrote when one of them fails.
+  blobs_->put_all(blobs);
   try {
-    written.push_back(frame_key(id, row.depth_name));
-    blobs_->put(written.back(), depth_png);
-    if (!color.empty()) {
-      row.color_name = token + ".color." + color_extension;
-      written.push_back(frame_key(id, row.color_name));
-      blobs_->put(written.back(), color);
-    }
     if (h) h("commit");
     const std::int64_t n = records_->add_frames(id, {row});
     if (h) h("committed");
     return n;
   } catch (...) {
     // Not acknowledged: the blobs go (a crash instead leaves them to recover()).
-    for (const auto& key : written) {
+    for (const auto& [key, bytes] : blobs) {
       try {
         blobs_->remove(key);
       } catch (...) {
@@ -424,6 +425,10 @@ bool Store::has_output(Kind kind, const std::string& id, const std::string& name
 
 std::string Store::read_output(Kind kind, const std::string& id, const std::string& name) {
   return blobs_->read(output_key(kind, id, name));
+}
+
+BlobReader Store::open_output(Kind kind, const std::string& id, const std::string& name) {
+  return blobs_->open_sized(output_key(kind, id, name));
 }
 
 std::string Store::read_blob(const std::string& key) {

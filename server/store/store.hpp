@@ -166,6 +166,8 @@ class Store {
                   std::string_view bytes);
   bool has_output(Kind kind, const std::string& id, const std::string& name);
   std::string read_output(Kind kind, const std::string& id, const std::string& name);
+  /// An output as a stream with its size, for downloads that never hold it whole.
+  BlobReader open_output(Kind kind, const std::string& id, const std::string& name);
   /// Any blob by key (frames: FrameRecord::depth_key); NotFound when absent.
   std::string read_blob(const std::string& key);
 

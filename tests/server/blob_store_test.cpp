@@ -35,7 +35,9 @@ class BlobStoreTest : public ::testing::TestWithParam<std::string> {
       std::string why;
       test::S3Server* server = test::S3Server::shared(&why);
       if (!server) GTEST_SKIP() << "no S3 server for this test: " << why;
-      blobs = std::make_unique<S3BlobStore>(server->config("t" + random_hex(8) + "/"));
+      s3::Config c = server->config("t" + random_hex(8) + "/");
+      c.read_bytes = 64u << 10;  // reads of several ranged GETs in the tests below
+      blobs = std::make_unique<S3BlobStore>(c);
     } else {
       blobs = std::make_unique<DirBlobStore>(dir);
     }
@@ -103,6 +105,35 @@ TEST_P(BlobStoreTest, ABatchIsWholeAfterOneFlushAndMovesNeverDelete) {
   blobs->move(record_prefix(Kind::Scan, id), "quarantine/1");
   EXPECT_EQ(blobs->read("quarantine/1/" + a), "one");
   EXPECT_EQ(blobs->children("quarantine/"), std::vector<std::string>{"1"});
+}
+
+TEST_P(BlobStoreTest, AnOpenedBlobHasItsSizeAndSeeksForwardAndBack) {
+  std::string bytes(300000, '\0');  // more than four of the S3 reads' 64 KiB ranges
+  for (std::size_t i = 0; i < bytes.size(); ++i) bytes[i] = static_cast<char>((i * 7919) >> 5);
+  const std::string key = output_key(Kind::Scan, random_hex(16), "mesh-raw.ply");
+  blobs->put(key, bytes);
+  BlobReader blob = blobs->open_sized(key);
+  EXPECT_EQ(blob.size, bytes.size());
+  std::istream& in = *blob.stream;
+  const auto read_at = [&](std::streamoff at, std::size_t n) {
+    in.seekg(at);
+    std::string got(n, '\0');
+    in.read(got.data(), std::streamsize(n));
+    got.resize(std::size_t(in.gcount()));
+    return got;
+  };
+  EXPECT_EQ(read_at(200000, 5000), bytes.substr(200000, 5000));  // ahead, across a range's end
+  EXPECT_EQ(read_at(10, 100), bytes.substr(10, 100));             // back
+  EXPECT_EQ(read_at(150, 70000), bytes.substr(150, 70000));       // on from inside a range
+  EXPECT_EQ(std::streamoff(in.tellg()), 70150);
+  EXPECT_EQ(read_at(299990, 100), bytes.substr(299990));          // the end
+  in.clear();
+  in.seekg(0);
+  const std::string all((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  EXPECT_TRUE(all == bytes);
+  EXPECT_THROW(blobs->open_sized(key + ".missing"), NotFound);
+  blobs->put(key, "");
+  EXPECT_EQ(blobs->open_sized(key).size, 0u);
 }
 
 TEST_P(BlobStoreTest, KeysThatCouldLeaveTheRootAreRefused) {

@@ -97,6 +97,31 @@ TEST_F(S3BlobTest, ALargeBlobGoesUpInPartsAndIsReadAsItIsConsumed) {
   EXPECT_EQ(blobs.sweep_unfinished("scans/"), 0);
 }
 
+TEST_F(S3BlobTest, FramesGoUpWithoutAHeadAndBatchesOfNewBlobsWithOneWhereIgnored) {
+  s3::Config c = server->config(prefix);
+  c.put_parallel = 4;
+  S3BlobStore blobs(c);
+  // s3rver ignores If-None-Match on a PUT (it reads it on GET only), so batches of new blobs
+  // are checked with a HEAD each here; AWS S3 and MinIO refuse the second PUT with 412
+  // (s3_batch_test.cpp runs that path against a server that honours it).
+  EXPECT_FALSE(blobs.conditional_writes());
+  const std::string id = random_hex(16);
+  std::vector<std::string> bytes;
+  for (int i = 0; i < 6; ++i) bytes.push_back(std::string(1000 + i, char('a' + i)));
+  std::vector<std::pair<std::string, std::string_view>> batch;
+  for (int i = 0; i < 6; ++i)
+    batch.emplace_back(frame_key(id, std::to_string(i) + ".depth.raw"), bytes[i]);
+  std::uint64_t before = blobs.client().attempts();
+  blobs.put_all(batch);  // a frame's depth and colour: replacing puts, one PUT each
+  EXPECT_EQ(blobs.client().attempts() - before, 6u);
+  for (int i = 0; i < 6; ++i) EXPECT_EQ(blobs.read(batch[i].first), bytes[i]);
+  blobs.remove_prefix(record_prefix(Kind::Scan, id));
+  before = blobs.client().attempts();
+  blobs.put_batch(batch);  // new blobs: a HEAD and a PUT each here
+  EXPECT_EQ(blobs.client().attempts() - before, 12u);
+  for (int i = 0; i < 6; ++i) EXPECT_EQ(blobs.read(batch[i].first), bytes[i]);
+}
+
 TEST_F(S3BlobTest, ListingsFollowContinuationTokensAcrossPages) {
   s3::Config c = server->config(prefix);
   c.list_page = 2;
