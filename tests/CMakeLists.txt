@@ -110,6 +110,12 @@ target_compile_definitions(s3_node_tests PRIVATE FUSIOND_BINARY="$<TARGET_FILE:f
 add_dependencies(s3_node_tests fusiond)
 gtest_discover_tests(s3_node_tests DISCOVERY_MODE PRE_TEST PROPERTIES TIMEOUT 400)
 
+# Downloads streamed from the blob store, on a directory and on S3 (s3rver): no GPU.
+add_executable(download_tests server/download_test.cpp)
+target_link_libraries(download_tests PRIVATE fusion_http GTest::gtest_main)
+target_compile_definitions(download_tests PRIVATE FUSION_S3RVER="${FUSION_S3RVER}")
+gtest_discover_tests(download_tests DISCOVERY_MODE PRE_TEST)
+
 add_executable(http_tests server/http_test.cpp server/hardening_test.cpp)
 target_link_libraries(http_tests PRIVATE fusion_http fusion_test_support fusion_synthetic
                                          GTest::gtest_main)

@@ -1,5 +1,6 @@
 #include "server/http/api.hpp"
 
+#include <algorithm>
 #include <sstream>
 
 #include "server/http/api_util.hpp"
@@ -25,6 +26,21 @@ std::string Request::header(const std::string& name) const {
 Response error_response(int status, const std::string& code, const std::string& message) {
   // json_response replaces invalid UTF-8: a message echoing a client's bytes cannot throw.
   return json_response(status, {{"error", {{"code", code}, {"message", message}}}});
+}
+
+bool send_piece(std::istream& in, std::uint64_t offset, std::uint64_t length,
+                const std::function<bool(const char*, std::size_t)>& write) {
+  constexpr std::uint64_t kPiece = 64u << 10;
+  if (length == 0) return true;
+  // Pieces follow each other; only a Range request (or a retried write) moves elsewhere.
+  if (in.tellg() != std::streampos(std::streamoff(offset))) {
+    in.clear();
+    in.seekg(std::streamoff(offset));
+  }
+  std::string piece(std::size_t(std::min(length, kPiece)), '\0');
+  in.read(piece.data(), std::streamsize(piece.size()));
+  const std::streamsize got = in.gcount();
+  return got > 0 && write(piece.data(), std::size_t(got));
 }
 
 Api::Api(store::Store& store, daemon::Workers* workers, daemon::Metrics& metrics,

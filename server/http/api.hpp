@@ -5,7 +5,10 @@
 // (bad JSON, unknown fields, corrupt or mis-sized images, unknown ids, wrong state) and a 5xx
 // when we are. See proto/openapi.yaml for the contract.
 
+#include <cstdint>
 #include <filesystem>
+#include <functional>
+#include <istream>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -46,7 +49,17 @@ struct Response {
   std::string content_type = "application/json";
   std::string body;
   std::vector<std::pair<std::string, std::string>> headers;
+  /// Instead of `body`: `stream_size` bytes read from `stream` as they are sent (a stored
+  /// blob's download), so that no blob is ever held whole; a Range request is served from it.
+  std::shared_ptr<std::istream> stream;
+  std::uint64_t stream_size = 0;
 };
+
+/// One piece of `in` from `offset` (at most `length` bytes, 64 KiB at a time) handed to
+/// `write`: the content provider of a streamed Response. False when `in` fails or ends early
+/// (the download is cut, never padded) or `write` refuses.
+bool send_piece(std::istream& in, std::uint64_t offset, std::uint64_t length,
+                const std::function<bool(const char*, std::size_t)>& write);
 
 /// A failure with its HTTP status and machine-readable code.
 class ApiError : public std::runtime_error {

@@ -159,8 +159,10 @@ Response Api::get_mesh(store::Kind kind, const std::string& id, const Request& r
     const bool enhanced = variant ? *variant == "enhanced" : has_enhanced;
     file = enhanced ? daemon::kEnhancedMesh : daemon::kRawMesh;
     const std::string base = (rec.name.empty() ? id : rec.name) + (enhanced ? "" : "-raw");
-    std::string ply = store_.read_output(kind, id, file);
-    if (f == mesh::Format::Ply) return blob_response(std::move(ply), media_type(f), base + ".ply");
+    if (f == mesh::Format::Ply)
+      return blob_response(store_.open_output(kind, id, file), media_type(f), base + ".ply");
+    // Converting reads the whole mesh anyway.
+    const std::string ply = store_.read_output(kind, id, file);
     Response resp;
     resp.body = mesh::write_mesh(stored_mesh(ply, file), f);
     resp.content_type = media_type(f);
@@ -173,8 +175,9 @@ Response Api::get_mesh(store::Kind kind, const std::string& id, const Request& r
   require_done(rec);
   file = daemon::kMeshOutput;
   const std::string base = rec.name.empty() ? id : rec.name;
-  std::string ply = store_.read_output(kind, id, file);
-  if (f == mesh::Format::Ply) return blob_response(std::move(ply), media_type(f), base + ".ply");
+  if (f == mesh::Format::Ply)
+    return blob_response(store_.open_output(kind, id, file), media_type(f), base + ".ply");
+  const std::string ply = store_.read_output(kind, id, file);
   Response resp;
   resp.body = mesh::write_mesh(stored_mesh(ply, file), f);
   resp.content_type = media_type(f);
@@ -193,7 +196,7 @@ Response Api::get_trajectory(const std::string& id) {
         return resp;
       }
   require_done(rec);
-  return blob_response(store_.read_output(store::Kind::Scan, id, daemon::kTrajectory),
+  return blob_response(store_.open_output(store::Kind::Scan, id, daemon::kTrajectory),
                        "text/plain; charset=utf-8", "");
 }
 

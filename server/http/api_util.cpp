@@ -111,10 +111,11 @@ mesh::Format parse_format(const std::optional<std::string>& name) {
   bad_request("invalid_parameter", "format: '" + *name + "' is not ply, obj, off, stl or glb");
 }
 
-Response blob_response(std::string body, const std::string& content_type,
+Response blob_response(store::BlobReader blob, const std::string& content_type,
                        const std::string& download_name) {
   Response r;
-  r.body = std::move(body);
+  r.stream = std::move(blob.stream);
+  r.stream_size = blob.size;
   r.content_type = content_type;
   if (!download_name.empty())
     r.headers.emplace_back("Content-Disposition", "attachment; filename=\"" + download_name + "\"");

@@ -26,7 +26,9 @@ std::optional<std::string> param(const Request& r, const std::string& key);
 std::optional<mesh::Format> format_from_content_type(const std::string& content_type);
 std::string media_type(mesh::Format f);
 mesh::Format parse_format(const std::optional<std::string>& name);
-Response blob_response(std::string body, const std::string& content_type,
+/// A stored blob streamed as the answer (Content-Length its size), as an attachment named
+/// `download_name` unless that is empty.
+Response blob_response(store::BlobReader blob, const std::string& content_type,
                        const std::string& download_name);
 /// Whether an If-None-Match header's value names `etag` (or is "*").
 bool etag_matches(const std::string& if_none_match, const std::string& etag);

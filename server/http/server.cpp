@@ -42,7 +42,17 @@ Request translate(const httplib::Request& in) {
 void send(const Response& from, httplib::Response& to) {
   to.status = from.status;
   for (const auto& [k, v] : from.headers) to.set_header(k, v);
-  if (!from.content_type.empty())
+  if (from.stream && from.stream_size > 0) {  // a blob, read as it is sent
+    // Left unset, cpp-httplib answers a Range request 206 (it serves the range from here).
+    if (from.status == 200) to.status = -1;
+    std::shared_ptr<std::istream> in = from.stream;
+    to.set_content_provider(
+        std::size_t(from.stream_size), from.content_type,
+        [in](std::size_t offset, std::size_t length, httplib::DataSink& sink) {
+          return send_piece(*in, offset, length,
+                            [&](const char* d, std::size_t n) { return sink.write(d, n); });
+        });
+  } else if (!from.content_type.empty())
     to.set_content(from.body, from.content_type.c_str());
   else
     to.body.clear();
