@@ -49,8 +49,8 @@ const char* kUsage =
     "  --s3-retry-s S         how long a failing S3 request is retried before the API answers\n"
     "                         503 (default 4)\n"
     "  --role all|api|worker  all (default): serve the API and run jobs; api: serve the API and\n"
-    "                         run no jobs; worker: run jobs, serve only /healthz, /readyz and\n"
-    "                         /metrics\n"
+    "                         run no jobs (it opens no Vulkan device); worker: run jobs, serve\n"
+    "                         only /healthz, /readyz and /metrics\n"
     "  --lease-s S            a running job's lease, renewed every S/3 s; a job whose worker\n"
     "                         died is taken over by another once S s passed (default 30)\n"
     "  --workers N            jobs run at once, sharing the GPU (default 1)\n"
@@ -348,17 +348,24 @@ int run(int argc, char** argv) {
               << rec.quarantined_files << " frame files had no row in the database; moved to "
               << store.blobs().describe() << "/" << rec.quarantine << " (nothing deleted)\n";
 
+  // Only a node that runs jobs opens Vulkan: an api node needs no driver, no GPU and none of
+  // the memory a device's context takes (its /readyz does not ask for one).
   std::shared_ptr<gpu::Context> ctx;
   std::string ctx_error;
-  try {
-    gpu::ContextOptions co;
-    if (!c.device.empty()) co.device = c.device;
-    ctx = gpu::Context::create(co);
-    std::cerr << "fusiond: device " << ctx->info().name << " (" << ctx->info().type << ")\n";
-  } catch (const std::exception& e) {
-    ctx_error = e.what();
-    std::cerr << "fusiond: no Vulkan device, scans will fail until restarted with one: "
-              << ctx_error << "\n";
+  if (c.role == "api") {
+    ctx_error = "this node's --role api runs no jobs";
+    std::cerr << "fusiond: role api: no Vulkan device opened (jobs run on worker nodes)\n";
+  } else {
+    try {
+      gpu::ContextOptions co;
+      if (!c.device.empty()) co.device = c.device;
+      ctx = gpu::Context::create(co);
+      std::cerr << "fusiond: device " << ctx->info().name << " (" << ctx->info().type << ")\n";
+    } catch (const std::exception& e) {
+      ctx_error = e.what();
+      std::cerr << "fusiond: no Vulkan device, scans will fail until restarted with one: "
+                << ctx_error << "\n";
+    }
   }
 
   daemon::Metrics metrics;

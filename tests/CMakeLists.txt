@@ -101,6 +101,14 @@ target_compile_definitions(multinode_tests PRIVATE FUSIOND_BINARY="$<TARGET_FILE
 add_dependencies(multinode_tests fusiond)
 gtest_discover_tests(multinode_tests DISCOVERY_MODE PRE_TEST PROPERTIES TIMEOUT 400)
 
+# fusiond --role api opens no Vulkan device and still serves uploads.
+add_executable(role_tests server/role_test.cpp)
+target_link_libraries(role_tests PRIVATE fusion_synthetic fusion_pipeline PkgConfig::HTTPLIB
+                                         GTest::gtest_main)
+target_compile_definitions(role_tests PRIVATE FUSIOND_BINARY="$<TARGET_FILE:fusiond>")
+add_dependencies(role_tests fusiond)
+gtest_discover_tests(role_tests DISCOVERY_MODE PRE_TEST PROPERTIES TIMEOUT 120)
+
 # fusiond with --blobs s3:// on s3rver: a scan end to end, and an S3 outage answered with 503.
 add_executable(s3_node_tests server/s3_node_test.cpp)
 target_link_libraries(s3_node_tests PRIVATE fusion_synthetic fusion_pipeline fusion_store

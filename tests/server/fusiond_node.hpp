@@ -59,6 +59,7 @@ class Node {
     pid_ = -1;
   }
   int port() const { return port_; }
+  pid_t pid() const { return pid_; }
   std::filesystem::path log() const { return dir_ / "log"; }
   std::string read_log() const {
     std::ifstream in(log());
