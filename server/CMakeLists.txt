@@ -36,7 +36,8 @@ set_target_properties(fusion PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINAR
 add_library(fusion_store STATIC store/files.cpp store/store.cpp store/recovery.cpp
                                 store/dir_blobs.cpp store/sqlite_records.cpp
                                 store/postgres_records.cpp store/s3_sign.cpp
-                                store/s3_client.cpp store/s3_blobs.cpp)
+                                store/s3_client.cpp store/s3_blobs.cpp
+                                store/s3_credentials.cpp)
 target_include_directories(fusion_store PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(fusion_store PUBLIC fusion_proto nlohmann_json::nlohmann_json
                                    PRIVATE SQLite::SQLite3 PkgConfig::LIBPQ

@@ -84,8 +84,10 @@ gtest_discover_tests(server_tests DISCOVERY_MODE PRE_TEST)
 # The record stores' contract on SQLite and on PostgreSQL (a throwaway cluster per process),
 # and the blob store's on a directory and on S3 (s3rver), with the S3 backend's own checks.
 add_executable(store_tests server/record_store_test.cpp server/blob_store_test.cpp
-                           server/s3_blob_test.cpp server/s3_batch_test.cpp)
-# cpp-httplib: the S3 fake of s3_batch_test.cpp.
+                           server/s3_blob_test.cpp server/s3_batch_test.cpp
+                           server/s3_credentials_test.cpp)
+# cpp-httplib: the S3 fake of s3_batch_test.cpp, the credential endpoints of
+# s3_credentials_test.cpp.
 target_link_libraries(store_tests PRIVATE fusion_store PkgConfig::LIBPQ PkgConfig::HTTPLIB
                                           Threads::Threads GTest::gtest_main)
 # s3rver, the S3-protocol server of the S3 blob store's tests (npm ci --prefix tests/s3).

@@ -66,6 +66,8 @@ void fill_from_environment(Config& config) {
   if (config.region.empty()) config.region = env("AWS_DEFAULT_REGION");
   if (config.region.empty()) config.region = "us-east-1";
   if (config.endpoint.empty()) config.endpoint = env("AWS_ENDPOINT_URL");
+  if (c.access_key.empty() && c.secret_key.empty() && !config.credential_source)
+    config.credential_source = from_environment(config.region, std::min(config.timeout_s, 10.0));
 }
 
 std::vector<std::string> xml_values(std::string_view xml, std::string_view tag) {
@@ -123,10 +125,12 @@ Client::Client(Config config) : config_(std::move(config)) {
                                 "' is not http(s)://HOST[:PORT]");
   scheme_host_ = e;
   host_ = e.substr(scheme + 3);
-  if (config_.credentials.access_key.empty() || config_.credentials.secret_key.empty())
+  if (!config_.credential_source &&
+      (config_.credentials.access_key.empty() || config_.credentials.secret_key.empty()))
     throw std::invalid_argument(
-        "s3: no credentials (--s3-access-key/--s3-secret-key or AWS_ACCESS_KEY_ID/"
-        "AWS_SECRET_ACCESS_KEY)");
+        "s3: no credentials (--s3-access-key/--s3-secret-key, AWS_ACCESS_KEY_ID/"
+        "AWS_SECRET_ACCESS_KEY, AWS_WEB_IDENTITY_TOKEN_FILE with AWS_ROLE_ARN, or "
+        "AWS_CONTAINER_CREDENTIALS_FULL_URI)");
 }
 
 Client::~Client() {
@@ -134,7 +138,8 @@ Client::~Client() {
 }
 
 std::string Client::describe() const {
-  return "s3://" + config_.bucket + "/" + config_.prefix + " at " + scheme_host_;
+  return "s3://" + config_.bucket + "/" + config_.prefix + " at " + scheme_host_ +
+         (config_.credential_source ? " (" + config_.credential_source->describe() + ")" : "");
 }
 
 void* Client::take_handle() const {
@@ -173,7 +178,10 @@ Response Client::once(const Request& r, std::string& transport_error) const {
   in.payload_hash = sha256_hex(r.body);
   in.region = config_.region;
   in.now = std::time(nullptr);
-  const Params headers = sign(in, config_.credentials);
+  // Temporary keys are fetched (again, shortly before they expire) here; Unavailable when
+  // they cannot be had.
+  const Params headers = sign(in, config_.credential_source ? config_.credential_source->get()
+                                                            : config_.credentials);
 
   CURL* h = static_cast<CURL*>(take_handle());
   curl_easy_reset(h);

@@ -7,11 +7,13 @@
 #include <cstdint>
 #include <functional>
 #include <map>
+#include <memory>
 #include <mutex>
 #include <string>
 #include <string_view>
 #include <vector>
 
+#include "server/store/s3_credentials.hpp"
 #include "server/store/s3_sign.hpp"
 
 namespace fusion::store::s3 {
@@ -22,6 +24,8 @@ struct Config {
   std::string bucket;
   std::string prefix;  // key prefix inside the bucket, "" or ending in '/'
   Credentials credentials;
+  // Temporary credentials fetched and refreshed (web identity, container); null: `credentials`.
+  std::shared_ptr<CredentialSource> credential_source;
   double retry_s = 4;         // how long a request is retried before it fails
   double timeout_s = 30;      // one attempt's limit (connecting: a fifth of it)
   std::size_t part_bytes = 8u << 20;  // blobs larger than this go up in parts (>= 5 MiB)
@@ -35,7 +39,8 @@ struct Config {
 bool parse_url(const std::string& url, Config& config);
 /// Credentials, region and endpoint not given on the command line from AWS_ACCESS_KEY_ID,
 /// AWS_SECRET_ACCESS_KEY, AWS_SESSION_TOKEN, AWS_REGION (or AWS_DEFAULT_REGION) and
-/// AWS_ENDPOINT_URL.
+/// AWS_ENDPOINT_URL; without static keys, a web identity or container credentials source when
+/// the environment names one (s3_credentials.hpp).
 void fill_from_environment(Config& config);
 
 struct Response {
