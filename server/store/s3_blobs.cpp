@@ -41,10 +41,12 @@ class RangeBuf : public std::streambuf {
   }
 
   // Seeking within the range held moves in it; elsewhere the next read GETs from there.
-  pos_type seekoff(off_type off, std::ios_base::seekdir dir, std::ios_base::openmode which) override {
+  pos_type seekoff(off_type off, std::ios_base::seekdir dir,
+                   std::ios_base::openmode which) override {
     const off_type here = off_type(pos_) - (egptr() - gptr());
-    const off_type base = dir == std::ios_base::beg ? 0 : dir == std::ios_base::cur ? here
-                                                                                     : off_type(size_);
+    const off_type base = dir == std::ios_base::beg   ? 0
+                          : dir == std::ios_base::cur ? here
+                                                      : off_type(size_);
     return seekpos(pos_type(base + off), which);
   }
   pos_type seekpos(pos_type to, std::ios_base::openmode which) override {
@@ -161,8 +163,8 @@ void S3BlobStore::put_one(const std::string& key, std::string_view bytes, bool i
   r.key = key;
   r.body = bytes;
   if (if_absent) r.headers = {{"If-None-Match", "*"}};
-  const s3::Response resp = client_->expect(r, key, if_absent ? std::vector<long>{200, 412}
-                                                              : std::vector<long>{});
+  const s3::Response resp =
+      client_->expect(r, key, if_absent ? std::vector<long>{200, 412} : std::vector<long>{});
   if (resp.status == 412) {
     // Retried: an earlier try may have landed and only its answer been lost.
     if (resp.attempts > 1 && holds(key, bytes)) return;

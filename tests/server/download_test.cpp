@@ -7,10 +7,10 @@
 #include <gtest/gtest.h>
 #include <httplib.h>
 
+#include <chrono>
 #include <filesystem>
 #include <memory>
 #include <string>
-#include <chrono>
 #include <thread>
 
 #include "server/daemon/jobs.hpp"
@@ -65,9 +65,8 @@ class DownloadTest : public ::testing::TestWithParam<std::string> {
   // A mesh job done with `mesh` as its output, as a worker leaves it.
   std::string done_mesh_job(const std::string& mesh) {
     const std::string input = "ply\nformat ascii 1.0\nelement vertex 0\nend_header\n";
-    const store::Record rec =
-        st->create_mesh_job("big", {{"format", "ply"}, {"enhance", nlohmann::json::object()}},
-                            input, "ply");
+    const store::Record rec = st->create_mesh_job(
+        "big", {{"format", "ply"}, {"enhance", nlohmann::json::object()}}, input, "ply");
     auto job = st->claim_next();
     EXPECT_TRUE(job && job->id == rec.id);
     st->put_output(store::Kind::Mesh, rec.id, daemon::kMeshOutput, mesh);
@@ -87,7 +86,8 @@ class DownloadTest : public ::testing::TestWithParam<std::string> {
 TEST_P(DownloadTest, AMeshLargerThanTheReadsComesBackWholeAndRangesGetTheirSlice) {
   // 3 MiB: twelve of the S3 reads' 256 KiB ranges, 48 of the HTTP pieces' 64 KiB.
   std::string mesh(3u << 20, '\0');
-  for (std::size_t i = 0; i < mesh.size(); ++i) mesh[i] = static_cast<char>((i * 2654435761u) >> 13);
+  for (std::size_t i = 0; i < mesh.size(); ++i)
+    mesh[i] = static_cast<char>((i * 2654435761u) >> 13);
   const std::string id = done_mesh_job(mesh);
   const std::string path = "/v1/meshes/" + id + "/mesh";
   const auto* s3 = dynamic_cast<const store::S3BlobStore*>(&st->blobs());

@@ -30,7 +30,8 @@ std::string vulkan_drivers(pid_t pid) {
   std::ifstream maps("/proc/" + std::to_string(pid) + "/maps");
   std::string out, line;
   while (std::getline(maps, line))
-    if (line.find("libvulkan_") != std::string::npos || line.find("libnvidia-glcore") != std::string::npos)
+    if (line.find("libvulkan_") != std::string::npos ||
+        line.find("libnvidia-glcore") != std::string::npos)
       out += line.substr(line.rfind(' ') + 1) + "\n";
   return out;
 }
@@ -86,8 +87,10 @@ TEST(Roles, AnApiNodeOpensNoVulkanDeviceAndServesUploads) {
   ::setenv("VK_ICD_FILENAMES", (root / "no-such-icd.json").c_str(), 1);
   Node bare(root / "bare", {"--role", "api"});
   bare.start();
-  if (before) ::setenv("VK_ICD_FILENAMES", saved.c_str(), 1);
-  else ::unsetenv("VK_ICD_FILENAMES");
+  if (before)
+    ::setenv("VK_ICD_FILENAMES", saved.c_str(), 1);
+  else
+    ::unsetenv("VK_ICD_FILENAMES");
   if (::testing::Test::HasFatalFailure()) return;
   EXPECT_EQ(bare.read_log().find("no Vulkan device,"), std::string::npos) << bare.read_log();
   ASSERT_NO_FATAL_FAILURE(serves_uploads(bare));

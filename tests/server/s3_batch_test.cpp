@@ -46,7 +46,8 @@ class FakeS3 {
     server_.Put("/bucket/(.+)", [this](const httplib::Request& req, httplib::Response& res) {
       const std::string key = req.matches[1];
       const int now = ++in_flight;
-      for (int seen = max_in_flight; now > seen && !max_in_flight.compare_exchange_weak(seen, now);) {
+      for (int seen = max_in_flight;
+           now > seen && !max_in_flight.compare_exchange_weak(seen, now);) {
       }
       std::this_thread::sleep_for(hold);
       --in_flight;
@@ -129,7 +130,7 @@ TEST(S3Batch, ABatchsPutsRunAtOnceUpToTheBound) {
   blobs.put_all(batch_of(keys, "depth"));
   const auto took = std::chrono::steady_clock::now() - t0;
   EXPECT_EQ(fake.max_in_flight.load(), 4);  // never more than put_parallel
-  EXPECT_LT(took, 700ms);                    // two rounds of 100 ms, not eight
+  EXPECT_LT(took, 700ms);                   // two rounds of 100 ms, not eight
   EXPECT_EQ(fake.keys().size(), 8u);
   c.put_parallel = 1;
   S3BlobStore one(c);
@@ -165,7 +166,8 @@ TEST(S3Batch, AFailingObjectFailsTheBatchAndLeavesNoneOfTheOthers) {
     c.put_parallel = 3;
     S3BlobStore blobs(c);
     std::vector<std::string> keys;
-    for (int i = 0; i < 7; ++i) keys.push_back("scans/b/frames/" + std::to_string(i) + ".depth.raw");
+    for (int i = 0; i < 7; ++i)
+      keys.push_back("scans/b/frames/" + std::to_string(i) + ".depth.raw");
     keys[4] = "scans/b/frames/refused.depth.raw";
     for (const bool fresh : {false, true}) {
       try {
