@@ -7,11 +7,13 @@
 #include <cstdint>
 #include <functional>
 #include <map>
+#include <memory>
 #include <mutex>
 #include <string>
 #include <string_view>
 #include <vector>
 
+#include "server/store/s3_credentials.hpp"
 #include "server/store/s3_sign.hpp"
 
 namespace fusion::store::s3 {
@@ -22,10 +24,13 @@ struct Config {
   std::string bucket;
   std::string prefix;  // key prefix inside the bucket, "" or ending in '/'
   Credentials credentials;
+  // Temporary credentials fetched and refreshed (web identity, container); null: `credentials`.
+  std::shared_ptr<CredentialSource> credential_source;
   double retry_s = 4;         // how long a request is retried before it fails
   double timeout_s = 30;      // one attempt's limit (connecting: a fifth of it)
   std::size_t part_bytes = 8u << 20;  // blobs larger than this go up in parts (>= 5 MiB)
   std::size_t read_bytes = 4u << 20;  // a streamed read's ranged GETs
+  int put_parallel = 4;               // a batch's objects sent at once, at most (>= 1)
   int list_page = 1000;               // keys per ListObjectsV2 page (max-keys)
 };
 
@@ -34,13 +39,15 @@ struct Config {
 bool parse_url(const std::string& url, Config& config);
 /// Credentials, region and endpoint not given on the command line from AWS_ACCESS_KEY_ID,
 /// AWS_SECRET_ACCESS_KEY, AWS_SESSION_TOKEN, AWS_REGION (or AWS_DEFAULT_REGION) and
-/// AWS_ENDPOINT_URL.
+/// AWS_ENDPOINT_URL; without static keys, a web identity or container credentials source when
+/// the environment names one (s3_credentials.hpp).
 void fill_from_environment(Config& config);
 
 struct Response {
   long status = 0;
   std::string body;
   std::map<std::string, std::string> headers;  // names in lower case
+  int attempts = 1;  // requests send() made for it (more than one: earlier tries failed)
   std::string error_code() const;              // <Code> of an S3 error body, or "HTTP <status>"
   std::string error_message() const;           // <Message>, or the body's start
 };

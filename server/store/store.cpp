@@ -436,6 +436,10 @@ std::string Store::read_output(Kind kind, const std::string& id, const std::stri
   return blobs_->read(output_key(kind, id, name));
 }
 
+BlobReader Store::open_output(Kind kind, const std::string& id, const std::string& name) {
+  return blobs_->open_sized(output_key(kind, id, name));
+}
+
 std::string Store::read_blob(const std::string& key) {
   return blobs_->read(key);
 }
