@@ -216,7 +216,9 @@ TrackResult Tracker::track(const DepthPreprocessor& current, Volume& volume,
       double rot = 0, trans = 0;
       for (int i = 0; i < 3; ++i)
         rot += step.x[i] * step.x[i], trans += step.x[i + 3] * step.x[i + 3];
-      if (rot < 1e-10 && trans < 1e-10) break;  // converged: under 10 um and 1e-5 rad
+      if (rot < options_.converged_rad * options_.converged_rad &&
+          trans < options_.converged_m * options_.converged_m)
+        break;  // converged
     }
     if (ill_conditioned) break;
   }

@@ -31,6 +31,8 @@ struct TrackerOptions {
   double max_rotation_deg = 20.0;
   float near_m = 0.2f, far_m = 6.0f;  // raycast range of the model maps
   std::uint32_t finest_stride = 2;    // the finest level uses every n-th pixel in x and y
+  // A level stops iterating once a step moves less than both of these.
+  double converged_m = 1e-4, converged_rad = 1e-4;
 };
 
 /// What tracking one frame found.
