@@ -316,7 +316,7 @@ struct IcpParams {
   float cur_fx, cur_fy, cur_cx, cur_cy;  // of the current level
   uint width;            // of the current level's maps
   uint height;
-  uint model_width;      // of the model maps (the finest level uses the half-size model)
+  uint model_width;      // of the model maps (one coarse raycast serves every level)
   uint model_height;
   uint stride;           // use every stride-th pixel of the current level in x and y
   uint pad0;

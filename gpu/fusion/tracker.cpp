@@ -49,6 +49,17 @@ void put_3x4(float* out, const Eigen::Matrix4d& m) {
     for (int c = 0; c < 4; ++c) out[r * 4 + c] = static_cast<float>(m(r, c));
 }
 
+// The model raycast's intrinsics: pyramid level options.model_level of the frames'.
+proto::Intrinsics model_intrinsics(const proto::Intrinsics& frames, const TrackerOptions& o) {
+  if (o.model_level < 0 || o.model_level > 3)
+    throw std::invalid_argument("tracker: model_level must be in 0..3");
+  const proto::Intrinsics k = level_intrinsics(frames, o.model_level);
+  if (k.width < 4 || k.height < 4)
+    throw std::invalid_argument("tracker: frames too small for a model raycast at level " +
+                                std::to_string(o.model_level));
+  return k;
+}
+
 }  // namespace
 
 IcpStep solve_icp(const std::array<double, 21>& AtA, const std::array<double, 6>& Atb) {
@@ -102,7 +113,7 @@ Tracker::Tracker(std::shared_ptr<Context> ctx, const proto::Intrinsics& intrinsi
       icp_(ctx, "icp", 0, {SpecConstant::u32(0, kIcpBlock)}),
       params_(ctx, sizeof(shader::IcpParams), Memory::HostVisible, "icp parameters"),
       model_normal_map_(ctx, "normal_map", sizeof(shader::NormalMapParams)),
-      model_(ctx, level_intrinsics(intrinsics, 1)),
+      model_(ctx, model_intrinsics(intrinsics, options)),
       model_normals_(ctx, model_.depth_m.size() * 4, Memory::DeviceLocal,
                      "model normals (model camera)"),
       seq_(ctx) {
@@ -139,7 +150,7 @@ TrackResult Tracker::track(const DepthPreprocessor& current, Volume& volume,
   std::size_t inliers = 0, valid = 0;
   double sse = 0;
   bool ill_conditioned = false;
-  // Every level associates against one half-resolution model raycast: raycasting is the costly
+  // Every level associates against one coarse model raycast: raycasting is the costly
   // part of tracking, and point-to-plane residuals use the model's points and tangent planes, not
   // its pixel grid, so a coarser current level only samples it more sparsely.
   volume.raycast(previous, model_, options_.near_m, options_.far_m,

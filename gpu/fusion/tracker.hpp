@@ -31,6 +31,12 @@ struct TrackerOptions {
   double max_rotation_deg = 20.0;
   float near_m = 0.2f, far_m = 6.0f;  // raycast range of the model maps
   std::uint32_t finest_stride = 2;    // the finest level uses every n-th pixel in x and y
+  // Pyramid level of the one model raycast every level associates against: 2 = quarter size
+  // (160x120 for VGA). Point-to-plane residuals use the model's points and tangent planes, so a
+  // coarser model samples the same surface more sparsely. Against half size (level 1) it was
+  // 3.5x cheaper to raycast at the same ATE (TUM fr1_xyz 37 frames: 3.018 against 3.032 mm;
+  // 7-Scenes redkitchen frames 500-599: 7.36 against 7.40 mm, 500-799: 19.83 against 19.67 mm).
+  int model_level = 2;
   // A level stops iterating once a step moves less than both of these.
   double converged_m = 1e-4, converged_rad = 1e-4;
 };
@@ -70,7 +76,7 @@ class Tracker {
   Kernel icp_;
   Buffer params_;
   Kernel model_normal_map_;       // normal_map.comp over the model's depth map
-  ModelMaps model_;               // raycast at half resolution, shared by every level
+  ModelMaps model_;               // raycast at options.model_level, shared by every level
   Buffer model_normals_;          // vec4 per model pixel, model camera frame (0 where invalid)
   std::vector<Buffer> partials_;  // per level, host-visible
   Sequence seq_;
