@@ -30,7 +30,10 @@ struct TrackerOptions {
   double max_translation_m = 0.15;          // a larger jump between frames is implausible
   double max_rotation_deg = 20.0;
   float near_m = 0.2f, far_m = 6.0f;  // raycast range of the model maps
-  std::uint32_t finest_stride = 2;    // the finest level uses every n-th pixel in x and y
+  // The finest level uses every n-th pixel in x and y: 4 samples it at the quarter-size model's
+  // density. Against 2: ICP 35% cheaper, ATE TUM fr1_xyz 3.018 -> 3.036 mm, 7-Scenes redkitchen
+  // 500-599 7.36 -> 7.32 mm, 500-799 19.83 -> 19.86 mm.
+  std::uint32_t finest_stride = 4;
   // Pyramid level of the one model raycast every level associates against: 2 = quarter size
   // (160x120 for VGA). Point-to-plane residuals use the model's points and tangent planes, so a
   // coarser model samples the same surface more sparsely. Against half size (level 1) it was

@@ -6,10 +6,13 @@
 // --lease-s 1 and dies (stops renewing); how long until another worker's claim takes it over.
 // Prints one JSON object per line.
 
+#include <libpq-fe.h>
+
 #include <atomic>
 #include <chrono>
 #include <cstdlib>
 #include <filesystem>
+#include <functional>
 #include <iostream>
 #include <memory>
 #include <thread>
@@ -40,9 +43,37 @@ void queue(store::RecordStore& r, int n) {
   }
 }
 
-void claim_complete(store::RecordStore& r, const std::string& backend, int jobs, int workers) {
+// The most server connections `count` saw while `busy` held, sampled every 10 ms.
+class ConnectionSampler {
+ public:
+  explicit ConnectionSampler(std::function<int()> count) : count_(std::move(count)) {
+    if (count_)
+      thread_ = std::thread([this] {
+        while (!stop_) {
+          max_ = std::max(max_.load(), count_());
+          std::this_thread::sleep_for(std::chrono::milliseconds(10));
+        }
+      });
+  }
+  int stop() {
+    stop_ = true;
+    if (thread_.joinable()) thread_.join();
+    return max_;
+  }
+  ~ConnectionSampler() { stop(); }
+
+ private:
+  std::function<int()> count_;
+  std::atomic<bool> stop_{false};
+  std::atomic<int> max_{0};
+  std::thread thread_;
+};
+
+void claim_complete(store::RecordStore& r, const std::string& backend, int jobs, int workers,
+                    std::function<int()> count_connections = {}) {
   queue(r, jobs);
   std::atomic<int> done{0}, errors{0};
+  ConnectionSampler sampler(count_connections);
   const auto t0 = Clock::now();
   std::vector<std::thread> pool;
   for (int w = 0; w < workers; ++w)
@@ -59,12 +90,19 @@ void claim_complete(store::RecordStore& r, const std::string& backend, int jobs,
     });
   for (auto& t : pool) t.join();
   const double s = std::chrono::duration<double>(Clock::now() - t0).count();
-  std::cout << nlohmann::json{{"name", "queue_claim_complete"}, {"backend", backend},
-                              {"workers", workers}, {"jobs", jobs}, {"completed", done.load()},
-                              {"errors", errors.load()}, {"seconds", s},
-                              {"jobs_per_s", done / s}}
-                   .dump()
-            << std::endl;
+  const int max_connections = sampler.stop();
+  nlohmann::json line = {{"name", "queue_claim_complete"},
+                         {"backend", backend},
+                         {"workers", workers},
+                         {"jobs", jobs},
+                         {"completed", done.load()},
+                         {"errors", errors.load()},
+                         {"seconds", s},
+                         {"jobs_per_s", done / s}};
+  // The server's own count of this database's backends (the sampler's included): what one
+  // process with `workers` claiming threads costs a PostgreSQL's max_connections.
+  if (count_connections) line["server_connections_max"] = max_connections;
+  std::cout << line.dump() << std::endl;
 }
 
 void takeover(store::RecordStore& r, const std::string& backend, double lease_s) {
@@ -76,8 +114,8 @@ void takeover(store::RecordStore& r, const std::string& backend, double lease_s)
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   const double s = std::chrono::duration<double>(Clock::now() - t0).count();
   r.complete({again->id, again->lease}, {});
-  std::cout << nlohmann::json{{"name", "lease_takeover"}, {"backend", backend},
-                              {"lease_s", lease_s}, {"takeover_s", s},
+  std::cout << nlohmann::json{{"name", "lease_takeover"},    {"backend", backend},
+                              {"lease_s", lease_s},          {"takeover_s", s},
                               {"attempts", again->attempts}, {"same_job", job->id == again->id}}
                    .dump()
             << std::endl;
@@ -102,14 +140,26 @@ int main(int argc, char** argv) {
     std::string why;
     test::PgCluster* pg = test::PgCluster::shared(&why);
     if (!pg) {
-      std::cout << nlohmann::json{{"name", "queue_claim_complete"}, {"backend", "postgresql"},
+      std::cout << nlohmann::json{{"name", "queue_claim_complete"},
+                                  {"backend", "postgresql"},
                                   {"skipped", why}}
                        .dump()
                 << std::endl;
       return 0;
     }
-    store::PostgresRecordStore postgres(pg->fresh_database(), {});
-    claim_complete(postgres, "postgresql", jobs, workers);
+    const std::string url = pg->fresh_database();
+    store::PostgresRecordStore postgres(url, {});
+    std::unique_ptr<PGconn, void (*)(PGconn*)> probe(PQconnectdb(url.c_str()), PQfinish);
+    std::function<int()> count = [&]() -> int {
+      PGresult* res = PQexec(probe.get(),
+                             "SELECT count(*) FROM pg_stat_activity "
+                             "WHERE datname = current_database()");
+      int n = PQresultStatus(res) == PGRES_TUPLES_OK ? std::atoi(PQgetvalue(res, 0, 0)) : -1;
+      PQclear(res);
+      return n;
+    };
+    if (PQstatus(probe.get()) != CONNECTION_OK) count = {};
+    claim_complete(postgres, "postgresql", jobs, workers, count);
     takeover(postgres, "postgresql", 1.0);
   } catch (const std::exception& e) {
     std::cerr << "bench_queue: " << e.what() << "\n";

@@ -11,9 +11,9 @@
 
 #include <array>
 #include <atomic>
-#include <cstdlib>
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <regex>
 #include <set>
@@ -93,7 +93,8 @@ TEST_F(StaticFiles, NothingOutsideTheWebRootOrSetupFilesIsServed) {
   for (const std::string path :
        {"/../README.md", "/vendor/../../README.md", "/vendor/../package.json", "/package.json",
         "/package-lock.json", "/node_modules/three/package.json", "/.gitignore", "/%2e%2e/x",
-        "/vendor/", "/vendor", "/vendor/playwright-core/package.json", "/a\\..\\b", "/nosuch.html", "/v1/nosuch", "/app.js/"}) {
+        "/vendor/", "/vendor", "/vendor/playwright-core/package.json", "/a\\..\\b", "/nosuch.html",
+        "/v1/nosuch", "/app.js/"}) {
     Response r = api->handle(get(path));
     EXPECT_EQ(r.status, 404) << path << ": " << r.body.substr(0, 200);
     EXPECT_EQ(r.content_type, "application/json") << path;
@@ -106,10 +107,15 @@ TEST_F(StaticFiles, NothingOutsideTheWebRootOrSetupFilesIsServed) {
     EXPECT_EQ(api->handle(get("/escape-test-link.txt")).status, 404);
     fs::remove(link);
   }
-  // POST / is not a static route.
+  // POST / is not a static route: the route table answers 405 and says what is allowed.
   Request post = get("/");
   post.method = "POST";
-  EXPECT_EQ(api->handle(post).status, 404);
+  const Response refused = api->handle(post);
+  EXPECT_EQ(refused.status, 405);
+  bool allow_get = false;
+  for (const auto& [name, value] : refused.headers)
+    allow_get = allow_get || (name == "Allow" && value.find("GET") != std::string::npos);
+  EXPECT_TRUE(allow_get) << "405 without an Allow header naming GET";
 }
 
 // Runs a command, returns its stdout.
@@ -205,13 +211,13 @@ TEST_F(DashboardChromium, NeedsATokenThenListsAFinishedScanWithPreviewHistogramA
   const std::string url = "http://127.0.0.1:" + std::to_string(fusiond.server->port()) + "/";
   auto dump_dom = [&](const std::string& page, const std::string& profile, int budget_ms) {
     const auto t0 = Clock::now();
-    const std::string dom = capture(
-        "timeout 90 " + chromium +
-        " --headless --no-sandbox --disable-gpu --no-first-run --disable-extensions"
-        " --disable-background-networking --disable-sync --metrics-recording-only"
-        " --user-data-dir=" +
-        (dir / profile).string() + " --virtual-time-budget=" + std::to_string(budget_ms) +
-        " --dump-dom '" + page + "' 2>/dev/null");
+    const std::string dom =
+        capture("timeout 90 " + chromium +
+                " --headless --no-sandbox --disable-gpu --no-first-run --disable-extensions"
+                " --disable-background-networking --disable-sync --metrics-recording-only"
+                " --user-data-dir=" +
+                (dir / profile).string() + " --virtual-time-budget=" + std::to_string(budget_ms) +
+                " --dump-dom '" + page + "' 2>/dev/null");
     std::cout << "chromium --dump-dom " << page << " took "
               << std::chrono::duration<double>(Clock::now() - t0).count() << " s, " << dom.size()
               << " bytes\n";
@@ -300,9 +306,9 @@ TEST_F(DashboardChromium, AnOpenScansLivePreviewChangesWhileFramesStream) {
   const std::string url =
       "http://127.0.0.1:" + std::to_string(fusiond.server->port()) + "/#scans/" + id;
   // The page in real time (playwright-core drives Chromium), sampled at each of its polls.
-  const std::string out = capture("timeout 120 node " + std::string(FUSION_TEST_DIR) +
-                                  "/server/dashboard_live.mjs " + kWeb.string() + " '" + url +
-                                  "' 30 2>&1");
+  const std::string out =
+      capture("timeout 120 node " + std::string(FUSION_TEST_DIR) + "/server/dashboard_live.mjs " +
+              kWeb.string() + " '" + url + "' 30 2>&1");
   streaming = false;
   uploader.join();
   const json rec = json::parse(client.Get(("/v1/scans/" + id).c_str())->body);
