@@ -3,8 +3,10 @@
 #include <httplib.h>
 
 #include <cctype>
+#include <chrono>
 #include <cstdlib>
 #include <stdexcept>
+#include <thread>
 
 #include "server/http/connection.hpp"
 #include "server/http/errors.hpp"
@@ -46,12 +48,12 @@ void send(const Response& from, httplib::Response& to) {
     // Left unset, cpp-httplib answers a Range request 206 (it serves the range from here).
     if (from.status == 200) to.status = -1;
     std::shared_ptr<std::istream> in = from.stream;
-    to.set_content_provider(
-        std::size_t(from.stream_size), from.content_type,
-        [in](std::size_t offset, std::size_t length, httplib::DataSink& sink) {
-          return send_piece(*in, offset, length,
-                            [&](const char* d, std::size_t n) { return sink.write(d, n); });
-        });
+    to.set_content_provider(std::size_t(from.stream_size), from.content_type,
+                            [in](std::size_t offset, std::size_t length, httplib::DataSink& sink) {
+                              return send_piece(
+                                  *in, offset, length,
+                                  [&](const char* d, std::size_t n) { return sink.write(d, n); });
+                            });
   } else if (!from.content_type.empty())
     to.set_content(from.body, from.content_type.c_str());
   else
@@ -319,13 +321,14 @@ Response HttpServer::stream(const httplib::Request& req, const httplib::ContentR
 HttpServer::HttpServer(Api& api, const ServerOptions& options)
     : api_(api),
       options_(options),
-      server_(std::make_unique<GuardedServer>(
-          options.connection, [&api](int status, const std::string& code) {
-            api.counters().request("-", status);
-            if (code == "too_many_connections") api.counters().connection_refused("total");
-            if (code == "too_many_connections_from_address")
-              api.counters().connection_refused("per_address");
-          })) {
+      server_(std::make_unique<GuardedServer>(options.connection,
+                                              [&api](int status, const std::string& code) {
+                                                api.counters().request("-", status);
+                                                if (code == "too_many_connections")
+                                                  api.counters().connection_refused("total");
+                                                if (code == "too_many_connections_from_address")
+                                                  api.counters().connection_refused("per_address");
+                                              })) {
   auto& s = *server_;
   const ConnectionLimits& c = options_.connection;
   // The Keep-Alive header's values (GuardedServer applies them).
@@ -429,8 +432,25 @@ void HttpServer::bind() {
   server_->widen_backlog(1024);
 }
 
+// cpp-httplib's stop() does nothing until listen_after_bind() has marked the server running, so
+// a stop() in between (a SIGTERM just after start) was lost and serve() never returned. stop()
+// is remembered; a relay hands it on once the server runs. Either stop() sees the server
+// running or the relay sees the request (both flags are sequentially consistent atomics).
 void HttpServer::serve() {
+  if (stop_requested_) return;
+  std::atomic<bool> done{false};
+  std::thread relay([&] {
+    while (!done && !server_->is_running())
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    if (!done && stop_requested_) stop_listening_once();
+  });
   server_->listen_after_bind();
+  done = true;
+  relay.join();
+}
+
+void HttpServer::stop_listening_once() {
+  if (!stopped_.exchange(true)) server_->stop();
 }
 
 int HttpServer::open_connections() const {
@@ -438,7 +458,8 @@ int HttpServer::open_connections() const {
 }
 
 void HttpServer::stop() {
-  if (server_) server_->stop();
+  stop_requested_ = true;
+  if (server_ && server_->is_running()) stop_listening_once();
 }
 
 }  // namespace fusion::http

@@ -65,9 +65,10 @@ class HttpServer {
   void bind();
   /// The bound port (after bind()).
   int port() const { return port_; }
-  /// Serves until stop() (blocks).
+  /// Serves until stop() (blocks); returns at once when stop() came first.
   void serve();
-  /// Stops serve() from another thread (or a signal-watching one).
+  /// Stops serve() from another thread (or a signal-watching one), whether serve() is running
+  /// yet or not: a stop that comes first is kept, not lost.
   void stop();
   /// Connections open now.
   int open_connections() const;
@@ -89,6 +90,10 @@ class HttpServer {
   ServerOptions options_;
   std::unique_ptr<GuardedServer> server_;
   int port_ = 0;
+  void stop_listening_once();
+
+  std::atomic<bool> stop_requested_{false};
+  std::atomic<bool> stopped_{false};  // cpp-httplib's stop() called (it must be called once)
   std::atomic<int> streams_{0};
   std::atomic<std::size_t> body_bytes_{0};  // held by bodies being read or handled
 };

@@ -11,6 +11,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
@@ -101,6 +102,39 @@ class HttpTest : public test::GpuTest, protected test::LoopbackService {
 
   proto::Intrinsics k;
 };
+
+// A stop() that comes before serve() has started (fusiond's SIGTERM watcher firing just after
+// start) is kept: serve() returns instead of serving forever. Then stops racing the start, many
+// times, each of which must end serve() too.
+TEST(HttpServerStop, AStopBeforeOrWhileServingStartsIsNeverLost) {
+  test::LoopbackService s;
+  s.open(test::fresh_temp_path("http-stop"), nullptr);
+  ServerOptions o;
+  o.host = "127.0.0.1";
+  o.port = 0;
+  for (int round = 0; round < 30; ++round) {
+    HttpServer server(*s.api, o);
+    server.bind();
+    std::atomic<bool> returned{false};
+    if (round == 0) server.stop();  // strictly before serve()
+    std::thread serving([&] {
+      server.serve();
+      returned = true;
+    });
+    if (round > 0) {
+      // Racing the start: anywhere from at once to a few milliseconds in.
+      std::this_thread::sleep_for(std::chrono::microseconds(round * 150));
+      server.stop();
+    }
+    const auto t0 = Clock::now();
+    while (!returned && Clock::now() - t0 < std::chrono::seconds(5))
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    EXPECT_TRUE(returned) << "round " << round << ": serve() did not return after stop()";
+    if (!returned) server.stop();  // once serving, a stop reaches it: do not hang the suite
+    serving.join();
+    if (!returned) break;
+  }
+}
 
 TEST_F(HttpTest, ScanUploadedFrameByFrameBecomesADownloadableEnhancedMesh) {
   constexpr int kFrames = 10;
